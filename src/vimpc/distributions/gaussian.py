@@ -1,0 +1,140 @@
+"""Diagonal Gaussian over control sequences, updated by weighted moment matching.
+
+Okada & Taniguchi 2019, eq. (4) and the variance update after eq. (3)
+(https://arxiv.org/abs/1907.04202): ``mu <- sum_k w_k a_k``,
+``Sigma <- sum_k w_k (a_k - mu)^2``, optionally smoothed, ``new = alpha * old +
+(1 - alpha) * matched`` (the CEM smoothing of PETS), and floored at ``std_min``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from vimpc.distributions.base import Distribution, check_common
+from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
+
+
+class GaussianParams(NamedTuple):
+    """Parameters of a diagonal Gaussian.
+
+    Attributes:
+        mean: ``[H, nu]`` float.
+        std: ``[H, nu]`` float.
+    """
+
+    mean: Array
+    std: Array
+
+
+def roll(values: Array, num_steps: int, fill: Array | str) -> Array:
+    """Roll ``values[H, ...]`` forward by ``num_steps`` and fill the tail.
+
+    Args:
+        values: the sequence.
+        num_steps: steps to drop from the front (0 leaves it unchanged).
+        fill: ``"last"`` repeats the last entry; an array ``[...]`` is used as is.
+
+    Returns:
+        The shifted sequence, same shape.
+    """
+    horizon = values.shape[0]
+    if num_steps < 0:
+        raise ValueError(f"num_steps must be >= 0, got {num_steps}")
+    if num_steps == 0:
+        return values
+    num_steps = min(num_steps, horizon)
+    tail = values[-1] if isinstance(fill, str) else fill
+    tail = jnp.broadcast_to(tail, (num_steps,) + values.shape[1:]).astype(values.dtype)
+    return jnp.concatenate([values[num_steps:], tail], axis=0)
+
+
+def diag_log_prob(mean: Array, std: Array, controls: Array) -> Array:
+    """Log-density of ``controls[N, H, nu]`` under ``N(mean[H, nu], std^2)``."""
+    z = (controls - mean) / std
+    log_det = jnp.sum(jnp.log(std))
+    dim = mean.size
+    return -0.5 * jnp.sum(z**2, axis=(-2, -1)) - log_det - 0.5 * dim * math.log(2 * math.pi)
+
+
+def gaussian(
+    *,
+    horizon: int,
+    action_dim: int,
+    init_std: float = 0.5,
+    std_min: float = 1e-3,
+    alpha: float = 0.0,
+    update_std: bool = True,
+    fill: str = "last",
+    init_mean: float = 0.0,
+) -> Distribution:
+    """A diagonal Gaussian per time step (VIMPC(*, 'Gaussian', *)).
+
+    Args:
+        horizon: H.
+        action_dim: nu.
+        init_std: standard deviation at init and of the steps filled by ``shift``.
+        std_min: floor of the updated standard deviation.
+        alpha: smoothing, ``new = alpha * old + (1 - alpha) * matched``; 0 is plain
+            moment matching, 1 leaves the distribution unchanged.
+        update_std: match the variance too (False keeps it fixed, as classic MPPI).
+        fill: ``"last"`` repeats the last mean when shifting, ``"init"`` uses
+            ``init_mean``.
+        init_mean: the mean at init when no nominal is given.
+
+    Returns:
+        The distribution.
+    """
+    check_common(horizon, action_dim, init_std, std_min, alpha, fill)
+    shape = (horizon, action_dim)
+
+    def init(key: Key, nominal: Array | None = None) -> GaussianParams:
+        del key
+        mean = jnp.full(shape, init_mean, jnp.float32) if nominal is None else nominal
+        return GaussianParams(mean=mean, std=jnp.full(shape, init_std, mean.dtype))
+
+    def sample(key: Key, params: GaussianParams, noise: Array) -> Array:
+        del key
+        return jnp.clip(params.mean + params.std * noise, CONTROL_LOW, CONTROL_HIGH)
+
+    def log_prob(params: GaussianParams, controls: Array) -> Array:
+        return diag_log_prob(params.mean, params.std, controls)
+
+    def update(params: GaussianParams, controls: Array, log_weights: Array) -> GaussianParams:
+        w = jnp.exp(log_weights)[:, None, None]
+        mean = jnp.sum(w * controls, axis=0)
+        var = jnp.sum(w * (controls - mean) ** 2, axis=0)
+        mean = alpha * params.mean + (1 - alpha) * mean
+        if not update_std:
+            return GaussianParams(mean=mean, std=params.std)
+        var = alpha * params.std**2 + (1 - alpha) * var
+        return GaussianParams(mean=mean, std=jnp.maximum(jnp.sqrt(var), std_min))
+
+    def mean_fn(key: Key, params: GaussianParams) -> Array:
+        del key
+        return params.mean
+
+    def shift(params: GaussianParams, num_steps: int) -> GaussianParams:
+        fill_value = "last" if fill == "last" else jnp.full((action_dim,), init_mean)
+        mean = roll(params.mean, num_steps, fill_value)
+        # The filled steps get the initial spread back; the others keep theirs.
+        std = roll(params.std, num_steps, jnp.full((action_dim,), init_std))
+        return GaussianParams(mean=mean, std=std)
+
+    def component_weights(params: GaussianParams) -> Array:
+        return jnp.ones((1,), params.mean.dtype)
+
+    return Distribution(
+        init=init,
+        sample=sample,
+        log_prob=log_prob,
+        update=update,
+        mean=mean_fn,
+        shift=shift,
+        component_weights=component_weights,
+        horizon=horizon,
+        action_dim=action_dim,
+        num_components=1,
+    )

@@ -1,0 +1,158 @@
+"""The generic VI-MPC iteration: sample, evaluate, weight, moment-match.
+
+Okada & Taniguchi, *Variational Inference MPC for Bayesian Model-based Reinforcement
+Learning*, CoRL 2019, https://arxiv.org/abs/1907.04202, eq. (5) and Alg. 1.
+
+One iteration draws N control sequences from ``q`` (from base normal noise, so that
+planners given the same key see the same noise), evaluates their costs ``[N, P]``,
+maps non-finite costs to ``+inf``, turns them into log-weights with an optimality
+transform (table 1), adds the normalised entropy bonus ``kappa`` (eq. 35-36),
+normalises (eq. 8) and updates ``q`` by moment matching or EM (eq. 4, 9-10). A batch
+without a single finite cost leaves ``q`` unchanged and is flagged by
+``PlanInfo.num_finite == 0``; it never produces NaN controls.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from vimpc import optimality as opt
+from vimpc.distributions.base import Distribution
+from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PlanInfo, Planner
+
+
+class SamplingState(NamedTuple):
+    """State of a sampling planner.
+
+    Attributes:
+        dist: the distribution's parameters.
+        step: ``[]`` int32, MPC steps planned so far.
+    """
+
+    dist: tuple
+    step: Array
+
+
+def check_costs(costs: Array, num_samples: int) -> None:
+    """Raise a ValueError naming the shape unless costs are ``[N, P]``."""
+    if costs.ndim != 2 or costs.shape[0] != num_samples:
+        raise ValueError(
+            f"evaluate must return costs of shape [N={num_samples}, P], got shape "
+            f"{tuple(costs.shape)}"
+        )
+
+
+def sampling_planner(
+    *,
+    distribution: Distribution,
+    transform: opt.Transform,
+    num_samples: int,
+    num_iterations: int = 1,
+    kappa: float = 0.0,
+    likelihood: str = "mean_cost",
+    include_nominal: bool = False,
+) -> Planner:
+    """A VI-MPC planner from a distribution and an optimality transform.
+
+    Args:
+        distribution: the variational family ``q`` (Gaussian, mixture, uniform).
+        transform: the optimality transform ``costs -> log f`` (table 1).
+        num_samples: N (K in the paper), sequences per iteration.
+        num_iterations: U, optimisation iterations per MPC step.
+        kappa: κ >= 0, weight of the normalised entropy bonus (eq. 35-36).
+        likelihood: ``"mean_cost"`` (W', default) or ``"mean_likelihood"`` (W).
+        include_nominal: replace sample 0 by the current mean (MJPC).
+
+    Returns:
+        The planner.
+    """
+    if num_samples < 1:
+        raise ValueError(f"num_samples must be >= 1, got {num_samples}")
+    if num_iterations < 1:
+        raise ValueError(f"num_iterations must be >= 1, got {num_iterations}")
+    if isinstance(kappa, int | float) and kappa < 0:
+        raise ValueError(f"kappa must be >= 0, got {kappa}")
+    if likelihood not in opt.LIKELIHOODS:
+        raise ValueError(f"likelihood must be one of {opt.LIKELIHOODS}, got {likelihood!r}")
+    dist_fns = distribution
+    shape = (num_samples, dist_fns.horizon, dist_fns.action_dim)
+
+    def init(key: Key, nominal: Array | None = None) -> SamplingState:
+        if nominal is not None and tuple(nominal.shape) != shape[1:]:
+            raise ValueError(f"nominal must have shape {list(shape[1:])}, got shape {tuple(nominal.shape)}")
+        return SamplingState(dist=dist_fns.init(key, nominal), step=jnp.zeros((), jnp.int32))
+
+    def iteration(key: Key, params, problem) -> tuple[tuple, PlanInfo]:
+        key_sample, key_assign, key_eval, key_mean = jax.random.split(key, 4)
+        noise = jax.random.normal(key_sample, shape, dist_fns_dtype(params))
+        controls = dist_fns.sample(key_assign, params, noise)
+        if include_nominal:
+            nominal = jnp.clip(dist_fns.mean(key_mean, params), CONTROL_LOW, CONTROL_HIGH)
+            controls = controls.at[0].set(nominal)
+        costs = problem.evaluate(key_eval, controls)
+        check_costs(costs, num_samples)
+        costs = opt.sanitize(costs)
+        log_lik = opt.log_likelihood(costs, transform, likelihood=likelihood)
+        if not (isinstance(kappa, int | float) and kappa == 0):
+            log_lik = log_lik + opt.entropy_bonus(-dist_fns.log_prob(params, controls), kappa)
+        log_weights = opt.normalize(log_lik)
+        mean_costs = costs.mean(axis=1)
+        finite = jnp.isfinite(mean_costs)
+        num_finite = finite.sum().astype(jnp.int32)
+        new = dist_fns.update(params, controls, log_weights)
+        # No finite cost: keep q as it was instead of matching moments of nothing.
+        params = jax.tree.map(lambda a, b: jnp.where(num_finite > 0, a, b), new, params)
+        info = PlanInfo(
+            costs=mean_costs,
+            log_weights=log_weights,
+            ess=opt.effective_sample_size(log_weights),
+            best_cost=jnp.min(mean_costs),
+            mean_cost=jnp.sum(jnp.where(finite, mean_costs, 0.0)) / jnp.maximum(num_finite, 1),
+            num_finite=num_finite,
+            component_weights=dist_fns.component_weights(params),
+            ess_per_depth=jnp.zeros((1,), mean_costs.dtype),
+        )
+        return params, info
+
+    def plan(key: Key, state: SamplingState, problem) -> tuple[Array, SamplingState, PlanInfo]:
+        def body(carry, _):
+            params, key_chain = carry
+            # Iteration j uses split(key_j)[1] and passes key_{j+1} = split(key_j)[0],
+            # so two chained one-iteration plans equal one two-iteration plan.
+            key_next, key_iter = jax.random.split(key_chain)
+            params, info = iteration(key_iter, params, problem)
+            return (params, key_next), info
+
+        (params, key_last), infos = jax.lax.scan(
+            body, (state.dist, key), None, length=num_iterations
+        )
+        info = jax.tree.map(lambda x: x[-1], infos)
+        info = info._replace(ess_per_depth=infos.ess)
+        controls = jnp.clip(dist_fns.mean(key_last, params), CONTROL_LOW, CONTROL_HIGH)
+        return controls, SamplingState(dist=params, step=state.step + 1), info
+
+    def shift(state: SamplingState, num_steps: int) -> SamplingState:
+        return SamplingState(dist=dist_fns.shift(state.dist, num_steps), step=state.step)
+
+    def posterior(key: Key, state: SamplingState, num: int) -> tuple[Array, Array]:
+        key_sample, key_assign = jax.random.split(key)
+        noise = jax.random.normal(key_sample, (num,) + shape[1:], dist_fns_dtype(state.dist))
+        controls = dist_fns.sample(key_assign, state.dist, noise)
+        return controls, jnp.full((num,), -jnp.log(num), controls.dtype)
+
+    return Planner(
+        init=init,
+        plan=plan,
+        shift=shift,
+        posterior=posterior,
+        horizon=dist_fns.horizon,
+        action_dim=dist_fns.action_dim,
+    )
+
+
+def dist_fns_dtype(params) -> jnp.dtype:
+    """The float dtype of a distribution's parameters."""
+    return jax.tree.leaves(params)[-1].dtype

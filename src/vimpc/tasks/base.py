@@ -1,0 +1,116 @@
+"""The task interface: true dynamics, costs and success of one control problem.
+
+A task is a frozen, hashable description (no arrays in its fields, only tuples), so
+that its bound methods can be static fields of jitted pytrees. JAX tasks implement
+:meth:`Task.dynamics` for one transition and are run by the vmapped episode runner
+of :mod:`vimpc.control`; simulator tasks (MuJoCo) set ``is_jax = False`` and provide
+a host-side environment instead.
+
+Conventions (STYLE.md section 10): costs are minimised, ``cost = -reward``; actions
+are normalised to ``[-1, 1]`` and scaled to the actuators inside the task; costs are
+JAX functions of ``(state, action, next_state)``, kept apart from the simulator.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import jax.numpy as jnp
+
+from vimpc.models.analytic import AnalyticModel
+from vimpc.rollout import ModelProblem
+from vimpc.types import Array, Key
+
+
+@dataclasses.dataclass(frozen=True)
+class Task:
+    """Base class of every task.
+
+    Attributes:
+        name: registry name.
+        state_dim: nx.
+        action_dim: nu.
+        episode_length: closed-loop steps of one episode.
+        horizon: default planning horizon H.
+        is_jax: whether :meth:`dynamics` is a JAX function (else a host simulator).
+    """
+
+    name: ClassVar[str] = "task"
+    state_dim: ClassVar[int] = 0
+    action_dim: ClassVar[int] = 0
+    is_jax: ClassVar[bool] = True
+    episode_length: int = 100
+    horizon: int = 30
+
+    def initial_state(self, key: Key) -> Array:
+        """Start state ``[nx]`` of an episode."""
+        raise NotImplementedError
+
+    def dynamics(self, key: Key, state: Array, action: Array) -> Array:
+        """True transition of one example; ``action[nu]`` normalised."""
+        raise NotImplementedError
+
+    def model_dynamics(self, key: Key, state: Array, action: Array) -> Array:
+        """The transition the oracle planner assumes (default: the true one)."""
+        return self.dynamics(key, state, action)
+
+    def cost(self, state: Array, action: Array, next_state: Array) -> Array:
+        """Cost of one transition (minimised)."""
+        raise NotImplementedError
+
+    def terminal_cost(self, state: Array) -> Array:
+        """Cost of the final planned state (default 0)."""
+        return jnp.zeros((), state.dtype)
+
+    def success(self, states: Array) -> Array:
+        """Whether an episode ``states[T + 1, nx]`` succeeded (bool scalar)."""
+        raise NotImplementedError
+
+    def planner_defaults(self, planner: str) -> Mapping[str, Any]:
+        """Keyword defaults for the planner factories on this task."""
+        del planner
+        return {}
+
+    def oracle_model(self) -> AnalyticModel:
+        """The analytic model of the true dynamics (oracle planner)."""
+        return AnalyticModel(self.model_dynamics)
+
+    def problem(
+        self, state: Array, *, model: Any = None, num_particles: int = 1
+    ) -> ModelProblem:
+        """A planning problem from ``state`` with ``model`` (default: the oracle)."""
+        return ModelProblem(
+            model=self.oracle_model() if model is None else model,
+            state=state,
+            cost_fn=self.cost,
+            terminal_fn=self.terminal_cost,
+            num_particles=num_particles,
+            action_dim=self.action_dim,
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class Planar(Task):
+    """A 2-D task whose state begins with the position ``(x, y)``.
+
+    Attributes:
+        start: start position.
+        goal: goal position.
+        obstacles: ``((cx, cy, radius), ...)`` circles, drawn and used for routes.
+        bounds: ``(lo, hi)`` of the drawing box.
+    """
+
+    start: tuple[float, float] = (0.0, 0.0)
+    goal: tuple[float, float] = (1.0, 1.0)
+    obstacles: tuple[tuple[float, float, float], ...] = ()
+    bounds: tuple[float, float] = (0.0, 1.0)
+
+    def positions(self, states: Array) -> Array:
+        """Positions ``[..., 2]`` of states ``[..., nx]``."""
+        return states[..., :2]
+
+    def route_points(self) -> tuple[tuple[float, float], ...]:
+        """Points whose winding numbers define a route's homotopy class."""
+        return tuple((cx, cy) for cx, cy, _ in self.obstacles)
