@@ -1,0 +1,215 @@
+"""mbrl-lib's PETS planning step (CEM over a probabilistic ensemble); prints one JSON line per case.
+
+Cases (DESIGN.md section 6):
+  pets_cem_k500_p20_h30   population K = 500, particles P = 20, horizon 30
+  pets_cem_k100_p5_h30    population K = 100, particles P = 5,  horizon 30
+
+Model: mbrl.models.GaussianMLP ensemble of 5 members, 24 -> 200 -> 200 -> 200 -> 200 -> 36
+(obs 18 + action 6 in; mean and log-variance of the 18-dim delta out), SiLU, wrapped in
+OneDTransitionRewardModel (target is delta, no normaliser, no learned reward) and ModelEnv.
+Propagation TS1 = mbrl-lib's ``propagation_method="random_model"`` (each particle row is
+sent to a random member at every step; sampled, not mean, predictions). Planner: mbrl-lib's
+TrajectoryOptimizerAgent + CEMOptimizer, 5 iterations, elite ratio 0.1, alpha 0.1, actions
+in [-1, 1]^6, reward of the next observation r = obs[..., 0] - 0.1 ||a||^2, no termination.
+Weights are the library's random initialisation: this is a speed benchmark only.
+
+Timed unit: one ``agent.act(obs)`` = one MPC step (5 CEM iterations over K x P x H rows).
+``flop_bound_ms`` is the ideal FP32 lower bound 264e3 FLOP x K x P x H x iterations over the
+peak GEMM rate measured here with torch (``peak_gflops``, same thread count).
+
+Run with benchmarks/peers/.venv/bin/python (see setup.sh).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import gymnasium as gym
+import numpy as np
+import omegaconf
+import torch
+
+import mbrl.models
+import mbrl.planning
+
+from common import base_record, emit, peak_gflops, quantile, setup_torch, time_calls
+
+OBS_DIM = 18
+ACT_DIM = 6
+ENSEMBLE = 5
+HID = 200
+NUM_LAYERS = 4  # hidden layers of HID; GaussianMLP adds the 200 -> 2*18 output layer
+HORIZON = 30
+ITERS = 5
+ELITE_RATIO = 0.1
+FLOP_PER_ROW_STEP = 264e3  # DESIGN.md section 6
+CASES = {
+    # name: (population K, particles P, default timed steps)
+    "pets_cem_k500_p20_h30": (500, 20, 3),
+    "pets_cem_k100_p5_h30": (100, 5, 20),
+}
+
+
+class _SpacesOnly:
+    """ModelEnv reads only observation_space and action_space from the real env."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, shape=(ACT_DIM,), dtype=np.float32)
+
+
+def reward_fn(act: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
+    return (next_obs[:, 0] - 0.1 * (act**2).sum(-1)).unsqueeze(-1)
+
+
+def no_termination(act: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
+    return torch.zeros(next_obs.shape[0], 1, dtype=torch.bool, device=next_obs.device)
+
+
+def model_flop_per_row_step(model: mbrl.models.GaussianMLP) -> float:
+    """2 x (multiply-adds of one member's linear layers): the FLOP of one row through it."""
+    macs = 0
+    for layer in list(model.hidden_layers) + [model.mean_and_logvar]:
+        lin = layer[0] if isinstance(layer, torch.nn.Sequential) else layer
+        macs += lin.in_size * lin.out_size
+    return 2.0 * macs
+
+
+def make_agent(k: int, p: int, propagation: str, seed: int):
+    torch.manual_seed(seed)
+    ensemble = mbrl.models.GaussianMLP(
+        in_size=OBS_DIM + ACT_DIM,
+        out_size=OBS_DIM,
+        device="cpu",
+        num_layers=NUM_LAYERS,
+        ensemble_size=ENSEMBLE,
+        hid_size=HID,
+        deterministic=False,
+        propagation_method=propagation,
+        activation_fn_cfg={"_target_": "torch.nn.SiLU"},
+    )
+    dyn = mbrl.models.OneDTransitionRewardModel(
+        ensemble, target_is_delta=True, normalize=False, learned_rewards=False
+    )
+    model_env = mbrl.models.ModelEnv(
+        _SpacesOnly(),
+        dyn,
+        no_termination,
+        reward_fn,
+        generator=torch.Generator(device="cpu").manual_seed(seed),
+    )
+    agent_cfg = omegaconf.OmegaConf.create(
+        {
+            "_target_": "mbrl.planning.TrajectoryOptimizerAgent",
+            "_recursive_": False,
+            "action_lb": "???",
+            "action_ub": "???",
+            "planning_horizon": HORIZON,
+            "replan_freq": 1,
+            "verbose": False,
+            "optimizer_cfg": {
+                "_target_": "mbrl.planning.CEMOptimizer",
+                "num_iterations": ITERS,
+                "elite_ratio": ELITE_RATIO,
+                "population_size": k,
+                "alpha": 0.1,
+                "lower_bound": "???",
+                "upper_bound": "???",
+                "return_mean_elites": True,
+                "clipped_normal": False,
+                "device": "cpu",
+            },
+        }
+    )
+    agent = mbrl.planning.create_trajectory_optim_agent_for_model(
+        model_env, agent_cfg, num_particles=p
+    )
+    return agent, ensemble
+
+
+def run_case(name: str, n_warmup: int, n_timed: int, threads: int, seed: int,
+             propagation: str, peak: float) -> dict:
+    k, p, _ = CASES[name]
+    agent, ensemble = make_agent(k, p, propagation, seed)
+    flop_row = model_flop_per_row_step(ensemble)
+    assert flop_row == FLOP_PER_ROW_STEP, flop_row
+    rng = np.random.default_rng(seed)
+    obs = rng.standard_normal(OBS_DIM).astype(np.float32)
+
+    last_values: list[torch.Tensor] = []
+
+    def callback(population, values, i):
+        if i == ITERS - 1:
+            last_values[:] = [values.detach().clone()]
+
+    with torch.no_grad():
+        times = time_calls(lambda: agent.act(obs), n_warmup, n_timed)
+        action = agent.act(obs, optimizer_callback=callback)  # untimed, for the quality field
+    vals = last_values[0]
+    elite = vals.topk(int(math.ceil(k * ELITE_RATIO))).values
+    med = quantile(times, 0.5)
+    flop = FLOP_PER_ROW_STEP * k * p * HORIZON * ITERS
+    rec = base_record(name, "mbrl", "mbrl", threads)
+    rec.update(
+        {
+            "planner": "pets_cem",
+            "propagation": "TS1" if propagation == "random_model" else propagation,
+            "mbrl_propagation_method": propagation,
+            "K": k,
+            "P": p,
+            "H": HORIZON,
+            "iterations": ITERS,
+            "elite_ratio": ELITE_RATIO,
+            "ensemble": ENSEMBLE,
+            "nx": OBS_DIM,
+            "nu": ACT_DIM,
+            "dtype": "float32",
+            "median_ms": med * 1e3,
+            "p90_ms": quantile(times, 0.9) * 1e3,
+            "min_ms": min(times) * 1e3,
+            "run_s": med,
+            "compile_s": 0.0,  # eager PyTorch: nothing compiled
+            "n_warmup": n_warmup,
+            "n_timed": n_timed,
+            # samples = sampled action sequences evaluated per second (K per CEM iteration)
+            "samples_per_s": k * ITERS / med,
+            "row_steps_per_s": k * p * HORIZON * ITERS / med,
+            "flop_per_row_step": FLOP_PER_ROW_STEP,
+            "flop_per_step": flop,
+            "peak_gflops": peak,
+            "flop_bound_ms": flop / (peak * 1e9) * 1e3,
+            "achieved_gflops": flop / med / 1e9,
+            # quality (random weights, so only a sanity value): mean predicted return of
+            # the last CEM iteration's elites, and that the action is finite and in bounds
+            "elite_mean_return": float(elite.mean()),
+            "action_in_bounds": bool(np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)),
+        }
+    )
+    rec["flop_bound_fraction"] = rec["flop_bound_ms"] / rec["median_ms"]
+    return rec
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", nargs="*", default=list(CASES), choices=list(CASES))
+    ap.add_argument("--warmup", type=int, default=1)
+    ap.add_argument("--timed", type=int, default=None,
+                    help="timed steps per case (default: 3 for k500_p20, 20 for k100_p5)")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--propagation", default="random_model",
+                    choices=["random_model", "fixed_model", "expectation"],
+                    help="random_model is TS1 (the DESIGN.md case)")
+    args = ap.parse_args()
+    setup_torch(args.threads)
+    peak = peak_gflops(args.threads)
+    for name in args.cases:
+        n_timed = args.timed if args.timed is not None else CASES[name][2]
+        if n_timed < 3:
+            ap.error("--timed must be >= 3")
+        emit(run_case(name, args.warmup, n_timed, args.threads, args.seed,
+                      args.propagation, peak))
+
+
+if __name__ == "__main__":
+    main()

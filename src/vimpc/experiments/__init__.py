@@ -1,0 +1,1 @@
+"""Experiments: paper reproductions, speed benchmarks and sweeps (may use jax.jit)."""

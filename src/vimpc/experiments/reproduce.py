@@ -1,0 +1,27 @@
+"""Registry of paper reproductions run by ``vimpc reproduce NAME``.
+
+Each entry maps a name to a function ``run(*, quick: bool, out_dir: pathlib.Path,
+seed: int) -> dict`` that returns ``{"rows": [...], "figures": [...]}``: rows are
+``{"label": ..., <metrics>..., "paper": {<metrics>...}}`` with the paper's row names
+(lower-case, hyphens) and the metric names of ``vimpc run``; figures are paths under
+``out_dir``. Entries are imported lazily so that optional dependencies load only for
+the reproduction that needs them.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from typing import Any
+
+# name -> "module:function"
+REPRODUCTIONS: dict[str, str] = {}
+
+
+def get(name: str) -> Callable[..., dict[str, Any]]:
+    """The run function of reproduction ``name``."""
+    if name not in REPRODUCTIONS:
+        valid = ", ".join(sorted(REPRODUCTIONS)) or "(none)"
+        raise KeyError(f"unknown reproduction {name!r}; valid: {valid}")
+    module, func = REPRODUCTIONS[name].split(":")
+    return getattr(importlib.import_module(module), func)
