@@ -1,0 +1,107 @@
+"""Speed suites of ``vimpc bench`` (DESIGN.md section 6).
+
+Each case builds a planner and a problem, compiles one MPC step (plan + shift) with
+``jax.jit(...).lower(...).compile()`` (timed apart), runs it a few times to warm up,
+then times at least ``repeats`` calls with ``time.perf_counter`` and
+``jax.block_until_ready``. Results are one JSON object per case with the fields of
+DESIGN.md section 6 (``name, median_ms, p90_ms, compile_s, samples_per_s, device,
+jax_version``, plus ``flop_bound_ms`` for ensemble cases).
+
+Cases register in ``CASES`` as ``name -> "module:function"``; the function takes
+``repeats`` and returns a :class:`Case` ready to time.
+"""
+
+from __future__ import annotations
+
+import importlib
+import subprocess
+import time
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import numpy as np
+
+
+class Case(NamedTuple):
+    """A benchmark case ready to time.
+
+    Attributes:
+        step_fn: a pure function ``(key, carry) -> carry`` for one MPC step; jitted here.
+        carry: its initial carry (planner state, problem, ...).
+        samples: rollouts per step (N * P), for ``samples_per_s``.
+        extra: fields added to the JSON (settings, ``flop_bound_ms``, quality metric).
+        quality_fn: optional ``(carry) -> dict`` computed after timing.
+    """
+
+    step_fn: Callable[[Any, Any], Any]
+    carry: Any
+    samples: int
+    extra: dict[str, Any]
+    quality_fn: Callable[[Any], dict[str, Any]] | None = None
+
+
+CASES: dict[str, str] = {
+    "mppi_pointmass_k1000_h30": "vimpc.experiments.bench_cases:mppi_pointmass_k1000_h30",
+    "mppi_pointmass_k4096_h64": "vimpc.experiments.bench_cases:mppi_pointmass_k4096_h64",
+}
+
+
+def git_commit() -> str:
+    """The current commit, or ``"unknown"`` outside a git checkout."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5
+        )
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def run_case(name: str, *, repeats: int = 20, seed: int = 0) -> dict[str, Any]:
+    """Time one case and return its JSON record.
+
+    Args:
+        name: a key of ``CASES``.
+        repeats: timed calls after warm-up (at least 5).
+        seed: PRNG seed.
+
+    Returns:
+        The record.
+    """
+    if name not in CASES:
+        raise KeyError(f"unknown bench case {name!r}; valid: {', '.join(sorted(CASES))}")
+    module, func = CASES[name].split(":")
+    case: Case = getattr(importlib.import_module(module), func)(repeats=repeats)
+    step = jax.jit(case.step_fn)
+    key = jax.random.key(seed)
+    start = time.perf_counter()
+    compiled = step.lower(key, case.carry).compile()
+    compile_s = time.perf_counter() - start
+    carry = case.carry
+    keys = jax.random.split(key, repeats + 2)
+    for k in keys[:2]:  # warm-up, never counted
+        carry = jax.block_until_ready(compiled(k, carry))
+    times = []
+    for k in keys[2:]:
+        start = time.perf_counter()
+        carry = jax.block_until_ready(compiled(k, carry))
+        times.append((time.perf_counter() - start) * 1e3)
+    times = np.asarray(times)
+    median = float(np.median(times))
+    record = {
+        "name": name,
+        "median_ms": median,
+        "p90_ms": float(np.percentile(times, 90)),
+        "compile_s": compile_s,
+        "samples_per_s": case.samples / (median / 1e3),
+        "repeats": int(repeats),
+        "device": jax.devices()[0].device_kind,
+        "platform": jax.devices()[0].platform,
+        "jax_version": jax.__version__,
+        "commit": git_commit(),
+        **case.extra,
+    }
+    if case.quality_fn is not None:
+        record.update(case.quality_fn(carry))
+    return record
