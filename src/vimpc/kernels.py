@@ -1,0 +1,163 @@
+"""Kernels for Stein variational gradient descent over control sequences.
+
+Lambert, Fishman, Fox, Boots & Ramos, *Stein Variational Model Predictive Control*,
+CoRL 2020, https://arxiv.org/abs/2011.07641, sec. 5 ("Kernels for trajectories");
+SVGD itself: Liu & Wang, NeurIPS 2016, https://arxiv.org/abs/1608.04471.
+
+* :func:`rbf` is ``k(x, y) = exp(-||x - y||^2 / h)`` with the median heuristic
+  ``h = med^2 / log m`` over the m particles (:func:`median_bandwidth`);
+* :func:`time_factorised` is the structured kernel of eq. (21): one RBF kernel per
+  time step of the sequence, each with its own median bandwidth, summed over time.
+  It is divided by H here, a constant rescaling that keeps ``k(x, x) = 1`` so that a
+  step size means the same for both kernels (the paper's sum is H times this).
+
+:func:`gram` returns the Gram matrix and the summed kernel gradients
+``sum_j grad_{x_j} k(x_j, x_i)`` (the repulsive term of eq. 12/15) in closed form;
+:func:`svgd_direction` combines them with the particles' scores into eq. (15). The
+bandwidths are constants of one SVGD step: no gradient flows through the median.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+
+from vimpc.types import Array
+
+KERNELS = ("rbf", "time_factorised")
+
+_MIN_BANDWIDTH = 1e-12
+
+
+def check_kernel(name: str) -> None:
+    """Raise a ValueError naming ``name`` unless it is one of ``KERNELS``."""
+    if name not in KERNELS:
+        raise ValueError(f"kernel must be one of {KERNELS}, got {name!r}")
+
+
+def pairwise_sq_dists(points: Array) -> Array:
+    """Squared Euclidean distances ``[m, m]`` between ``points[m, d]``."""
+    diff = points[:, None, :] - points[None, :, :]
+    return jnp.sum(diff**2, axis=-1)
+
+
+def median_bandwidth(points: Array) -> Array:
+    """The median heuristic ``h = med^2 / log m`` (Lambert et al., sec. 5).
+
+    ``med`` is the median of the ``m (m - 1) / 2`` distances between distinct
+    particles. With one particle every kernel value is 1 and the repulsive term is 0
+    whatever h is, so h = 1 is returned; h is floored at 1e-12 so that coincident
+    particles give finite (zero) repulsion.
+
+    Args:
+        points: ``[m, d]`` particles, flattened.
+
+    Returns:
+        ``[]`` bandwidth h, same dtype as ``points``.
+    """
+    num = points.shape[0]
+    if num < 2:
+        return jnp.ones((), points.dtype)
+    rows, cols = jnp.triu_indices(num, k=1)
+    dists = jnp.sqrt(pairwise_sq_dists(points)[rows, cols])
+    med = jnp.median(dists)
+    return jnp.maximum(med**2 / math.log(num), _MIN_BANDWIDTH).astype(points.dtype)
+
+
+def rbf(x: Array, y: Array, bandwidth: Array) -> Array:
+    """RBF kernel ``exp(-||x - y||^2 / h)`` of two particles of any (equal) shape.
+
+    Args:
+        x: a particle, e.g. ``[H, nu]``.
+        y: another particle, same shape.
+        bandwidth: ``[]`` h > 0.
+
+    Returns:
+        ``[]`` kernel value.
+    """
+    return jnp.exp(-jnp.sum((x - y) ** 2) / bandwidth)
+
+
+def time_factorised_bandwidths(particles: Array) -> Array:
+    """Per-time-step median bandwidths ``[H]`` of ``particles[m, H, nu]`` (eq. 21)."""
+    return jax.vmap(median_bandwidth, in_axes=1)(particles)
+
+
+def time_factorised(x: Array, y: Array, bandwidths: Array) -> Array:
+    """Time-factorised kernel of eq. (21), divided by H: ``mean_t k_t(x_t, y_t)``.
+
+    Args:
+        x: ``[H, nu]`` particle.
+        y: ``[H, nu]`` particle.
+        bandwidths: ``[H]`` one bandwidth per time step.
+
+    Returns:
+        ``[]`` kernel value in ``(0, 1]``.
+    """
+    per_step = jnp.exp(-jnp.sum((x - y) ** 2, axis=-1) / bandwidths)  # [H] / [H]
+    return jnp.mean(per_step)
+
+
+def bandwidth(particles: Array, kernel: str = "rbf") -> Array:
+    """The median bandwidth(s) of ``particles[m, H, nu]`` for ``kernel``.
+
+    Returns:
+        ``[]`` for ``"rbf"``, ``[H]`` for ``"time_factorised"``.
+    """
+    check_kernel(kernel)
+    if kernel == "rbf":
+        return median_bandwidth(particles.reshape(particles.shape[0], -1))
+    return time_factorised_bandwidths(particles)
+
+
+def gram(particles: Array, bandwidths: Array, kernel: str = "rbf") -> tuple[Array, Array]:
+    """Gram matrix and repulsive term of ``particles[m, H, nu]``.
+
+    Args:
+        particles: ``[m, H, nu]``.
+        bandwidths: from :func:`bandwidth` (``[]`` or ``[H]``).
+        kernel: ``"rbf"`` or ``"time_factorised"``.
+
+    Returns:
+        ``(K[m, m], repulsive[m, H, nu])`` with ``K[j, i] = k(x_j, x_i)`` and
+        ``repulsive[i] = sum_j grad_{x_j} k(x_j, x_i)``, which points from the other
+        particles towards ``x_i`` (Liu & Wang 2016, eq. 8).
+    """
+    check_kernel(kernel)
+    diff = particles[:, None] - particles[None, :]  # [j, i, H, nu] = x_j - x_i
+    if kernel == "rbf":
+        sq = jnp.sum(diff**2, axis=(-2, -1))
+        K = jnp.exp(-sq / bandwidths)
+        # grad_{x_j} exp(-|x_j - x_i|^2 / h) = -2 (x_j - x_i) / h * k_ji
+        grads = -2.0 / bandwidths * K[:, :, None, None] * diff
+    else:
+        horizon = particles.shape[1]
+        bw = bandwidths[None, None, :]
+        per_step = jnp.exp(-jnp.sum(diff**2, axis=-1) / bw)  # [j, i, H]
+        K = jnp.mean(per_step, axis=-1)
+        scale = -2.0 / (horizon * bw) * per_step  # [j, i, H]
+        grads = scale[..., None] * diff
+    return K, grads.sum(axis=0)
+
+
+def svgd_direction(
+    particles: Array, scores: Array, *, kernel: str = "rbf", bandwidths: Array | None = None
+) -> Array:
+    """The SVGD direction of eq. (15): ``phi_i = mean_j [k_ji s_j + grad_j k_ji]``.
+
+    Args:
+        particles: ``[m, H, nu]``.
+        scores: ``[m, H, nu]``, ``grad log p`` at each particle.
+        kernel: ``"rbf"`` or ``"time_factorised"``.
+        bandwidths: fixed bandwidth(s); the median heuristic by default.
+
+    Returns:
+        ``[m, H, nu]`` the direction (ascent on ``log p``).
+    """
+    if bandwidths is None:
+        bandwidths = bandwidth(jax.lax.stop_gradient(particles), kernel)
+    K, repulsive = gram(particles, bandwidths, kernel)
+    driving = jnp.einsum("ji,jhu->ihu", K, scores)
+    return (driving + repulsive) / particles.shape[0]

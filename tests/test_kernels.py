@@ -1,0 +1,124 @@
+"""Kernels of SV-MPC (Lambert et al. 2020, sec. 5) and SVGD (Liu & Wang 2016)."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from vimpc import kernels
+
+
+def _np_median_bandwidth(points):
+    points = np.asarray(points, np.float64).reshape(points.shape[0], -1)
+    m = points.shape[0]
+    dists = [
+        np.linalg.norm(points[i] - points[j]) for i in range(m) for j in range(i + 1, m)
+    ]
+    return np.median(dists) ** 2 / math.log(m)
+
+
+@pytest.mark.parametrize("num", [2, 7, 8])
+def test_median_bandwidth_matches_numpy(num):
+    points = jax.random.normal(jax.random.key(num), (num, 5, 2))
+    got = kernels.bandwidth(points, "rbf")
+    # float32 distances against a float64 reference: relative 1e-5.
+    np.testing.assert_allclose(got, _np_median_bandwidth(np.asarray(points)), rtol=1e-5)
+
+
+def test_time_factorised_bandwidths_match_numpy():
+    points = jax.random.normal(jax.random.key(1), (6, 4, 2))
+    got = kernels.bandwidth(points, "time_factorised")
+    want = [_np_median_bandwidth(np.asarray(points[:, t])) for t in range(4)]
+    np.testing.assert_allclose(got, want, rtol=1e-5)
+
+
+def test_single_particle_bandwidth_is_one():
+    assert float(kernels.bandwidth(jnp.zeros((1, 3, 2)))) == 1.0
+
+
+@pytest.mark.parametrize("kernel", kernels.KERNELS)
+def test_gram_and_repulsive_match_autodiff(kernel):
+    particles = jax.random.normal(jax.random.key(2), (5, 4, 2))
+    bw = kernels.bandwidth(particles, kernel)
+    k_fn = kernels.rbf if kernel == "rbf" else kernels.time_factorised
+    K, repulsive = kernels.gram(particles, bw, kernel)
+    K_ref = jax.vmap(lambda a: jax.vmap(lambda b: k_fn(a, b, bw))(particles))(particles)
+    np.testing.assert_allclose(K, K_ref, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(np.diag(K), 1.0, rtol=1e-6)
+    np.testing.assert_allclose(K, K.T, rtol=1e-6)
+    # repulsive[i] = sum_j d/dx_j k(x_j, x_i), by autodiff of the scalar kernel.
+    grad_first = jax.grad(k_fn, argnums=0)
+    ref = jax.vmap(
+        lambda xi: jax.vmap(lambda xj: grad_first(xj, xi, bw))(particles).sum(0)
+    )(particles)
+    np.testing.assert_allclose(repulsive, ref, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("kernel", kernels.KERNELS)
+def test_repulsive_term_vanishes_for_coincident_particles(kernel):
+    particles = jnp.broadcast_to(jnp.arange(6.0).reshape(3, 2), (4, 3, 2))
+    _, repulsive = kernels.gram(particles, kernels.bandwidth(particles, kernel), kernel)
+    np.testing.assert_array_equal(repulsive, 0.0)
+    assert np.all(np.isfinite(repulsive))
+
+
+def test_one_particle_is_a_plain_gradient_step():
+    particle = jax.random.normal(jax.random.key(3), (1, 4, 2))
+    score = jax.random.normal(jax.random.key(4), (1, 4, 2))
+    np.testing.assert_allclose(kernels.svgd_direction(particle, score), score, rtol=1e-6)
+
+
+def test_repulsion_pushes_two_particles_apart():
+    particles = jnp.array([[[0.0, 0.0]], [[0.5, 0.0]]])
+    phi = kernels.svgd_direction(particles, jnp.zeros_like(particles))
+    assert phi[0, 0, 0] < 0 < phi[1, 0, 0]
+
+
+def _gmm_log_prob(x):
+    means = jnp.array([[-2.0, 0.0], [2.0, 0.0]])
+    sq = jnp.sum((x[None] - means) ** 2, axis=-1)
+    return jax.nn.logsumexp(-0.5 * sq / 0.5**2)
+
+
+def _run_svgd(log_prob, particles, step, iters, kernel="rbf"):
+    score_fn = jax.vmap(jax.grad(lambda p: log_prob(p.reshape(-1))))
+
+    def body(p, _):
+        return p + step * kernels.svgd_direction(p, score_fn(p), kernel=kernel), None
+
+    return jax.lax.scan(body, particles, None, length=iters)[0]
+
+
+def test_svgd_covers_both_modes_of_a_gaussian_mixture():
+    # Modes at (+-2, 0), std 0.5, equal mass; particles start from N(0, 1).
+    init = jax.random.normal(jax.random.key(5), (40, 1, 2))
+    final = np.asarray(_run_svgd(_gmm_log_prob, init, 0.05, 1500)).reshape(40, 2)
+    near_left = np.linalg.norm(final - np.array([[-2.0, 0.0]]), axis=1) < 1.25
+    near_right = np.linalg.norm(final - np.array([[2.0, 0.0]]), axis=1) < 1.25
+    # Both modes hold at least a quarter of the particles, almost none are lost between.
+    assert near_left.sum() >= 10 and near_right.sum() >= 10, (near_left.sum(), near_right.sum())
+    assert near_left.sum() + near_right.sum() >= 38
+    # The repulsive term keeps each mode spread (gradient ascent would collapse it to
+    # a point): the within-mode std is near 0.5, certainly above 0.3.
+    for mask in (near_left, near_right):
+        assert final[mask].std(axis=0).mean() > 0.3
+
+
+def test_svgd_matches_a_gaussian_target():
+    mean, std = np.array([1.0, -0.5]), 0.7
+
+    def log_prob(x):
+        return -0.5 * jnp.sum((x - mean) ** 2) / std**2
+
+    init = jax.random.normal(jax.random.key(6), (100, 1, 2))
+    final = np.asarray(_run_svgd(log_prob, init, 0.1, 1000)).reshape(100, 2)
+    # 100 particles: mean within 0.1 (~ 1.4 std errors), std within 15 %.
+    np.testing.assert_allclose(final.mean(0), mean, atol=0.1)
+    np.testing.assert_allclose(final.std(0), std, rtol=0.15)
+
+
+def test_unknown_kernel_is_rejected():
+    with pytest.raises(ValueError, match="'laplace'"):
+        kernels.bandwidth(jnp.zeros((2, 1, 1)), "laplace")
