@@ -173,6 +173,10 @@ class PointmassWall(Planar):
         """The wall's centre: above and below it are the two routes."""
         return ((self.wall_x, 0.5 * (self.wall_y[0] + self.wall_y[1])),)
 
+    def route_names(self) -> dict[str, str]:
+        """Travelling +x, passing the wall's centre on the left is going above it."""
+        return {"L": "above", "R": "below"}
+
     def planner_defaults(self, planner: str) -> dict[str, Any]:
         """Per-planner defaults: 1500 particles for SMC as in the paper."""
         if planner in ("smc_sir", "smc_sis"):

@@ -1,0 +1,161 @@
+"""Open-loop plans and closed-loop runs of a named planner on a named task.
+
+These are the engines behind ``vimpc plan`` and ``vimpc run``: they build the
+planner from the registry with the task's defaults and the user's overrides, jit the
+planner (experiments may), and return plain Python/NumPy results for the CLI.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vimpc import control, routes
+from vimpc.distributions.gaussian import GaussianParams
+from vimpc.distributions.mixture import MixtureParams
+from vimpc.planners import build_planner
+from vimpc.tasks import make_task
+from vimpc.tasks.base import Planar, Task
+from vimpc.types import Planner
+
+POSTERIOR_SAMPLES = 256
+
+
+def make(
+    task_name: str, planner_name: str, overrides: Mapping[str, Any] | None = None
+) -> tuple[Task, Planner]:
+    """The task and the planner with the task's defaults and ``overrides``."""
+    task = make_task(task_name)
+    overrides = dict(overrides or {})
+    horizon = int(overrides.pop("horizon", task.horizon))
+    planner = build_planner(
+        planner_name,
+        horizon=horizon,
+        action_dim=task.action_dim,
+        defaults=task.planner_defaults(planner_name),
+        overrides=overrides,
+    )
+    return task, planner
+
+
+def open_loop(
+    task_name: str,
+    planner_name: str,
+    *,
+    seed: int = 0,
+    overrides: Mapping[str, Any] | None = None,
+    num_posterior: int = POSTERIOR_SAMPLES,
+) -> dict[str, Any]:
+    """One plan from the start state, its posterior samples and their routes.
+
+    Args:
+        task_name: a task of the registry (2-D for routes).
+        planner_name: a planner of the registry.
+        seed: PRNG seed.
+        overrides: planner settings.
+        num_posterior: samples drawn from the posterior to measure route mass.
+
+    Returns:
+        A dict with ``controls[H, nu]``, ``plan_path[H + 1, 2]``,
+        ``sample_paths[S, H + 1, 2]``, ``sample_weights[S]``, optional
+        ``component_paths[M, H + 1, 2]`` and ``component_weights[M]``, ``modes``,
+        ``mode_mass``, ``best_cost``, ``ess``, ``num_finite`` and ``compile_s``.
+    """
+    task, planner = make(task_name, planner_name, overrides)
+    key = jax.random.key(seed)
+    key_init, key_reset, key_plan, key_post, key_roll = jax.random.split(key, 5)
+    state0 = task.initial_state(key_reset)
+    problem = task.problem(state0)
+    planner_state = planner.init(key_init)
+    start = time.perf_counter()
+    plan = eqx.filter_jit(planner.plan).lower(key_plan, planner_state, problem).compile()
+    compile_s = time.perf_counter() - start
+    controls, planner_state, info = plan(key_plan, planner_state, problem)
+    samples, log_w = eqx.filter_jit(planner.posterior)(key_post, planner_state, num_posterior)
+    rollout = eqx.filter_jit(problem.rollout)
+    plan_states, _ = rollout(key_roll, controls[None])
+    sample_states, _ = rollout(key_roll, samples)
+    out: dict[str, Any] = {
+        "task": task,
+        "planner_name": planner_name,
+        "controls": np.asarray(controls),
+        "plan_states": np.asarray(plan_states[0, 0]),
+        "sample_states": np.asarray(sample_states[:, 0]),
+        "sample_weights": np.exp(np.asarray(log_w, np.float64)),
+        "best_cost": float(info.best_cost),
+        "ess": float(info.ess),
+        "num_finite": int(info.num_finite),
+        "compile_s": compile_s,
+    }
+    # The posterior's modes: a mixture's components weighted by pi, a Gaussian's mean
+    # (unimodal by construction), and otherwise the weighted particles themselves.
+    dist = getattr(planner_state, "dist", None)
+    mode_states, mode_weights = out["sample_states"], out["sample_weights"]
+    if isinstance(dist, MixtureParams):
+        comp_states, _ = rollout(key_roll, jnp.clip(dist.means, -1.0, 1.0))
+        out["component_states"] = np.asarray(comp_states[:, 0])
+        out["component_weights"] = np.exp(np.asarray(dist.log_pi, np.float64))
+        mode_states, mode_weights = out["component_states"], out["component_weights"]
+    elif isinstance(dist, GaussianParams):
+        mode_states, mode_weights = out["plan_states"][None], np.ones(1)
+    if isinstance(task, Planar):
+        positions = np.asarray(task.positions(mode_states))
+        labels = routes.route_labels(positions, task.route_points())
+        modes, mass = routes.mode_mass(labels, mode_weights)
+        names = task.route_names() if hasattr(task, "route_names") else {}
+        out["modes"] = modes
+        out["mode_mass"] = {names.get(k, k): v for k, v in mass.items()}
+    return out
+
+
+def closed_loop(
+    task_name: str,
+    planner_name: str,
+    *,
+    episodes: int = 10,
+    seed: int = 0,
+    overrides: Mapping[str, Any] | None = None,
+    timing_steps: int = 20,
+) -> dict[str, Any]:
+    """Closed-loop episodes and the summary fields of ``vimpc run --json``.
+
+    Args:
+        task_name: a JAX task of the registry.
+        planner_name: a planner of the registry.
+        episodes: independent episodes (vmapped).
+        seed: PRNG seed.
+        overrides: planner settings.
+        timing_steps: jitted single steps timed for ``ms_per_step_median``.
+
+    Returns:
+        The JSON fields of DESIGN.md section 5 plus ``result`` (the EpisodeResult).
+    """
+    task, planner = make(task_name, planner_name, overrides)
+    controller = control.make_controller(planner, task)
+    key_time, key_run = jax.random.split(jax.random.key(seed))
+    timing = control.time_steps(key_time, controller, num_steps=timing_steps)
+    result = control.run_episodes(key_run, controller, num_episodes=episodes)
+    costs = np.asarray(result.costs, np.float64).sum(axis=1)
+    nonfinite_steps = int(np.sum(np.asarray(result.info.num_finite) == 0))
+    ci = 1.96 * costs.std(ddof=1) / math.sqrt(episodes) if episodes > 1 else 0.0
+    return {
+        "task": task_name,
+        "planner": planner_name,
+        "episodes": episodes,
+        "seed": seed,
+        "success_rate": float(np.mean(np.asarray(result.success))),
+        "mean_cost": float(costs.mean()),
+        "cost_ci95": float(ci),
+        "mean_return": float(-costs.mean()),
+        "ms_per_step_median": float(np.median(timing.ms_per_step)),
+        "compile_s": float(timing.compile_s),
+        "steps_without_finite_cost": nonfinite_steps,
+        "result": result,
+    }
