@@ -9,11 +9,17 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from vimpc.tasks.base import Planar, Task
+from vimpc.tasks.cartpole import CartpoleSwingup
+from vimpc.tasks.motion_planning import MotionPlanning2D
+from vimpc.tasks.planar_nav import PlanarNav
 from vimpc.tasks.pointmass import PointmassObstacles, PointmassWall
 
 TASKS: dict[str, Callable[..., Task]] = {
     "pointmass_obstacles": PointmassObstacles,
     "pointmass_wall": PointmassWall,
+    "planar_nav": PlanarNav,
+    "motion_planning_2d": MotionPlanning2D,
+    "cartpole_swingup": CartpoleSwingup,
 }
 
 

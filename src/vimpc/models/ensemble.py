@@ -1,0 +1,313 @@
+"""Probabilistic ensemble dynamics with trajectory sampling (PE-TS).
+
+Chua et al., *Deep Reinforcement Learning in a Handful of Trials using Probabilistic
+Dynamics Models* (PETS), NeurIPS 2018, https://arxiv.org/abs/1805.12114, sec. 4-5,
+as used by Okada & Taniguchi 2019 (https://arxiv.org/abs/1907.04202, sec. 2.1, app. H):
+the posterior over dynamics parameters is approximated by E independently trained
+networks, ``p_D(theta) ~ 1/E sum_i delta(theta - theta_i)``.
+
+Each member is an MLP (default 4 x 200, SiLU/swish) from the normalised input
+``(features(s), a)`` to the mean and log-variance of the state change ``s' - s``; the
+log-variance is soft-bounded by a learned maximum and minimum (PETS app. A.1):
+
+    logvar = max - softplus(max - raw);  logvar = min + softplus(logvar - min).
+
+Propagation (PETS sec. 5) over a batch of ``R`` rows (sequence-major, ``row = n * P +
+p``):
+
+* ``"ts1"``: every row's member is re-drawn at every step. It is done as a fresh
+  random permutation of the rows per step, so that each member gets one contiguous
+  block of ``R / E`` rows and every layer is one batched matmul ``[E, R/E, in] x [E,
+  in, out]``; no per-row gather of weights.
+* ``"tsinf"``: the same, but the permutation is drawn once per rollout by
+  :meth:`ProbabilisticEnsemble.init_rollout` (member fixed per row).
+* ``"expectation"``: every member predicts every row and the mean of their means is
+  used (deterministic).
+
+For ``ts1`` and ``tsinf`` the next state is sampled from the member's Gaussian unless
+``deterministic``. Rows that do not fill the last block are padded with duplicates
+and dropped afterwards, so any R works.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from vimpc.models.normalizer import Normalizer
+from vimpc.types import Array, Key
+
+PROPAGATIONS = ("ts1", "tsinf", "expectation")
+#: PETS's initial log-variance bounds.
+INIT_MAX_LOGVAR = 0.5
+INIT_MIN_LOGVAR = -10.0
+
+FeatureFn = Callable[[Array], Array]
+
+
+def bound_logvar(raw: Array, max_logvar: Array, min_logvar: Array) -> Array:
+    """Soft-bound a raw log-variance between learned limits (PETS app. A.1).
+
+    Args:
+        raw: ``[..., nx]`` unbounded network output.
+        max_logvar: ``[nx]`` learned upper limit.
+        min_logvar: ``[nx]`` learned lower limit.
+
+    Returns:
+        ``[..., nx]`` log-variance in ``(min_logvar, max_logvar)`` (up to rounding).
+    """
+    shape = (1,) * (raw.ndim - 1) + max_logvar.shape
+    hi, lo = max_logvar.reshape(shape), min_logvar.reshape(shape)
+    logvar = hi - jax.nn.softplus(hi - raw)
+    return lo + jax.nn.softplus(logvar - lo)
+
+
+class Member(eqx.Module):
+    """One probabilistic network: input ``[B, in]`` -> mean and log-variance ``[B, nx]``.
+
+    Attributes:
+        weights: per layer ``[in, out]`` float32.
+        biases: per layer ``[out]`` float32.
+        max_logvar: ``[nx]`` learned upper log-variance limit.
+        min_logvar: ``[nx]`` learned lower log-variance limit.
+    """
+
+    weights: tuple[Array, ...]
+    biases: tuple[Array, ...]
+    max_logvar: Array
+    min_logvar: Array
+
+    def __init__(self, in_dim: int, out_dim: int, hidden: Sequence[int], *, key: Key):
+        sizes = (in_dim, *hidden, 2 * out_dim)
+        keys = jax.random.split(key, len(sizes) - 1)
+        weights, biases = [], []
+        for key_layer, fan_in, fan_out in zip(keys, sizes[:-1], sizes[1:], strict=True):
+            # Truncated normal with std 1 / (2 sqrt(fan_in)), the PETS initialisation.
+            std = 1.0 / (2.0 * fan_in**0.5)
+            w = std * jax.random.truncated_normal(key_layer, -2.0, 2.0, (fan_in, fan_out))
+            weights.append(w.astype(jnp.float32))
+            biases.append(jnp.zeros((fan_out,), jnp.float32))
+        self.weights = tuple(weights)
+        self.biases = tuple(biases)
+        self.max_logvar = jnp.full((out_dim,), INIT_MAX_LOGVAR, jnp.float32)
+        self.min_logvar = jnp.full((out_dim,), INIT_MIN_LOGVAR, jnp.float32)
+
+    def __call__(self, x: Array) -> tuple[Array, Array]:
+        """Mean and bounded log-variance ``[B, nx]`` of the normalised inputs ``[B, in]``."""
+        h = x
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            h = h @ w + b.reshape((1,) * (h.ndim - 1) + b.shape)
+            if i < last:
+                h = jax.nn.silu(h)
+        mean, raw = jnp.split(h, 2, axis=-1)
+        return mean, bound_logvar(raw, self.max_logvar, self.min_logvar)
+
+
+class ProbabilisticEnsemble(eqx.Module):
+    """E probabilistic members predicting the state change, with TS1/TS∞/expectation.
+
+    Implements the batched :class:`vimpc.types.Model` protocol.
+
+    Attributes:
+        members: a :class:`Member` whose leaves are stacked over ``[E, ...]``.
+        normalizer: input normaliser over ``feature_dim + action_dim`` features.
+        state_dim: static nx.
+        action_dim: static nu.
+        num_members: static E.
+        propagation: static, one of ``PROPAGATIONS``.
+        deterministic: static; if True, TS1/TS∞ use the member's mean (no noise).
+        feature_fn: static ``state[nx] -> features[F]`` (e.g. sin/cos of angles), or
+            None for the state itself.
+    """
+
+    members: Member
+    normalizer: Normalizer
+    state_dim: int = eqx.field(static=True)
+    action_dim: int = eqx.field(static=True)
+    num_members: int = eqx.field(static=True)
+    propagation: str = eqx.field(static=True, default="ts1")
+    deterministic: bool = eqx.field(static=True, default=False)
+    feature_fn: FeatureFn | None = eqx.field(static=True, default=None)
+
+    def __check_init__(self):
+        if self.propagation not in PROPAGATIONS:
+            raise ValueError(
+                f"propagation must be one of {PROPAGATIONS}, got {self.propagation!r}"
+            )
+
+    # -- inputs -----------------------------------------------------------------
+
+    def features(self, states: Array) -> Array:
+        """Model features ``[..., F]`` of ``states[..., nx]``."""
+        if self.feature_fn is None:
+            return states
+        flat = states.reshape((-1, self.state_dim))
+        out = jax.vmap(self.feature_fn)(flat)
+        return out.reshape(states.shape[:-1] + out.shape[-1:])
+
+    def inputs(self, states: Array, actions: Array) -> Array:
+        """Normalised network inputs ``[..., F + nu]``."""
+        x = jnp.concatenate([self.features(states), actions.astype(states.dtype)], axis=-1)
+        return self.normalizer.normalize(x)
+
+    def check_batch(self, states: Array, actions: Array) -> None:
+        """Raise a ValueError naming the shape unless ``[R, nx]`` and ``[R, nu]``."""
+        if states.ndim != 2 or states.shape[-1] != self.state_dim:
+            raise ValueError(
+                f"states must have shape [R, {self.state_dim}] for this model, got shape "
+                f"{tuple(states.shape)}"
+            )
+        if actions.shape != (states.shape[0], self.action_dim):
+            raise ValueError(
+                f"actions must have shape [{states.shape[0]}, {self.action_dim}], got "
+                f"shape {tuple(actions.shape)}"
+            )
+
+    # -- predictions ------------------------------------------------------------
+
+    def predict_members(self, x: Array) -> tuple[Array, Array]:
+        """Per-member mean and log-variance ``[E, B, nx]`` of normalised ``x[E, B, in]``."""
+        return eqx.filter_vmap(lambda m, xi: m(xi))(self.members, x)
+
+    def predict_all(self, states: Array, actions: Array) -> tuple[Array, Array]:
+        """Every member on every row: delta mean and log-variance ``[E, R, nx]``."""
+        self.check_batch(states, actions)
+        x = self.inputs(states, actions)
+        x = jnp.broadcast_to(x[None], (self.num_members,) + x.shape)
+        return self.predict_members(x)
+
+    # -- the Model protocol -------------------------------------------------------
+
+    def _padded_rows(self, num_rows: int) -> int:
+        return -(-num_rows // self.num_members) * self.num_members
+
+    def init_rollout(self, key: Key, num_rows: int) -> Array | None:
+        """TS∞: a fixed row permutation ``[R_pad]`` int32 (member = position // (R_pad/E)).
+
+        Args:
+            key: randomness of the assignment.
+            num_rows: R, rows of the rollout.
+
+        Returns:
+            The permutation for ``"tsinf"``, else None.
+        """
+        if self.propagation != "tsinf":
+            return None
+        return jax.random.permutation(key, self._padded_rows(num_rows)).astype(jnp.int32)
+
+    def step(
+        self, key: Key, rollout_state: Array | None, states: Array, actions: Array
+    ) -> Array:
+        """Next states ``[R, nx]`` of ``states[R, nx]`` under ``actions[R, nu]``.
+
+        Args:
+            key: randomness (TS1 permutation, aleatoric noise).
+            rollout_state: the TS∞ permutation from :meth:`init_rollout` (else None).
+            states: ``[R, nx]``.
+            actions: ``[R, nu]`` normalised.
+
+        Returns:
+            ``[R, nx]`` sampled (or mean) next states.
+        """
+        self.check_batch(states, actions)
+        rows = states.shape[0]
+        if self.propagation == "expectation":
+            mean, _ = self.predict_all(states, actions)
+            return states + mean.mean(axis=0)
+        key_perm, key_noise = jax.random.split(key)
+        padded = self._padded_rows(rows)
+        if self.propagation == "tsinf":
+            if rollout_state is None or rollout_state.shape != (padded,):
+                raise ValueError(
+                    f"tsinf needs the permutation [{padded}] of init_rollout, got "
+                    f"{None if rollout_state is None else tuple(rollout_state.shape)}"
+                )
+            perm = rollout_state
+        else:
+            perm = jax.random.permutation(key_perm, padded)
+        # Position i of the permuted batch holds row perm[i] (mod R: the padding
+        # duplicates real rows); member = i // block.
+        source = perm % rows
+        block = padded // self.num_members
+        x = self.inputs(states[source], actions[source])
+        mean, logvar = self.predict_members(x.reshape(self.num_members, block, -1))
+        delta = mean
+        if not self.deterministic:
+            noise = jax.random.normal(key_noise, mean.shape, mean.dtype)
+            delta = mean + jnp.exp(0.5 * logvar) * noise
+        delta = delta.reshape(padded, self.state_dim)
+        # Scatter back to row order; padded positions (perm >= R) fall off the end.
+        out = jnp.zeros((padded, self.state_dim), delta.dtype).at[perm].set(delta)
+        return states + out[:rows]
+
+    def with_propagation(
+        self, propagation: str, deterministic: bool | None = None
+    ) -> ProbabilisticEnsemble:
+        """The same networks with another propagation (and noise setting)."""
+        return ProbabilisticEnsemble(
+            members=self.members,
+            normalizer=self.normalizer,
+            state_dim=self.state_dim,
+            action_dim=self.action_dim,
+            num_members=self.num_members,
+            propagation=propagation,
+            deterministic=self.deterministic if deterministic is None else deterministic,
+            feature_fn=self.feature_fn,
+        )
+
+
+def ensemble(
+    *,
+    key: Key,
+    state_dim: int,
+    action_dim: int,
+    num_members: int = 5,
+    hidden: Sequence[int] = (200, 200, 200, 200),
+    propagation: str = "ts1",
+    deterministic: bool = False,
+    feature_fn: FeatureFn | None = None,
+) -> ProbabilisticEnsemble:
+    """A freshly initialised probabilistic ensemble (members built with filter_vmap).
+
+    Args:
+        key: initialisation randomness (one split per member).
+        state_dim: nx.
+        action_dim: nu.
+        num_members: E >= 1 (table 4: 5).
+        hidden: hidden widths (table 4: 4 x 200).
+        propagation: ``"ts1"``, ``"tsinf"`` or ``"expectation"``.
+        deterministic: TS1/TS∞ without aleatoric noise.
+        feature_fn: per-state feature map (default identity).
+
+    Returns:
+        The ensemble, with an identity normaliser until it is fitted.
+    """
+    if state_dim < 1 or action_dim < 1:
+        raise ValueError(f"state_dim and action_dim must be >= 1, got {state_dim}, {action_dim}")
+    if num_members < 1:
+        raise ValueError(f"num_members must be >= 1, got {num_members}")
+    if any(int(h) < 1 for h in hidden):
+        raise ValueError(f"hidden widths must be >= 1, got {tuple(hidden)}")
+    if feature_fn is None:
+        feature_dim = state_dim
+    else:
+        shape = jax.eval_shape(feature_fn, jax.ShapeDtypeStruct((state_dim,), jnp.float32))
+        feature_dim = shape.shape[-1]
+    in_dim = feature_dim + action_dim
+    members = eqx.filter_vmap(
+        lambda k: Member(in_dim, state_dim, tuple(int(h) for h in hidden), key=k)
+    )(jax.random.split(key, num_members))
+    return ProbabilisticEnsemble(
+        members=members,
+        normalizer=Normalizer.identity(in_dim),
+        state_dim=state_dim,
+        action_dim=action_dim,
+        num_members=num_members,
+        propagation=propagation,
+        deterministic=deterministic,
+        feature_fn=feature_fn,
+    )

@@ -1,0 +1,177 @@
+"""Probabilistic ensemble: bounds, propagation (TS1, TS-inf, expectation), bad input."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from vimpc.models.ensemble import Member, bound_logvar, ensemble
+from vimpc.rollout import ModelProblem
+
+
+@pytest.fixture
+def key():
+    return jax.random.key(0)
+
+
+def test_bounded_logvar_within_bounds(key):
+    raw = 100.0 * jax.random.normal(key, (1000, 3))
+    hi = jnp.asarray([0.5, 1.0, -1.0], jnp.float32)
+    lo = jnp.asarray([-10.0, -3.0, -2.0], jnp.float32)
+    out = bound_logvar(raw, hi, lo)
+    # PETS's bound is soft: the outer softplus can overshoot the upper limit by at
+    # most log(1 + exp(-(hi - lo))) (tiny for the default gap of 10.5); the lower
+    # limit is strict. 1e-5 covers float32 rounding.
+    overshoot = jnp.log1p(jnp.exp(-(hi - lo)))
+    assert bool(jnp.all(out <= (hi + overshoot)[None] + 1e-5))
+    assert bool(jnp.all(out >= lo[None] - 1e-5))
+    assert bool(jnp.any(out > (hi - 0.01)[None]))  # the limits are reached
+    default = bound_logvar(raw, jnp.full((3,), 0.5), jnp.full((3,), -10.0))
+    assert bool(jnp.all((default <= 0.5 + 1e-4) & (default >= -10.0 - 1e-5)))
+    # Inside the band, far from both limits, the map is close to the identity.
+    # (deviation <= softplus(-d) ~ exp(-d) at distance d = 2 from a limit).
+    mid = jnp.asarray([[-4.0, -1.0, -1.5]], jnp.float32)
+    np.testing.assert_allclose(bound_logvar(mid, hi, lo)[:, :2], mid[:, :2], atol=0.02)
+
+
+def test_member_shapes_float32(key):
+    model = ensemble(key=key, state_dim=3, action_dim=2, num_members=4, hidden=(16, 16))
+    assert model.members.weights[0].shape == (4, 5, 16)
+    assert model.members.weights[-1].shape == (4, 16, 6)
+    mean, logvar = model.predict_all(jnp.zeros((7, 3)), jnp.zeros((7, 2)))
+    assert mean.shape == logvar.shape == (4, 7, 3)
+    assert mean.dtype == jnp.float32
+
+
+class MockMember(eqx.Module):
+    """Predicts delta = member id + 1 in every dim, log-variance -inf (no noise)."""
+
+    member_id: jax.Array
+    weights: tuple = ()
+
+    def __call__(self, x):
+        mean = jnp.broadcast_to(self.member_id + 1.0, (x.shape[0], 2))
+        return mean.astype(jnp.float32), jnp.full((x.shape[0], 2), -60.0, jnp.float32)
+
+
+def mock_ensemble(key, propagation, num_members=4):
+    model = ensemble(key=key, state_dim=2, action_dim=1, num_members=num_members,
+                     hidden=(4,), propagation=propagation)
+    ids = jnp.arange(num_members, dtype=jnp.float32)
+    return eqx.tree_at(lambda m: m.members, model, MockMember(ids),
+                       is_leaf=lambda x: x is None)
+
+
+def member_trace(model, key, rows, steps):
+    """Member id that served each row at each step: ``[steps, rows]``."""
+    rollout_state = model.init_rollout(jax.random.fold_in(key, 99), rows)
+    ids = []
+    states = jnp.zeros((rows, 2), jnp.float32)
+    for t in range(steps):
+        nxt = model.step(jax.random.fold_in(key, t), rollout_state, states,
+                         jnp.zeros((rows, 1), jnp.float32))
+        ids.append(np.asarray(nxt - states)[:, 0] - 1.0)
+    return np.round(np.stack(ids)).astype(int)
+
+
+@pytest.mark.parametrize("rows", [20, 22])
+def test_ts1_redraws_member_each_step_in_equal_blocks(key, rows):
+    ids = member_trace(mock_ensemble(key, "ts1"), key, rows, 6)
+    assert ids.min() >= 0 and ids.max() <= 3
+    if rows % 4 == 0:
+        # A permutation into E blocks: every member serves exactly R / E rows.
+        for t in range(6):
+            np.testing.assert_array_equal(np.bincount(ids[t], minlength=4), rows // 4)
+    # The assignment changes over time (fixed keys, so this is deterministic).
+    assert any((ids[t] != ids[0]).any() for t in range(1, 6))
+
+
+def test_tsinf_keeps_member_per_row(key):
+    ids = member_trace(mock_ensemble(key, "tsinf"), key, 20, 6)
+    for t in range(6):
+        np.testing.assert_array_equal(ids[t], ids[0])
+    np.testing.assert_array_equal(np.bincount(ids[0], minlength=4), 5)
+
+
+def test_expectation_averages_members(key):
+    ids = member_trace(mock_ensemble(key, "expectation"), key, 8, 2)
+    # Mean of (id + 1) over ids 0..3 is 2.5, i.e. "id" 1.5 for every row.
+    model = mock_ensemble(key, "expectation")
+    out = model.step(key, None, jnp.zeros((8, 2)), jnp.zeros((8, 1)))
+    np.testing.assert_allclose(out, 2.5, rtol=1e-6)
+    assert ids.shape == (2, 8)
+
+
+def test_identical_members_expectation_equal_single_member(key):
+    single = ensemble(key=key, state_dim=3, action_dim=2, num_members=1, hidden=(32, 32),
+                      propagation="expectation")
+    stacked = jax.tree.map(lambda a: jnp.concatenate([a] * 5, axis=0), single.members)
+    many = eqx.tree_at(lambda m: m.members, ensemble(
+        key=key, state_dim=3, action_dim=2, num_members=5, hidden=(32, 32),
+        propagation="expectation"), stacked)
+    states = jax.random.normal(jax.random.fold_in(key, 1), (11, 3))
+    actions = jax.random.uniform(jax.random.fold_in(key, 2), (11, 2), minval=-1.0)
+    # Identical members: the average is the single member up to summation rounding.
+    np.testing.assert_allclose(
+        many.step(key, None, states, actions), single.step(key, None, states, actions),
+        rtol=1e-6, atol=1e-6)
+    # And TS1 without noise equals it too (every member is the same network).
+    ts1 = many.with_propagation("ts1", deterministic=True)
+    np.testing.assert_allclose(
+        ts1.step(key, None, states, actions), single.step(key, None, states, actions),
+        rtol=1e-6, atol=1e-6)
+
+
+def test_step_matches_numpy_reference(key):
+    model = ensemble(key=key, state_dim=2, action_dim=1, num_members=2, hidden=(8,),
+                     propagation="expectation")
+    states = np.array([[0.1, -0.2], [0.3, 0.4]], np.float32)
+    actions = np.array([[0.5], [-1.0]], np.float32)
+    w = [np.asarray(x) for x in model.members.weights]
+    b = [np.asarray(x) for x in model.members.biases]
+    x = np.concatenate([states, actions], axis=1)
+    means = []
+    for e in range(2):
+        h = x @ w[0][e] + b[0][e]
+        h = h / (1.0 + np.exp(-h))
+        out = h @ w[1][e] + b[1][e]
+        means.append(out[:, :2])
+    ref = states + np.mean(means, axis=0)
+    np.testing.assert_allclose(model.step(key, None, jnp.asarray(states), jnp.asarray(actions)),
+                               ref, rtol=1e-5, atol=1e-6)
+
+
+def test_deterministic_given_key_and_noise_differs_across_keys(key):
+    model = ensemble(key=key, state_dim=3, action_dim=1, num_members=5, hidden=(16,))
+    s, a = jnp.ones((10, 3)), jnp.zeros((10, 1))
+    out1 = model.step(key, None, s, a)
+    np.testing.assert_array_equal(out1, model.step(key, None, s, a))
+    assert not np.allclose(out1, model.step(jax.random.fold_in(key, 1), None, s, a))
+
+
+def test_model_problem_costs_shape_with_particles(key):
+    model = ensemble(key=key, state_dim=2, action_dim=1, num_members=5, hidden=(8,))
+    problem = ModelProblem(model=model, state=jnp.zeros(2), action_dim=1, num_particles=4,
+                           cost_fn=lambda s, a, n: jnp.sum(n**2))
+    costs = eqx.filter_jit(ModelProblem.evaluate)(problem, key, jnp.zeros((6, 3, 1)))
+    assert costs.shape == (6, 4)
+    assert bool(jnp.all(jnp.isfinite(costs)))
+
+
+def test_wrong_state_dimension_raises(key):
+    model = ensemble(key=key, state_dim=4, action_dim=1, num_members=2, hidden=(8,))
+    with pytest.raises(ValueError, match=r"states must have shape \[R, 4\].*\(3, 5\)"):
+        model.step(key, None, jnp.zeros((3, 5)), jnp.zeros((3, 1)))
+    with pytest.raises(ValueError, match="actions must have shape"):
+        model.step(key, None, jnp.zeros((3, 4)), jnp.zeros((3, 2)))
+    with pytest.raises(ValueError, match="propagation"):
+        ensemble(key=key, state_dim=4, action_dim=1, propagation="ts2")
+    with pytest.raises(ValueError, match="num_members"):
+        ensemble(key=key, state_dim=4, action_dim=1, num_members=0)
+
+
+def test_member_is_module():
+    member = Member(3, 2, (4,), key=jax.random.key(1))
+    mean, logvar = member(jnp.zeros((5, 3)))
+    assert mean.shape == logvar.shape == (5, 2)
