@@ -51,16 +51,70 @@ def cpu_name() -> str:
     return platform.processor() or "unknown"
 
 
-def time_calls(fn, n_warmup: int, n_timed: int) -> list[float]:
-    """Returns wall-clock seconds of n_timed calls of fn() after n_warmup untimed calls."""
+def _cpu_jiffies() -> tuple[int, int]:
+    """(busy, total) jiffies of the whole machine from /proc/stat."""
+    with open("/proc/stat") as f:
+        vals = [int(v) for v in f.readline().split()[1:]]
+    idle = vals[3] + vals[4]  # idle + iowait
+    total = sum(vals[:8])  # guest time is already counted in user
+    return total - idle, total
+
+
+def _own_cpu_s() -> float:
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+class OtherLoad:
+    """Measures the CPU share that *other* processes took while the block ran.
+
+    other_cpu_frac = (machine busy time - this process's CPU time) / (cores x wall time).
+    Near 0 means the timing was not disturbed; the project machines are shared by several
+    sessions, so every record carries it.
+    """
+
+    def __enter__(self):
+        self._busy0, self._tot0 = _cpu_jiffies()
+        self._own0 = _own_cpu_s()
+        return self
+
+    def __exit__(self, *exc):
+        busy1, tot1 = _cpu_jiffies()
+        own = _own_cpu_s() - self._own0
+        hz = os.sysconf("SC_CLK_TCK")
+        busy = (busy1 - self._busy0) / hz
+        total = (tot1 - self._tot0) / hz
+        self.frac = max(0.0, busy - own) / total if total > 0 else 0.0
+        return False
+
+
+def wait_for_quiet(max_wait_s: float, threshold: float = 0.1, window_s: float = 1.0) -> float:
+    """Waits (up to max_wait_s) until other processes use < threshold of the CPUs for one window.
+
+    Returns the seconds waited. Best effort only: it cannot stop others from starting later.
+    """
+    t0 = time.perf_counter()
+    while True:
+        with OtherLoad() as load:
+            time.sleep(window_s)
+        if load.frac < threshold or time.perf_counter() - t0 >= max_wait_s:
+            return time.perf_counter() - t0
+
+
+def time_calls(fn, n_warmup: int, n_timed: int) -> tuple[list[float], float]:
+    """Wall-clock seconds of n_timed calls of fn() after n_warmup untimed calls.
+
+    Returns (times, other_cpu_frac during the timed calls).
+    """
     for _ in range(n_warmup):
         fn()
     times = []
-    for _ in range(n_timed):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return times
+    with OtherLoad() as load:
+        for _ in range(n_timed):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+    return times, load.frac
 
 
 def quantile(xs: list[float], q: float) -> float:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 
 import gymnasium as gym
 import numpy as np
@@ -33,7 +34,7 @@ import torch
 import mbrl.models
 import mbrl.planning
 
-from common import base_record, emit, peak_gflops, quantile, setup_torch, time_calls
+from common import base_record, emit, wait_for_quiet, peak_gflops, quantile, setup_torch, time_calls
 
 OBS_DIM = 18
 ACT_DIM = 6
@@ -128,7 +129,7 @@ def make_agent(k: int, p: int, propagation: str, seed: int):
 
 
 def run_case(name: str, n_warmup: int, n_timed: int, threads: int, seed: int,
-             propagation: str, peak: float) -> dict:
+             max_quiet_wait: float, propagation: str) -> dict:
     k, p, _ = CASES[name]
     agent, ensemble = make_agent(k, p, propagation, seed)
     flop_row = model_flop_per_row_step(ensemble)
@@ -142,9 +143,16 @@ def run_case(name: str, n_warmup: int, n_timed: int, threads: int, seed: int,
         if i == ITERS - 1:
             last_values[:] = [values.detach().clone()]
 
+    quiet_wait = wait_for_quiet(max_quiet_wait)
+    load_start = os.getloadavg()[0]
+    actions = []
     with torch.no_grad():
-        times = time_calls(lambda: agent.act(obs), n_warmup, n_timed)
-        action = agent.act(obs, optimizer_callback=callback)  # untimed, for the quality field
+        # the callback only keeps a copy of the last iteration's K values: negligible cost
+        times, other_frac = time_calls(
+            lambda: actions.append(agent.act(obs, optimizer_callback=callback)),
+            n_warmup, n_timed,
+        )
+    action = actions[-1]
     vals = last_values[0]
     elite = vals.topk(int(math.ceil(k * ELITE_RATIO))).values
     med = quantile(times, 0.5)
@@ -176,8 +184,6 @@ def run_case(name: str, n_warmup: int, n_timed: int, threads: int, seed: int,
             "row_steps_per_s": k * p * HORIZON * ITERS / med,
             "flop_per_row_step": FLOP_PER_ROW_STEP,
             "flop_per_step": flop,
-            "peak_gflops": peak,
-            "flop_bound_ms": flop / (peak * 1e9) * 1e3,
             "achieved_gflops": flop / med / 1e9,
             # quality (random weights, so only a sanity value): mean predicted return of
             # the last CEM iteration's elites, and that the action is finite and in bounds
@@ -185,7 +191,10 @@ def run_case(name: str, n_warmup: int, n_timed: int, threads: int, seed: int,
             "action_in_bounds": bool(np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)),
         }
     )
-    rec["flop_bound_fraction"] = rec["flop_bound_ms"] / rec["median_ms"]
+    rec["quiet_wait_s"] = quiet_wait
+    rec["other_cpu_frac"] = other_frac
+    rec["loadavg_1m_start"] = load_start
+    rec["loadavg_1m_end"] = os.getloadavg()[0]
     return rec
 
 
@@ -197,18 +206,38 @@ def main() -> None:
                     help="timed steps per case (default: 3 for k500_p20, 20 for k100_p5)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--max-quiet-wait", type=float, default=30.0,
+                    help="seconds to wait per case for other processes to leave the CPUs idle")
     ap.add_argument("--propagation", default="random_model",
                     choices=["random_model", "fixed_model", "expectation"],
                     help="random_model is TS1 (the DESIGN.md case)")
     args = ap.parse_args()
     setup_torch(args.threads)
-    peak = peak_gflops(args.threads)
     for name in args.cases:
         n_timed = args.timed if args.timed is not None else CASES[name][2]
         if n_timed < 3:
             ap.error("--timed must be >= 3")
-        emit(run_case(name, args.warmup, n_timed, args.threads, args.seed,
-                      args.propagation, peak))
+    # The machine may be shared: measure the GEMM peak before and after the cases and keep
+    # the best (a peak measured under contention is too low and would inflate the bound).
+    wait_for_quiet(args.max_quiet_wait)
+    peak_start = peak_gflops(args.threads)
+    recs = []
+    for name in args.cases:
+        n_timed = args.timed if args.timed is not None else CASES[name][2]
+        recs.append(run_case(name, args.warmup, n_timed, args.threads, args.seed,
+                             args.max_quiet_wait, args.propagation))
+    wait_for_quiet(args.max_quiet_wait)
+    peak_end = peak_gflops(args.threads)
+    peak = max(peak_start, peak_end)
+    for rec in recs:
+        flop = rec["flop_per_step"]
+        rec["peak_gflops"] = peak
+        rec["peak_gflops_start"] = peak_start
+        rec["peak_gflops_end"] = peak_end
+        rec["peak_method"] = "best of torch.mm 2048x2048 float32, same threads, before+after"
+        rec["flop_bound_ms"] = flop / (peak * 1e9) * 1e3
+        rec["flop_bound_fraction"] = rec["flop_bound_ms"] / rec["median_ms"]
+        emit(rec)
 
 
 if __name__ == "__main__":

@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 
 import torch
 from pytorch_mppi import MPPI
 
-from common import base_record, emit, quantile, setup_torch, time_calls
+from common import base_record, emit, wait_for_quiet, quantile, setup_torch, time_calls
 
 DT = 0.05
 U_MAX = 2.0
@@ -91,13 +92,16 @@ def closed_loop(k: int, h: int, steps: int, seed: int) -> dict:
     }
 
 
-def run_case(name: str, n_warmup: int, n_timed: int, threads: int, seed: int) -> dict:
+def run_case(name: str, n_warmup: int, n_timed: int, threads: int, seed: int,
+             max_quiet_wait: float) -> dict:
     k, h = CASES[name]
     torch.manual_seed(seed)
     mppi = make_mppi(k, h)
     x0 = torch.zeros(4, dtype=DTYPE)
+    quiet_wait = wait_for_quiet(max_quiet_wait)
+    load_start = os.getloadavg()[0]
     with torch.no_grad():
-        times = time_calls(lambda: mppi.command(x0), n_warmup, n_timed)
+        times, other_frac = time_calls(lambda: mppi.command(x0), n_warmup, n_timed)
         quality = closed_loop(k, h, steps=100, seed=seed)
     med = quantile(times, 0.5)
     rec = base_record(name, "pytorch_mppi", "pytorch-mppi", threads)
@@ -122,6 +126,10 @@ def run_case(name: str, n_warmup: int, n_timed: int, threads: int, seed: int) ->
         }
     )
     rec.update(quality)
+    rec["quiet_wait_s"] = quiet_wait
+    rec["other_cpu_frac"] = other_frac
+    rec["loadavg_1m_start"] = load_start
+    rec["loadavg_1m_end"] = os.getloadavg()[0]
     assert math.isfinite(rec["final_dist"])
     return rec
 
@@ -133,12 +141,15 @@ def main() -> None:
     ap.add_argument("--timed", type=int, default=50)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--max-quiet-wait", type=float, default=30.0,
+                    help="seconds to wait per case for other processes to leave the CPUs idle")
     args = ap.parse_args()
     if args.timed < 20:
         ap.error("--timed must be >= 20")
     setup_torch(args.threads)
     for name in args.cases:
-        emit(run_case(name, args.warmup, args.timed, args.threads, args.seed))
+        emit(run_case(name, args.warmup, args.timed, args.threads, args.seed,
+                      args.max_quiet_wait))
 
 
 if __name__ == "__main__":
