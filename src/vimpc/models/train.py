@@ -19,6 +19,7 @@ The data stay NumPy on the host; every jitted call sees fixed shapes (one batch
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -30,7 +31,7 @@ import numpy as np
 import optax
 
 from vimpc.models.ensemble import Member, ProbabilisticEnsemble
-from vimpc.models.normalizer import Normalizer
+from vimpc.models.normalizer import STD_FLOOR, Normalizer
 from vimpc.types import Array, Key
 
 #: PETS's per-layer weight decay (input layer first).
@@ -193,9 +194,21 @@ def transitions(
             f"actions must have shape [{states.shape[0]}, {model.action_dim}], got "
             f"shape {actions.shape}"
         )
-    feats = np.asarray(model.features(jnp.asarray(states)))
-    inputs = np.concatenate([feats, actions], axis=1)
+    if model.feature_fn is None:
+        feats = states
+    else:
+        # Pad to a power of two so that a growing data set compiles log2(B) times.
+        num = states.shape[0]
+        size = 1 << max(0, (num - 1).bit_length())
+        padded = np.concatenate([states, np.zeros((size - num, states.shape[1]), np.float32)])
+        feats = np.asarray(_batched_features(model.feature_fn)(jnp.asarray(padded)))[:num]
+    inputs = np.concatenate([feats, actions], axis=1).astype(np.float32)
     return inputs, next_states - states
+
+
+@functools.lru_cache(maxsize=32)
+def _batched_features(feature_fn: Callable) -> Callable:
+    return jax.jit(jax.vmap(feature_fn))
 
 
 def _rng(key: Key) -> np.random.Generator:
@@ -241,9 +254,13 @@ def fit(
     if num - num_holdout < 1:
         num_holdout = 0
     holdout_idx, train_idx = order[:num_holdout], order[num_holdout:]
-    normalizer = Normalizer.fit(jnp.asarray(inputs[train_idx]))
+    # Moments on the host (NumPy): eager JAX ops would compile anew for every size.
+    mean = inputs[train_idx].mean(axis=0, dtype=np.float64)
+    std = inputs[train_idx].std(axis=0, dtype=np.float64)
+    std = np.where(std < STD_FLOOR, 1.0, std)
+    normalizer = Normalizer(jnp.asarray(mean, jnp.float32), jnp.asarray(std, jnp.float32))
     model = eqx.tree_at(lambda m: m.normalizer, model, normalizer)
-    x_all = np.asarray(normalizer.normalize(jnp.asarray(inputs)), np.float32)
+    x_all = ((inputs - mean) / std).astype(np.float32)
     y_all = targets.astype(np.float32)
 
     num_members = model.num_members
@@ -255,7 +272,9 @@ def fit(
     batch = config.batch_size
     num_batches = max(1, math.ceil(num_train / batch))
 
-    step_fn = compile_fn(lambda m, o, x, y: train_step(m, o, x, y, config))
+    # Module-level functions (not closures), so that a jit cache keyed on the function
+    # is hit by every later fit: the config is a hashable static argument.
+    step_fn = compile_fn(train_step)
     sse_fn = compile_fn(holdout_sse)
     select_fn = compile_fn(select_members)
 
@@ -285,7 +304,7 @@ def fit(
         epoch_loss = 0.0
         for b in range(num_batches):
             idx = shuffled[:, b]
-            members, opt_state, loss = step_fn(members, opt_state, x_all[idx], y_all[idx])
+            members, opt_state, loss = step_fn(members, opt_state, x_all[idx], y_all[idx], config)
             epoch_loss += float(np.mean(np.asarray(loss)))
         losses.append(epoch_loss / num_batches)
         if not num_holdout:

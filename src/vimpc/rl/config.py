@@ -1,0 +1,169 @@
+"""Configuration of the model-based RL loop (PETS / PaETS), with ``key=value`` overrides.
+
+Okada & Taniguchi 2019 (https://arxiv.org/abs/1907.04202), table 4: a nested frozen
+dataclass (loop settings, the model, the training, planner and task overrides) that a
+result directory stores as JSON; ``--set key=value`` edits it (``num_particles=5``,
+``train.max_epochs=20``, ``planner.num_samples=100``, ``task.episode_length=100``).
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+from vimpc.models.train import TrainConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopConfig:
+    """Settings of one MBRL run.
+
+    Attributes:
+        task: a key of ``vimpc.tasks.TASKS``.
+        planner: a key of ``vimpc.planners.PLANNERS``.
+        episodes: MPC episodes after the random ones.
+        random_episodes: initial episodes of uniformly random actions.
+        num_particles: P, trajectory samples per sequence.
+        num_members: E, ensemble members.
+        hidden: hidden widths of every member.
+        propagation: ``"ts1"``, ``"tsinf"`` or ``"expectation"``.
+        train: model training settings.
+        planner_overrides: ``((name, value), ...)`` planner factory settings.
+        task_overrides: ``((name, value), ...)`` task dataclass fields.
+    """
+
+    task: str = "cartpole_swingup"
+    planner: str = "pets"
+    episodes: int = 10
+    random_episodes: int = 1
+    num_particles: int = 20
+    num_members: int = 5
+    hidden: tuple[int, ...] = (200, 200, 200, 200)
+    propagation: str = "ts1"
+    train: TrainConfig = TrainConfig()
+    planner_overrides: tuple[tuple[str, Any], ...] = ()
+    task_overrides: tuple[tuple[str, Any], ...] = ()
+
+    def __post_init__(self):
+        if self.episodes < 0:
+            raise ValueError(f"episodes must be >= 0, got {self.episodes}")
+        if self.random_episodes < 1:
+            raise ValueError(f"random_episodes must be >= 1, got {self.random_episodes}")
+        if self.num_particles < 1:
+            raise ValueError(f"num_particles must be >= 1, got {self.num_particles}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict (tuples become lists)."""
+        out = dataclasses.asdict(self)
+        out["planner_overrides"] = dict(self.planner_overrides)
+        out["task_overrides"] = dict(self.task_overrides)
+        return _jsonable(out)
+
+    @staticmethod
+    def from_dict(data: Mapping[str, Any]) -> LoopConfig:
+        """Inverse of :meth:`to_dict`."""
+        data = dict(data)
+        train = TrainConfig(
+            **{
+                k: tuple(v) if isinstance(v, list) else v
+                for k, v in dict(data.pop("train", {})).items()
+            }
+        )
+        return LoopConfig(
+            train=train,
+            hidden=tuple(data.pop("hidden", (200, 200, 200, 200))),
+            planner_overrides=_pairs(data.pop("planner_overrides", {})),
+            task_overrides=_pairs(data.pop("task_overrides", {})),
+            **data,
+        )
+
+
+def _pairs(mapping: Mapping[str, Any]) -> tuple[tuple[str, Any], ...]:
+    return tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in mapping.items()))
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+def parse_value(text: str) -> Any:
+    """``"5" -> 5``, ``"1e-3" -> 0.001``, ``"64,64" -> (64, 64)``, ``"true" -> True``."""
+    lowered = text.strip().lower()
+    if lowered in ("true", "false"):
+        return lowered == "true"
+    if lowered in ("none", "null"):
+        return None
+    try:
+        value = ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text
+    if isinstance(value, list):
+        value = tuple(value)
+    return value
+
+
+def apply_overrides(config: LoopConfig, settings: Iterable[str]) -> LoopConfig:
+    """Apply ``key=value`` strings to a config.
+
+    Args:
+        config: the base config.
+        settings: strings like ``num_particles=5``, ``train.max_epochs=20``,
+            ``planner.num_samples=100`` or ``task.episode_length=100``.
+
+    Returns:
+        The new config.
+
+    Raises:
+        ValueError: a malformed setting or an unknown key (the message names it).
+    """
+    loop_fields = {f.name for f in dataclasses.fields(LoopConfig)} - {
+        "train",
+        "planner_overrides",
+        "task_overrides",
+    }
+    train_fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    updates: dict[str, Any] = {}
+    train_updates: dict[str, Any] = {}
+    planner = dict(config.planner_overrides)
+    task = dict(config.task_overrides)
+    for setting in settings:
+        if "=" not in setting:
+            raise ValueError(f"setting {setting!r} is not of the form key=value")
+        name, text = setting.split("=", 1)
+        name = name.strip()
+        value = parse_value(text)
+        if name.startswith("planner."):
+            planner[name[len("planner.") :]] = value
+        elif name.startswith("task."):
+            task[name[len("task.") :]] = value
+        elif name.startswith("train."):
+            field = name[len("train.") :]
+            if field not in train_fields:
+                raise ValueError(
+                    f"unknown setting {name!r}; train settings: {', '.join(sorted(train_fields))}"
+                )
+            if field == "weight_decay" and not isinstance(value, tuple):
+                value = (value,)
+            train_updates[field] = value
+        elif name in loop_fields:
+            if name == "hidden" and not isinstance(value, tuple):
+                value = (value,)
+            updates[name] = value
+        else:
+            raise ValueError(
+                f"unknown setting {name!r}; valid: {', '.join(sorted(loop_fields))}, "
+                "train.<field>, planner.<field>, task.<field>"
+            )
+    return dataclasses.replace(
+        config,
+        **updates,
+        train=dataclasses.replace(config.train, **train_updates),
+        planner_overrides=_pairs(planner),
+        task_overrides=_pairs(task),
+    )
