@@ -15,7 +15,10 @@ from collections.abc import Callable
 from typing import Any
 
 # name -> "module:function"
-REPRODUCTIONS: dict[str, str] = {}
+REPRODUCTIONS: dict[str, str] = {
+    "pets-cartpole": "vimpc.experiments.mbrl_repro:pets_cartpole",
+    "paets-locomotion": "vimpc.experiments.mbrl_repro:paets_locomotion",
+}
 
 
 def get(name: str) -> Callable[..., dict[str, Any]]:

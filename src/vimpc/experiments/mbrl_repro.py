@@ -1,0 +1,234 @@
+"""Reproductions of the model-based RL experiments: ``pets-cartpole``, ``paets-locomotion``.
+
+Okada & Taniguchi 2019 (https://arxiv.org/abs/1907.04202), sec. 5 and fig. 4-5: PaETS
+= VIMPC('CEM', 'GMM(M=5)', True), PETS = VIMPC('CEM', 'GMM(M=1)', False) and MPPI =
+VIMPC('MPPI', 'GMM(M=1)', False), all planning with the same probabilistic ensemble
+and TS1, learning curves against the oracle planner (the same planner with the true
+dynamics).
+
+* ``pets-cartpole``: the PETS benchmark on a 2-core CPU budget (see
+  :data:`CARTPOLE_SETTINGS`: 100 samples x 5 iterations, P = 5, H = 20, 150-step
+  episodes, members 3 x 128), 3 seeds, 10 episodes after one random episode.
+* ``paets-locomotion``: the MuJoCo tasks of table 3 with table 4's settings; only
+  ``--quick`` (halfcheetah, a small budget) fits this CPU; the full command for a GPU
+  machine is in ``docs/mbrl.md``.
+
+Every row carries ``returns_by_episode`` (``[seed][episode]``, MPC episodes only),
+``random_return`` per seed and ``oracle_return``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from vimpc.rl.config import LoopConfig, apply_overrides
+from vimpc.rl.loop import oracle_episodes, train
+
+PLANNERS = ("pets", "paets", "mppi")
+
+#: ``--set`` strings of the cart-pole runs (a CPU-sized PETS budget).
+CARTPOLE_SETTINGS = (
+    "episodes=10",
+    "num_particles=5",
+    "num_members=5",
+    "hidden=128,128,128",
+    "task.episode_length=150",
+    "train.max_epochs=50",
+)
+CARTPOLE_QUICK = ("episodes=3", "task.episode_length=60", "train.max_epochs=10")
+
+#: Table 4 (per task: horizon T and κ); K = 500, P = 20, U = 5, episode 1000, E = 5.
+LOCOMOTION_TABLE4 = {
+    "halfcheetah": {"horizon": 30, "kappa": 0.5},
+    "ant": {"horizon": 30, "kappa": 0.25},
+    "hopper": {"horizon": 60, "kappa": 0.5},
+    "walker2d": {"horizon": 45, "kappa": 0.5},
+}
+LOCOMOTION_FULL = (
+    "episodes=100",
+    "num_particles=20",
+    "num_members=5",
+    "hidden=200,200,200,200",
+    "planner.num_samples=500",
+    "planner.num_iterations=5",
+    "task.episode_length=1000",
+)
+#: The CPU smoke budget of ``--quick`` (halfcheetah only).
+LOCOMOTION_QUICK = (
+    "episodes=4",
+    "num_particles=4",
+    "num_members=5",
+    "hidden=200,200,200,200",
+    "planner.num_samples=100",
+    "planner.num_iterations=3",
+    "planner.horizon=15",
+    "task.episode_length=100",
+    "train.max_epochs=20",
+)
+
+
+def planner_settings(planner: str, task: str) -> tuple[str, ...]:
+    """Per-planner settings of table 4 (κ for PaETS, horizon per task)."""
+    table = LOCOMOTION_TABLE4.get(task)
+    out = []
+    if table is not None:
+        out.append(f"planner.horizon={table['horizon']}")
+        if planner == "paets":
+            out.append(f"planner.kappa={table['kappa']}")
+    return tuple(out)
+
+
+def run_one(
+    *,
+    task: str,
+    planner: str,
+    seed: int,
+    settings: tuple[str, ...],
+    out_dir: Path,
+    oracle: bool = True,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """One MBRL run (and its oracle episode), cached as ``result.json`` in ``out_dir``.
+
+    Returns:
+        ``{"planner", "seed", "returns", "random_return", "oracle_return", ...}``.
+    """
+    out_dir = Path(out_dir)
+    result_file = out_dir / "result.json"
+    config = apply_overrides(LoopConfig(task=task, planner=planner), settings)
+    if result_file.is_file():
+        cached = json.loads(result_file.read_text())
+        if cached.get("config") == config.to_dict():
+            return cached
+
+    def show(event):
+        if progress and event["event"] == "episode":
+            print(f"[{task} {planner} seed {seed}] episode {event['episode']} "
+                  f"return {event['return']:.1f} ({event['time_s']:.0f} s)", flush=True)
+
+    key = jax.random.key(seed)
+    resume = (out_dir / "checkpoint.pkl").is_file()
+    _, metrics = train(key, config, out_dir=out_dir, resume=resume, progress_fn=show,
+                       extra_config={"seed": seed})
+    kinds = metrics["kind"]
+    returns = metrics["return"][kinds == "mpc"].tolist()
+    oracle_return = None
+    if oracle:
+        episodes = oracle_episodes(jax.random.fold_in(key, 7), config, num_episodes=1)
+        oracle_return = float(np.mean([e.total_return for e in episodes]))
+    result = {
+        "task": task,
+        "planner": planner,
+        "seed": seed,
+        "returns": returns,
+        "random_return": float(metrics["return"][kinds == "random"].mean()),
+        "oracle_return": oracle_return,
+        "ms_per_step_median": float(np.nanmedian(metrics["ms_per_step_median"][kinds == "mpc"]))
+        if returns else None,
+        "config": config.to_dict(),
+    }
+    from vimpc.rl.checkpoint import atomic_write_text
+
+    atomic_write_text(result_file, json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def summarize(results: list[dict[str, Any]], label: str, threshold: float = 0.9) -> dict[str, Any]:
+    """One reproduction row from the runs of one planner (several seeds)."""
+    returns = [r["returns"] for r in results]
+    oracles = [r["oracle_return"] for r in results if r["oracle_return"] is not None]
+    oracle = float(np.mean(oracles)) if oracles else None
+    row: dict[str, Any] = {
+        "label": label,
+        "seeds": [r["seed"] for r in results],
+        "returns_by_episode": returns,
+        "random_return": [r["random_return"] for r in results],
+        "oracle_return": oracle,
+        "oracle_returns": oracles,
+        "mean_return": float(np.mean([r[-1] for r in returns])) if returns and all(returns) else None,
+        "best_return": [float(max(r)) if r else None for r in returns],
+        "ms_per_step_median": float(np.median([r["ms_per_step_median"] for r in results
+                                               if r["ms_per_step_median"] is not None]))
+        if any(r["ms_per_step_median"] is not None for r in results) else None,
+    }
+    if oracle is not None:
+        reached = []
+        for r in returns:
+            hits = [i + 1 for i, v in enumerate(r) if v >= threshold * oracle]
+            reached.append(hits[0] if hits else None)
+        row["episodes_to_90pct_oracle"] = reached
+        row["all_seeds_reach_90pct"] = all(x is not None for x in reached)
+    return row
+
+
+def _figure(rows, path, title):
+    from vimpc.plotting.mbrl import learning_curves
+
+    return str(learning_curves(
+        {row["label"]: row["returns_by_episode"] for row in rows},
+        path,
+        oracle={row["label"]: row["oracle_return"] for row in rows},
+        title=title,
+    ))
+
+
+def pets_cartpole(*, quick: bool, out_dir: Path, seed: int = 0) -> dict[str, Any]:
+    """PETS, PaETS and MPPI on cart-pole swing-up, 3 seeds, against the oracle."""
+    out_dir = Path(out_dir)
+    settings = CARTPOLE_SETTINGS + (CARTPOLE_QUICK if quick else ())
+    seeds = [seed] if quick else [seed, seed + 1, seed + 2]
+    rows = []
+    for planner in PLANNERS:
+        results = [
+            run_one(task="cartpole_swingup", planner=planner, seed=s, settings=settings,
+                    out_dir=out_dir / f"{planner}-seed{s}")
+            for s in seeds
+        ]
+        row = summarize(results, planner)
+        row["paper"] = {}
+        rows.append(row)
+    figure = _figure(rows, out_dir / "learning_curves.png", "cartpole_swingup")
+    return {"rows": rows, "figures": [figure], "settings": list(settings)}
+
+
+def paets_locomotion(*, quick: bool, out_dir: Path, seed: int = 0) -> dict[str, Any]:
+    """Fig. 4: PaETS vs PETS vs MPPI on the MuJoCo tasks (``--quick``: halfcheetah)."""
+    out_dir = Path(out_dir)
+    tasks = ("halfcheetah",) if quick else tuple(LOCOMOTION_TABLE4)
+    seeds = [seed] if quick else [seed + i for i in range(8)]
+    rows, figures = [], []
+    for task in tasks:
+        task_rows = []
+        for planner in PLANNERS:
+            extra = planner_settings(planner, task)
+            settings = LOCOMOTION_QUICK + extra[1:] if quick else LOCOMOTION_FULL + extra
+            results = [
+                run_one(task=task, planner=planner, seed=s, settings=settings,
+                        out_dir=out_dir / task / f"{planner}-seed{s}", oracle=False)
+                for s in seeds
+            ]
+            row = summarize(results, planner)
+            row["task"] = task
+            row["paper"] = {}
+            task_rows.append(row)
+        figures.append(_figure(task_rows, out_dir / f"{task}_learning_curves.png", task))
+        rows += task_rows
+    return {"rows": rows, "figures": figures}
+
+
+def quick_settings(name: str) -> dict[str, Any]:
+    """The settings strings a reproduction uses (for docs and logs)."""
+    return {
+        "pets-cartpole": list(CARTPOLE_SETTINGS),
+        "paets-locomotion": list(LOCOMOTION_FULL),
+    }[name]
+
+
+__all__ = ["paets_locomotion", "pets_cartpole", "run_one", "summarize"]
+_ = dataclasses
