@@ -116,7 +116,7 @@ class CartpoleSwingup(Task):
         """The pole is up: the last quarter's mean tip reward exceeds ``success_reward``."""
         tail = states[-max(1, states.shape[0] // 4) :]
         target = jnp.asarray([0.0, self.pole_length], states.dtype)
-        dist2 = jnp.sum((jax.vmap(self.tip)(tail) - target) ** 2, axis=-1)
+        dist2 = jnp.sum((jax.vmap(self.tip)(tail) - target[None]) ** 2, axis=-1)
         return jnp.mean(jnp.exp(-dist2 / self.pole_length**2)) > self.success_reward
 
     @staticmethod
