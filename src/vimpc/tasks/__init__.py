@@ -10,6 +10,7 @@ from collections.abc import Callable
 
 from vimpc.tasks.base import Planar, Task
 from vimpc.tasks.cartpole import CartpoleSwingup
+from vimpc.tasks.locomotion import Ant, HalfCheetah, Hopper, Walker2d
 from vimpc.tasks.motion_planning import MotionPlanning2D
 from vimpc.tasks.planar_nav import PlanarNav
 from vimpc.tasks.pointmass import PointmassObstacles, PointmassWall
@@ -20,6 +21,10 @@ TASKS: dict[str, Callable[..., Task]] = {
     "planar_nav": PlanarNav,
     "motion_planning_2d": MotionPlanning2D,
     "cartpole_swingup": CartpoleSwingup,
+    "halfcheetah": HalfCheetah,
+    "ant": Ant,
+    "hopper": Hopper,
+    "walker2d": Walker2d,
 }
 
 
