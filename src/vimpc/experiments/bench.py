@@ -42,6 +42,9 @@ class Case(NamedTuple):
 
 
 CASES: dict[str, str] = {
+    "pets_cem_k500_p20_h30": "vimpc.experiments.bench_pets:pets_cem_k500_p20_h30",
+    "pets_cem_k100_p5_h30": "vimpc.experiments.bench_pets:pets_cem_k100_p5_h30",
+    "paets_k500_p20_h30": "vimpc.experiments.bench_pets:paets_k500_p20_h30",
     "mppi_pointmass_k1000_h30": "vimpc.experiments.bench_cases:mppi_pointmass_k1000_h30",
     "mppi_pointmass_k4096_h64": "vimpc.experiments.bench_cases:mppi_pointmass_k4096_h64",
 }
