@@ -11,16 +11,32 @@ from vimpc.experiments.train_cli import main
         (["--task", "nope", "--planner", "pets"], "unknown task 'nope'"),
         (["--task", "cartpole_swingup", "--planner", "nope"], "unknown planner 'nope'"),
         (["--planner", "pets"], "--task is required"),
-        (["--task", "cartpole_swingup", "--planner", "pets", "--set", "bogus=1"],
-         "unknown setting 'bogus'"),
-        (["--task", "cartpole_swingup", "--planner", "pets", "--set", "planner.bogus=1"],
-         "no setting 'bogus'"),
-        (["--task", "cartpole_swingup", "--planner", "pets", "--episodes", "x"], "invalid int"),
+        (
+            ["--task", "cartpole_swingup", "--planner", "pets", "--set", "bogus=1"],
+            "unknown setting 'bogus'",
+        ),
+        (
+            [
+                "--task",
+                "cartpole_swingup",
+                "--planner",
+                "pets",
+                "--set",
+                "planner.bogus=1",
+            ],
+            "no setting 'bogus'",
+        ),
+        (
+            ["--task", "cartpole_swingup", "--planner", "pets", "--episodes", "x"],
+            "invalid int",
+        ),
         (["--resume", "/nonexistent/run"], "no config.json"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(argv, needle, capsys, tmp_path):
-    code = main(argv + (["--out", str(tmp_path / "run")] if "--resume" not in argv else []))
+    code = main(
+        argv + (["--out", str(tmp_path / "run")] if "--resume" not in argv else [])
+    )
     err = capsys.readouterr().err
     assert code == 2
     assert needle in err

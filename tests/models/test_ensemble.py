@@ -56,11 +56,18 @@ class MockMember(eqx.Module):
 
 
 def mock_ensemble(key, propagation, num_members=4):
-    model = ensemble(key=key, state_dim=2, action_dim=1, num_members=num_members,
-                     hidden=(4,), propagation=propagation)
+    model = ensemble(
+        key=key,
+        state_dim=2,
+        action_dim=1,
+        num_members=num_members,
+        hidden=(4,),
+        propagation=propagation,
+    )
     ids = jnp.arange(num_members, dtype=jnp.float32)
-    return eqx.tree_at(lambda m: m.members, model, MockMember(ids),
-                       is_leaf=lambda x: x is None)
+    return eqx.tree_at(
+        lambda m: m.members, model, MockMember(ids), is_leaf=lambda x: x is None
+    )
 
 
 def member_trace(model, key, rows, steps):
@@ -69,8 +76,12 @@ def member_trace(model, key, rows, steps):
     ids = []
     states = jnp.zeros((rows, 2), jnp.float32)
     for t in range(steps):
-        nxt = model.step(jax.random.fold_in(key, t), rollout_state, states,
-                         jnp.zeros((rows, 1), jnp.float32))
+        nxt = model.step(
+            jax.random.fold_in(key, t),
+            rollout_state,
+            states,
+            jnp.zeros((rows, 1), jnp.float32),
+        )
         ids.append(np.asarray(nxt - states)[:, 0] - 1.0)
     return np.round(np.stack(ids)).astype(int)
 
@@ -104,28 +115,55 @@ def test_expectation_averages_members(key):
 
 
 def test_identical_members_expectation_equal_single_member(key):
-    single = ensemble(key=key, state_dim=3, action_dim=2, num_members=1, hidden=(32, 32),
-                      propagation="expectation")
+    single = ensemble(
+        key=key,
+        state_dim=3,
+        action_dim=2,
+        num_members=1,
+        hidden=(32, 32),
+        propagation="expectation",
+    )
     stacked = jax.tree.map(lambda a: jnp.concatenate([a] * 5, axis=0), single.members)
-    many = eqx.tree_at(lambda m: m.members, ensemble(
-        key=key, state_dim=3, action_dim=2, num_members=5, hidden=(32, 32),
-        propagation="expectation"), stacked)
+    many = eqx.tree_at(
+        lambda m: m.members,
+        ensemble(
+            key=key,
+            state_dim=3,
+            action_dim=2,
+            num_members=5,
+            hidden=(32, 32),
+            propagation="expectation",
+        ),
+        stacked,
+    )
     states = jax.random.normal(jax.random.fold_in(key, 1), (11, 3))
     actions = jax.random.uniform(jax.random.fold_in(key, 2), (11, 2), minval=-1.0)
     # Identical members: the average is the single member up to summation rounding.
     np.testing.assert_allclose(
-        many.step(key, None, states, actions), single.step(key, None, states, actions),
-        rtol=1e-6, atol=1e-6)
+        many.step(key, None, states, actions),
+        single.step(key, None, states, actions),
+        rtol=1e-6,
+        atol=1e-6,
+    )
     # And TS1 without noise equals it too (every member is the same network).
     ts1 = many.with_propagation("ts1", deterministic=True)
     np.testing.assert_allclose(
-        ts1.step(key, None, states, actions), single.step(key, None, states, actions),
-        rtol=1e-6, atol=1e-6)
+        ts1.step(key, None, states, actions),
+        single.step(key, None, states, actions),
+        rtol=1e-6,
+        atol=1e-6,
+    )
 
 
 def test_step_matches_numpy_reference(key):
-    model = ensemble(key=key, state_dim=2, action_dim=1, num_members=2, hidden=(8,),
-                     propagation="expectation")
+    model = ensemble(
+        key=key,
+        state_dim=2,
+        action_dim=1,
+        num_members=2,
+        hidden=(8,),
+        propagation="expectation",
+    )
     states = np.array([[0.1, -0.2], [0.3, 0.4]], np.float32)
     actions = np.array([[0.5], [-1.0]], np.float32)
     w = [np.asarray(x) for x in model.members.weights]
@@ -138,8 +176,12 @@ def test_step_matches_numpy_reference(key):
         out = h @ w[1][e] + b[1][e]
         means.append(out[:, :2])
     ref = states + np.mean(means, axis=0)
-    np.testing.assert_allclose(model.step(key, None, jnp.asarray(states), jnp.asarray(actions)),
-                               ref, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        model.step(key, None, jnp.asarray(states), jnp.asarray(actions)),
+        ref,
+        rtol=1e-5,
+        atol=1e-6,
+    )
 
 
 def test_deterministic_given_key_and_noise_differs_across_keys(key):
@@ -152,8 +194,13 @@ def test_deterministic_given_key_and_noise_differs_across_keys(key):
 
 def test_model_problem_costs_shape_with_particles(key):
     model = ensemble(key=key, state_dim=2, action_dim=1, num_members=5, hidden=(8,))
-    problem = ModelProblem(model=model, state=jnp.zeros(2), action_dim=1, num_particles=4,
-                           cost_fn=lambda s, a, n: jnp.sum(n**2))
+    problem = ModelProblem(
+        model=model,
+        state=jnp.zeros(2),
+        action_dim=1,
+        num_particles=4,
+        cost_fn=lambda s, a, n: jnp.sum(n**2),
+    )
     costs = eqx.filter_jit(ModelProblem.evaluate)(problem, key, jnp.zeros((6, 3, 1)))
     assert costs.shape == (6, 4)
     assert bool(jnp.all(jnp.isfinite(costs)))

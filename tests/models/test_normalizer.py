@@ -16,7 +16,9 @@ def test_round_trip_and_moments():
     np.testing.assert_allclose(z.std(axis=0), 1.0, atol=1e-5)
     # float32 round trip: relative error of a few ulps of values ~ 3.
     np.testing.assert_allclose(norm.denormalize(z), data, rtol=1e-5, atol=1e-5)
-    np.testing.assert_allclose(norm.normalize(norm.denormalize(z[:3])), z[:3], atol=1e-5)
+    np.testing.assert_allclose(
+        norm.normalize(norm.denormalize(z[:3])), z[:3], atol=1e-5
+    )
 
 
 def test_constant_feature_gets_unit_scale():

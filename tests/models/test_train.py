@@ -1,4 +1,4 @@
-"""Ensemble training: NLL closed form, linear-system recovery, early stopping, errors."""
+"""Ensemble training: NLL closed form, linear-system recovery, errors."""
 
 import math
 
@@ -8,8 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from vimpc.models.ensemble import ensemble
 from vimpc.models import train as tr
+from vimpc.models.ensemble import ensemble
 
 
 def test_gaussian_nll_matches_closed_form():
@@ -25,8 +25,9 @@ def test_gaussian_nll_matches_closed_form():
 
 
 def test_member_loss_adds_bound_and_decay():
-    model = ensemble(key=jax.random.key(0), state_dim=2, action_dim=1, num_members=1,
-                     hidden=(4,))
+    model = ensemble(
+        key=jax.random.key(0), state_dim=2, action_dim=1, num_members=1, hidden=(4,)
+    )
     member = jax.tree.map(lambda a: a[0], model.members)
     x, y = jnp.zeros((3, 3)), jnp.zeros((3, 2))
     cfg = tr.TrainConfig(weight_decay=(0.1, 0.2), bound_weight=0.01)
@@ -35,7 +36,9 @@ def test_member_loss_adds_bound_and_decay():
     expected += 0.01 * (2 * 0.5 - 2 * (-10.0))
     expected += 0.1 * 0.5 * float(jnp.sum(member.weights[0] ** 2))
     expected += 0.2 * 0.5 * float(jnp.sum(member.weights[1] ** 2))
-    np.testing.assert_allclose(float(tr.member_loss(member, x, y, cfg)), expected, rtol=1e-5)
+    np.testing.assert_allclose(
+        float(tr.member_loss(member, x, y, cfg)), expected, rtol=1e-5
+    )
 
 
 def linear_data(num, seed=0, noise=0.01):
@@ -51,12 +54,19 @@ def linear_data(num, seed=0, noise=0.01):
 def test_training_recovers_linear_system():
     A, B, s, a, ns = linear_data(1500)
     key = jax.random.key(0)
-    model = ensemble(key=key, state_dim=2, action_dim=1, num_members=3, hidden=(32, 32),
-                     propagation="expectation")
+    model = ensemble(
+        key=key,
+        state_dim=2,
+        action_dim=1,
+        num_members=3,
+        hidden=(32, 32),
+        propagation="expectation",
+    )
     cfg = tr.TrainConfig(max_epochs=60, patience=10, weight_decay=())
     opt = tr.init_optimizer(cfg, model)
-    model, opt, info = tr.fit(key, model, opt, s, a, ns, config=cfg,
-                              compile_fn=eqx.filter_jit)
+    model, opt, info = tr.fit(
+        key, model, opt, s, a, ns, config=cfg, compile_fn=eqx.filter_jit
+    )
     assert info.num_holdout == 150 and info.num_train == 1350
     _, _, st, at, nst = linear_data(200, seed=1, noise=0.0)
     pred = model.step(key, None, jnp.asarray(st), jnp.asarray(at))
@@ -78,9 +88,13 @@ def test_fit_is_deterministic_and_keeps_best():
     outs = []
     for _ in range(2):
         opt = tr.init_optimizer(cfg, model)
-        m, _, info = tr.fit(key, model, opt, s, a, ns, config=cfg, compile_fn=eqx.filter_jit)
+        m, _, info = tr.fit(
+            key, model, opt, s, a, ns, config=cfg, compile_fn=eqx.filter_jit
+        )
         outs.append((m, info))
-    for x, y in zip(jax.tree.leaves(outs[0][0]), jax.tree.leaves(outs[1][0]), strict=True):
+    for x, y in zip(
+        jax.tree.leaves(outs[0][0]), jax.tree.leaves(outs[1][0]), strict=True
+    ):
         np.testing.assert_array_equal(x, y)
     # The kept parameters are those of the best hold-out epoch, so their hold-out MSE
     # is the reported one.

@@ -23,11 +23,19 @@ def test_buffer_add_and_errors():
 
 
 def test_overrides_parse_and_roundtrip():
-    cfg = apply_overrides(LoopConfig(), [
-        "num_particles=5", "hidden=64,64", "train.max_epochs=7", "train.weight_decay=0.0",
-        "planner.num_samples=100", "planner.init_std=0.3", "task.episode_length=50",
-        "propagation=tsinf",
-    ])
+    cfg = apply_overrides(
+        LoopConfig(),
+        [
+            "num_particles=5",
+            "hidden=64,64",
+            "train.max_epochs=7",
+            "train.weight_decay=0.0",
+            "planner.num_samples=100",
+            "planner.init_std=0.3",
+            "task.episode_length=50",
+            "propagation=tsinf",
+        ],
+    )
     assert cfg.num_particles == 5 and cfg.hidden == (64, 64)
     assert cfg.train.max_epochs == 7 and cfg.train.weight_decay == (0.0,)
     assert dict(cfg.planner_overrides) == {"num_samples": 100, "init_std": 0.3}
@@ -59,11 +67,23 @@ def test_checkpoint_roundtrip(tmp_path):
     tree = {"a": np.arange(3, dtype=np.float32), "b": (np.ones((2, 2), np.float32),)}
     key = jax.random.key(5)
     cfg = LoopConfig().to_dict()
-    ckpt.save(tmp_path, {"config": cfg, "episode": 4, "key": key, "model": tree,
-                         "opt_state": (), "buffer": {"states": np.zeros((1, 2))}, "metrics": [{"x": 1}]})
+    ckpt.save(
+        tmp_path,
+        {
+            "config": cfg,
+            "episode": 4,
+            "key": key,
+            "model": tree,
+            "opt_state": (),
+            "buffer": {"states": np.zeros((1, 2))},
+            "metrics": [{"x": 1}],
+        },
+    )
     episode, key2, model, opt, buffer, metrics = ckpt.load(tmp_path, cfg, tree, ())
     assert episode == 4 and metrics == [{"x": 1}]
     np.testing.assert_array_equal(jax.random.key_data(key2), jax.random.key_data(key))
     np.testing.assert_array_equal(model["b"][0], tree["b"][0])
     with pytest.raises(ValueError, match="structure"):
-        ckpt.load(tmp_path, cfg, {"a": np.zeros(4, np.float32), "b": (np.ones((2, 2)),)}, ())
+        ckpt.load(
+            tmp_path, cfg, {"a": np.zeros(4, np.float32), "b": (np.ones((2, 2)),)}, ()
+        )

@@ -1,4 +1,4 @@
-"""MBRL loop: kill-and-resume equals an uninterrupted run; bad input gives clear errors."""
+"""MBRL loop: kill-and-resume equals an uninterrupted run; clear errors."""
 
 import json
 
@@ -35,7 +35,7 @@ def _standard_promotion():
         yield
 
 
-class Killed(Exception):
+class KilledError(Exception):
     pass
 
 
@@ -51,26 +51,38 @@ def test_kill_mid_episode_and_resume_equals_uninterrupted(tmp_path):
     def kill(event):
         # Interrupt the second MPC episode (episode index 2) half way through.
         if event["event"] == "step" and event["episode"] == 2 and event["t"] == 5:
-            raise Killed
+            raise KilledError
 
-    with pytest.raises(Killed):
+    with pytest.raises(KilledError):
         train(key, config, out_dir=tmp_path / "cut", progress_fn=kill)
-    partial = [json.loads(x) for x in (tmp_path / "cut" / "metrics.jsonl").read_text().splitlines()]
+    partial = [
+        json.loads(x)
+        for x in (tmp_path / "cut" / "metrics.jsonl").read_text().splitlines()
+    ]
     assert len(partial) == 2  # random episode + first MPC episode were checkpointed
-    resumed, _ = train(jax.random.key(123), config, out_dir=tmp_path / "cut", resume=True)
+    resumed, _ = train(
+        jax.random.key(123), config, out_dir=tmp_path / "cut", resume=True
+    )
     assert resumed.episode == full.episode == 3
     assert strip_timing(resumed.metrics) == strip_timing(full.metrics)
     np.testing.assert_array_equal(resumed.buffer.states, full.buffer.states)
-    for a, b in zip(jax.tree.leaves(resumed.model), jax.tree.leaves(full.model), strict=True):
+    for a, b in zip(
+        jax.tree.leaves(resumed.model), jax.tree.leaves(full.model), strict=True
+    ):
         np.testing.assert_array_equal(a, b)
-    np.testing.assert_array_equal(jax.random.key_data(resumed.key), jax.random.key_data(full.key))
+    np.testing.assert_array_equal(
+        jax.random.key_data(resumed.key), jax.random.key_data(full.key)
+    )
 
 
 def test_checkpoint_from_other_config_is_rejected(tmp_path):
     config = apply_overrides(small_config(), ["episodes=0"])
     train(jax.random.key(0), config, out_dir=tmp_path)
     other = apply_overrides(config, ["num_particles=3"])
-    with pytest.raises(ValueError, match=r"different configuration: num_particles \(2 in the checkpoint, 3 now\)"):
+    with pytest.raises(
+        ValueError,
+        match=r"different configuration: num_particles \(2 in the checkpoint, 3 now\)",
+    ):
         train(jax.random.key(0), other, out_dir=tmp_path, resume=True)
     with pytest.raises(ValueError, match="no checkpoint"):
         train(jax.random.key(0), config, out_dir=tmp_path / "nothing", resume=True)

@@ -65,7 +65,11 @@ def test_oracle_pets_swings_up(key):
     from vimpc.planners import build_planner
 
     task = make_task("cartpole_swingup", episode_length=150)
-    planner = build_planner("pets", horizon=task.horizon, action_dim=1,
-                            defaults=task.planner_defaults("pets"))
+    planner = build_planner(
+        "pets",
+        horizon=task.horizon,
+        action_dim=1,
+        defaults=task.planner_defaults("pets"),
+    )
     result = run_episodes(key, make_controller(planner, task), num_episodes=2)
     assert bool(jnp.all(result.success))

@@ -1,4 +1,4 @@
-"""MuJoCo locomotion tasks: state layout, table-3 rewards, widened torques, oracle model."""
+"""MuJoCo locomotion: state layout, table-3 rewards, widened torques, oracle."""
 
 import math
 
@@ -22,14 +22,18 @@ def test_state_dim_and_widened_range(name, key):
     env = task.make_env()
     state = env.reset(key)
     assert state.shape == (task.state_dim,) and state.dtype == np.float32
-    np.testing.assert_allclose(env.env.model.actuator_ctrlrange, [[-5.0, 5.0]] * task.action_dim)
+    np.testing.assert_allclose(
+        env.env.model.actuator_ctrlrange, [[-5.0, 5.0]] * task.action_dim
+    )
     nxt = env.step(key, np.ones(task.action_dim, np.float32))
     assert nxt.shape == state.shape and np.all(np.isfinite(nxt))
 
 
 def test_penalties_closed_form():
     np.testing.assert_allclose(phi_height(jnp.float32(1.2), 1.2), 1.0)
-    np.testing.assert_allclose(phi_height(jnp.float32(2.2), 1.2), math.exp(-1.0), rtol=1e-6)
+    np.testing.assert_allclose(
+        phi_height(jnp.float32(2.2), 1.2), math.exp(-1.0), rtol=1e-6
+    )
     np.testing.assert_allclose(psi_angle(jnp.float32(0.0)), 1.0)
     np.testing.assert_allclose(psi_angle(jnp.float32(math.pi / 2)), 0.0, atol=1e-7)
 
@@ -47,8 +51,9 @@ def test_rewards_from_state():
     np.testing.assert_allclose(hopper.reward(h, jnp.zeros(3), h), 1.5, rtol=1e-6)
     ant = make_task("ant")
     s_ant = jnp.zeros(27, jnp.float32).at[0].set(0.75).at[13].set(-1.0)
-    np.testing.assert_allclose(ant.reward(s_ant, jnp.ones(8), s_ant), -1.0 - 1e-3 * 8 * 25.0,
-                               rtol=1e-6)
+    np.testing.assert_allclose(
+        ant.reward(s_ant, jnp.ones(8), s_ant), -1.0 - 1e-3 * 8 * 25.0, rtol=1e-6
+    )
     np.testing.assert_allclose(cheetah.cost(s, a, nxt), -cheetah.reward(s, a, nxt))
 
 
@@ -69,7 +74,8 @@ def test_oracle_model_matches_env(key):
     expected = env.step(key, action)
     model = task.oracle_model()
     out = jax.jit(lambda s, a: model.step(key, None, s, a))(
-        jnp.asarray(state)[None].repeat(2, 0), jnp.asarray(action)[None].repeat(2, 0))
+        jnp.asarray(state)[None].repeat(2, 0), jnp.asarray(action)[None].repeat(2, 0)
+    )
     # Same simulator, same start (the dropped root x does not enter the dynamics).
     np.testing.assert_allclose(np.asarray(out)[0], expected, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(np.asarray(out)[1], expected, rtol=1e-5, atol=1e-5)

@@ -111,8 +111,13 @@ def _case(num_samples: int, num_particles: int, *, planner: str) -> Case:
         "flop_bound_ms": flops / peak * 1e3,
     }
 
-    return Case(step_fn=step_fn, carry=(plan.init(jax.random.key(0)), problem),
-                samples=rows, extra=extra, quality_fn=None)
+    return Case(
+        step_fn=step_fn,
+        carry=(plan.init(jax.random.key(0)), problem),
+        samples=rows,
+        extra=extra,
+        quality_fn=None,
+    )
 
 
 def pets_cem_k500_p20_h30(repeats: int = 20) -> Case:

@@ -1,4 +1,4 @@
-"""Reproductions of the model-based RL experiments: ``pets-cartpole``, ``paets-locomotion``.
+"""Model-based RL reproductions: ``pets-cartpole`` and ``paets-locomotion``.
 
 Okada & Taniguchi 2019 (https://arxiv.org/abs/1907.04202), sec. 5 and fig. 4-5: PaETS
 = VIMPC('CEM', 'GMM(M=5)', True), PETS = VIMPC('CEM', 'GMM(M=1)', False) and MPPI =
@@ -19,7 +19,6 @@ Every row carries ``returns_by_episode`` (``[seed][episode]``, MPC episodes only
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -109,13 +108,22 @@ def run_one(
 
     def show(event):
         if progress and event["event"] == "episode":
-            print(f"[{task} {planner} seed {seed}] episode {event['episode']} "
-                  f"return {event['return']:.1f} ({event['time_s']:.0f} s)", flush=True)
+            print(
+                f"[{task} {planner} seed {seed}] episode {event['episode']} "
+                f"return {event['return']:.1f} ({event['time_s']:.0f} s)",
+                flush=True,
+            )
 
     key = jax.random.key(seed)
     resume = (out_dir / "checkpoint.pkl").is_file()
-    _, metrics = train(key, config, out_dir=out_dir, resume=resume, progress_fn=show,
-                       extra_config={"seed": seed})
+    _, metrics = train(
+        key,
+        config,
+        out_dir=out_dir,
+        resume=resume,
+        progress_fn=show,
+        extra_config={"seed": seed},
+    )
     kinds = metrics["kind"]
     returns = metrics["return"][kinds == "mpc"].tolist()
     oracle_return = None
@@ -129,8 +137,11 @@ def run_one(
         "returns": returns,
         "random_return": float(metrics["return"][kinds == "random"].mean()),
         "oracle_return": oracle_return,
-        "ms_per_step_median": float(np.nanmedian(metrics["ms_per_step_median"][kinds == "mpc"]))
-        if returns else None,
+        "ms_per_step_median": float(
+            np.nanmedian(metrics["ms_per_step_median"][kinds == "mpc"])
+        )
+        if returns
+        else None,
         "config": config.to_dict(),
     }
     from vimpc.rl.checkpoint import atomic_write_text
@@ -139,7 +150,9 @@ def run_one(
     return result
 
 
-def summarize(results: list[dict[str, Any]], label: str, threshold: float = 0.9) -> dict[str, Any]:
+def summarize(
+    results: list[dict[str, Any]], label: str, threshold: float = 0.9
+) -> dict[str, Any]:
     """One reproduction row from the runs of one planner (several seeds)."""
     returns = [r["returns"] for r in results]
     oracles = [r["oracle_return"] for r in results if r["oracle_return"] is not None]
@@ -151,11 +164,21 @@ def summarize(results: list[dict[str, Any]], label: str, threshold: float = 0.9)
         "random_return": [r["random_return"] for r in results],
         "oracle_return": oracle,
         "oracle_returns": oracles,
-        "mean_return": float(np.mean([r[-1] for r in returns])) if returns and all(returns) else None,
+        "mean_return": float(np.mean([r[-1] for r in returns]))
+        if returns and all(returns)
+        else None,
         "best_return": [float(max(r)) if r else None for r in returns],
-        "ms_per_step_median": float(np.median([r["ms_per_step_median"] for r in results
-                                               if r["ms_per_step_median"] is not None]))
-        if any(r["ms_per_step_median"] is not None for r in results) else None,
+        "ms_per_step_median": float(
+            np.median(
+                [
+                    r["ms_per_step_median"]
+                    for r in results
+                    if r["ms_per_step_median"] is not None
+                ]
+            )
+        )
+        if any(r["ms_per_step_median"] is not None for r in results)
+        else None,
     }
     if oracle is not None:
         reached = []
@@ -170,12 +193,14 @@ def summarize(results: list[dict[str, Any]], label: str, threshold: float = 0.9)
 def _figure(rows, path, title):
     from vimpc.plotting.mbrl import learning_curves
 
-    return str(learning_curves(
-        {row["label"]: row["returns_by_episode"] for row in rows},
-        path,
-        oracle={row["label"]: row["oracle_return"] for row in rows},
-        title=title,
-    ))
+    return str(
+        learning_curves(
+            {row["label"]: row["returns_by_episode"] for row in rows},
+            path,
+            oracle={row["label"]: row["oracle_return"] for row in rows},
+            title=title,
+        )
+    )
 
 
 def pets_cartpole(*, quick: bool, out_dir: Path, seed: int = 0) -> dict[str, Any]:
@@ -186,8 +211,13 @@ def pets_cartpole(*, quick: bool, out_dir: Path, seed: int = 0) -> dict[str, Any
     rows = []
     for planner in PLANNERS:
         results = [
-            run_one(task="cartpole_swingup", planner=planner, seed=s, settings=settings,
-                    out_dir=out_dir / f"{planner}-seed{s}")
+            run_one(
+                task="cartpole_swingup",
+                planner=planner,
+                seed=s,
+                settings=settings,
+                out_dir=out_dir / f"{planner}-seed{s}",
+            )
             for s in seeds
         ]
         row = summarize(results, planner)
@@ -207,17 +237,27 @@ def paets_locomotion(*, quick: bool, out_dir: Path, seed: int = 0) -> dict[str, 
         task_rows = []
         for planner in PLANNERS:
             extra = planner_settings(planner, task)
-            settings = LOCOMOTION_QUICK + extra[1:] if quick else LOCOMOTION_FULL + extra
+            settings = (
+                LOCOMOTION_QUICK + extra[1:] if quick else LOCOMOTION_FULL + extra
+            )
             results = [
-                run_one(task=task, planner=planner, seed=s, settings=settings,
-                        out_dir=out_dir / task / f"{planner}-seed{s}", oracle=False)
+                run_one(
+                    task=task,
+                    planner=planner,
+                    seed=s,
+                    settings=settings,
+                    out_dir=out_dir / task / f"{planner}-seed{s}",
+                    oracle=False,
+                )
                 for s in seeds
             ]
             row = summarize(results, planner)
             row["task"] = task
             row["paper"] = {}
             task_rows.append(row)
-        figures.append(_figure(task_rows, out_dir / f"{task}_learning_curves.png", task))
+        figures.append(
+            _figure(task_rows, out_dir / f"{task}_learning_curves.png", task)
+        )
         rows += task_rows
     return {"rows": rows, "figures": figures}
 
@@ -231,4 +271,3 @@ def quick_settings(name: str) -> dict[str, Any]:
 
 
 __all__ = ["paets_locomotion", "pets_cartpole", "run_one", "summarize"]
-_ = dataclasses

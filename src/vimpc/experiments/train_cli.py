@@ -33,13 +33,19 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="vimpc train", description="Model-based RL with a learned ensemble.")
+    parser = _Parser(
+        prog="vimpc train", description="Model-based RL with a learned ensemble."
+    )
     parser.add_argument("--task", help="task name (e.g. cartpole_swingup, halfcheetah)")
     parser.add_argument("--planner", help="planner name (pets, paets, mppi, cem, ...)")
-    parser.add_argument("--episodes", type=int, help="MPC episodes after the random one(s)")
+    parser.add_argument(
+        "--episodes", type=int, help="MPC episodes after the random one(s)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    parser.add_argument("--out", help="run directory (default runs/train/<task>-<planner>-s<seed>)")
+    parser.add_argument(
+        "--out", help="run directory (default runs/train/<task>-<planner>-s<seed>)"
+    )
     parser.add_argument("--resume", metavar="DIR", help="continue the run in DIR")
     parser.add_argument("--json", action="store_true", help="print one JSON summary")
     return parser
@@ -50,15 +56,20 @@ def _resolve(args) -> tuple[LoopConfig, Path, int, bool]:
         out = Path(args.resume)
         meta_file = out / "config.json"
         if not meta_file.is_file():
-            raise ValueError(f"--resume {args.resume!r}: no config.json in that directory")
+            raise ValueError(
+                f"--resume {args.resume!r}: no config.json in that directory"
+            )
         meta = json.loads(meta_file.read_text())
         config = LoopConfig.from_dict(meta["config"])
         seed = int(meta.get("seed", args.seed))
         if args.task and args.task != config.task:
-            raise ValueError(f"--task {args.task!r} differs from the run's task {config.task!r}")
+            raise ValueError(
+                f"--task {args.task!r} differs from the run's task {config.task!r}"
+            )
         if args.planner and args.planner != config.planner:
             raise ValueError(
-                f"--planner {args.planner!r} differs from the run's planner {config.planner!r}"
+                f"--planner {args.planner!r} differs from the run's planner "
+                f"{config.planner!r}"
             )
         return config, out, seed, True
     if not args.task:
@@ -66,7 +77,11 @@ def _resolve(args) -> tuple[LoopConfig, Path, int, bool]:
     if not args.planner:
         raise ValueError("--planner is required (or --resume DIR)")
     config = LoopConfig(task=args.task, planner=args.planner)
-    out = Path(args.out) if args.out else Path("runs/train") / f"{args.task}-{args.planner}-s{args.seed}"
+    out = (
+        Path(args.out)
+        if args.out
+        else Path("runs/train") / f"{args.task}-{args.planner}-s{args.seed}"
+    )
     return config, out, args.seed, False
 
 
@@ -75,15 +90,18 @@ def _validate(config: LoopConfig) -> None:
     from vimpc.tasks import TASKS
 
     if config.task not in TASKS:
-        raise KeyError(f"unknown task {config.task!r}; valid tasks: {', '.join(sorted(TASKS))}")
+        raise KeyError(
+            f"unknown task {config.task!r}; valid tasks: {', '.join(sorted(TASKS))}"
+        )
     if config.planner not in PLANNERS:
         raise KeyError(
-            f"unknown planner {config.planner!r}; valid planners: {', '.join(sorted(PLANNERS))}"
+            f"unknown planner {config.planner!r}; valid planners: "
+            f"{', '.join(sorted(PLANNERS))}"
         )
 
 
 def main(argv: list[str]) -> int:
-    """Run ``vimpc train`` with the arguments after ``train``; returns the exit status."""
+    """Run ``vimpc train`` with the arguments after ``train``; the exit status."""
     try:
         args = _parser().parse_args(argv)
         config, out, seed, resume = _resolve(args)
@@ -92,7 +110,9 @@ def main(argv: list[str]) -> int:
         config = apply_overrides(config, args.set)
         _validate(config)
         if not resume and (out / "checkpoint.pkl").exists():
-            raise ValueError(f"{str(out)!r} already holds a run; use --resume {out} or another --out")
+            raise ValueError(
+                f"{str(out)!r} already holds a run; use --resume {out} or another --out"
+            )
         from vimpc.rl.loop import setup
 
         setup(config)  # bad task or planner settings fail here, before any output
@@ -109,13 +129,26 @@ def main(argv: list[str]) -> int:
     def progress(event):
         if event["event"] == "step":
             if event["t"] % 10 == 0 or event["t"] + 1 == event["length"]:
-                print(f"\r  episode {event['episode']} step {event['t'] + 1}/{event['length']}",
-                      end="", file=sys.stderr, flush=True)
+                print(
+                    f"\r  episode {event['episode']} step "
+                    f"{event['t'] + 1}/{event['length']}",
+                    end="",
+                    file=sys.stderr,
+                    flush=True,
+                )
         else:
-            extra = f" holdout_mse {event['holdout_mse']:.4g}" if "holdout_mse" in event else ""
-            print(f"\repisode {event['episode']:3d} [{event['kind']}] return "
-                  f"{event['return']:9.2f}  ms/step {event['ms_per_step_median']:7.1f}{extra}",
-                  file=sys.stderr, flush=True)
+            extra = (
+                f" holdout_mse {event['holdout_mse']:.4g}"
+                if "holdout_mse" in event
+                else ""
+            )
+            print(
+                f"\repisode {event['episode']:3d} [{event['kind']}] return "
+                f"{event['return']:9.2f}  ms/step "
+                f"{event['ms_per_step_median']:7.1f}{extra}",
+                file=sys.stderr,
+                flush=True,
+            )
 
     try:
         state, metrics = train(
@@ -136,8 +169,13 @@ def main(argv: list[str]) -> int:
     try:
         from vimpc.plotting.mbrl import learning_curves
 
-        figure = str(learning_curves({config.planner: [returns.tolist()]},
-                                     out / "learning_curve.png", title=config.task))
+        figure = str(
+            learning_curves(
+                {config.planner: [returns.tolist()]},
+                out / "learning_curve.png",
+                title=config.task,
+            )
+        )
     except ImportError:  # matplotlib is an extra
         pass
     summary = {
@@ -148,8 +186,11 @@ def main(argv: list[str]) -> int:
         "returns": returns.tolist(),
         "random_return": float(metrics["return"][kinds == "random"].mean()),
         "final_return": float(returns[-1]) if returns.size else None,
-        "ms_per_step_median": float(np.nanmedian(metrics["ms_per_step_median"][kinds == "mpc"]))
-        if returns.size else None,
+        "ms_per_step_median": float(
+            np.nanmedian(metrics["ms_per_step_median"][kinds == "mpc"])
+        )
+        if returns.size
+        else None,
         "out": str(out),
         "figure": figure,
         "wall_s": time.perf_counter() - started,
@@ -157,8 +198,11 @@ def main(argv: list[str]) -> int:
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"{config.task} / {config.planner}: final return {summary['final_return']}, "
-              f"run in {out}")
+        print(
+            f"{config.task} / {config.planner}: final return "
+            f"{summary['final_return']}, "
+            f"run in {out}"
+        )
     return 0
 
 

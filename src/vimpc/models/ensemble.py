@@ -66,7 +66,7 @@ def bound_logvar(raw: Array, max_logvar: Array, min_logvar: Array) -> Array:
 
 
 class Member(eqx.Module):
-    """One probabilistic network: input ``[B, in]`` -> mean and log-variance ``[B, nx]``.
+    """One probabilistic network: ``[B, in]`` -> mean and log-variance ``[B, nx]``.
 
     Attributes:
         weights: per layer ``[in, out]`` float32.
@@ -87,7 +87,9 @@ class Member(eqx.Module):
         for key_layer, fan_in, fan_out in zip(keys, sizes[:-1], sizes[1:], strict=True):
             # Truncated normal with std 1 / (2 sqrt(fan_in)), the PETS initialisation.
             std = 1.0 / (2.0 * fan_in**0.5)
-            w = std * jax.random.truncated_normal(key_layer, -2.0, 2.0, (fan_in, fan_out))
+            w = std * jax.random.truncated_normal(
+                key_layer, -2.0, 2.0, (fan_in, fan_out)
+            )
             weights.append(w.astype(jnp.float32))
             biases.append(jnp.zeros((fan_out,), jnp.float32))
         self.weights = tuple(weights)
@@ -96,7 +98,7 @@ class Member(eqx.Module):
         self.min_logvar = jnp.full((out_dim,), INIT_MIN_LOGVAR, jnp.float32)
 
     def __call__(self, x: Array) -> tuple[Array, Array]:
-        """Mean and bounded log-variance ``[B, nx]`` of the normalised inputs ``[B, in]``."""
+        """Mean and bounded log-variance ``[B, nx]`` of the inputs ``[B, in]``."""
         h = x
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
@@ -151,14 +153,17 @@ class ProbabilisticEnsemble(eqx.Module):
 
     def inputs(self, states: Array, actions: Array) -> Array:
         """Normalised network inputs ``[..., F + nu]``."""
-        x = jnp.concatenate([self.features(states), actions.astype(states.dtype)], axis=-1)
+        x = jnp.concatenate(
+            [self.features(states), actions.astype(states.dtype)], axis=-1
+        )
         return self.normalizer.normalize(x)
 
     def check_batch(self, states: Array, actions: Array) -> None:
         """Raise a ValueError naming the shape unless ``[R, nx]`` and ``[R, nu]``."""
         if states.ndim != 2 or states.shape[-1] != self.state_dim:
             raise ValueError(
-                f"states must have shape [R, {self.state_dim}] for this model, got shape "
+                f"states must have shape [R, {self.state_dim}] for this model, "
+                f"got shape "
                 f"{tuple(states.shape)}"
             )
         if actions.shape != (states.shape[0], self.action_dim):
@@ -170,7 +175,7 @@ class ProbabilisticEnsemble(eqx.Module):
     # -- predictions ------------------------------------------------------------
 
     def predict_members(self, x: Array) -> tuple[Array, Array]:
-        """Per-member mean and log-variance ``[E, B, nx]`` of normalised ``x[E, B, in]``."""
+        """Per-member mean and log-variance ``[E, B, nx]`` of inputs ``x[E, B, in]``."""
         return eqx.filter_vmap(lambda m, xi: m(xi))(self.members, x)
 
     def predict_all(self, states: Array, actions: Array) -> tuple[Array, Array]:
@@ -186,7 +191,7 @@ class ProbabilisticEnsemble(eqx.Module):
         return -(-num_rows // self.num_members) * self.num_members
 
     def init_rollout(self, key: Key, num_rows: int) -> Array | None:
-        """TS∞: a fixed row permutation ``[R_pad]`` int32 (member = position // (R_pad/E)).
+        """TS∞: a fixed row permutation ``[R_pad]`` int32 (member = position // block).
 
         Args:
             key: randomness of the assignment.
@@ -197,7 +202,9 @@ class ProbabilisticEnsemble(eqx.Module):
         """
         if self.propagation != "tsinf":
             return None
-        return jax.random.permutation(key, self._padded_rows(num_rows)).astype(jnp.int32)
+        return jax.random.permutation(key, self._padded_rows(num_rows)).astype(
+            jnp.int32
+        )
 
     def step(
         self, key: Key, rollout_state: Array | None, states: Array, actions: Array
@@ -255,7 +262,9 @@ class ProbabilisticEnsemble(eqx.Module):
             action_dim=self.action_dim,
             num_members=self.num_members,
             propagation=propagation,
-            deterministic=self.deterministic if deterministic is None else deterministic,
+            deterministic=self.deterministic
+            if deterministic is None
+            else deterministic,
             feature_fn=self.feature_fn,
         )
 
@@ -287,7 +296,9 @@ def ensemble(
         The ensemble, with an identity normaliser until it is fitted.
     """
     if state_dim < 1 or action_dim < 1:
-        raise ValueError(f"state_dim and action_dim must be >= 1, got {state_dim}, {action_dim}")
+        raise ValueError(
+            f"state_dim and action_dim must be >= 1, got {state_dim}, {action_dim}"
+        )
     if num_members < 1:
         raise ValueError(f"num_members must be >= 1, got {num_members}")
     if any(int(h) < 1 for h in hidden):
@@ -295,7 +306,9 @@ def ensemble(
     if feature_fn is None:
         feature_dim = state_dim
     else:
-        shape = jax.eval_shape(feature_fn, jax.ShapeDtypeStruct((state_dim,), jnp.float32))
+        shape = jax.eval_shape(
+            feature_fn, jax.ShapeDtypeStruct((state_dim,), jnp.float32)
+        )
         feature_dim = shape.shape[-1]
     in_dim = feature_dim + action_dim
     members = eqx.filter_vmap(

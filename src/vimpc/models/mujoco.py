@@ -55,13 +55,15 @@ class MujocoEnv:
 
     @property
     def state_dim(self) -> int:
-        """nx = nq - qpos_drop + nv."""
+        """Nx = nq - qpos_drop + nv."""
         return self.env.model.nq - self.qpos_drop + self.env.model.nv
 
     def state(self) -> np.ndarray:
         """The current state ``[nx]`` float32."""
         data = self.env.data
-        return np.concatenate([data.qpos[self.qpos_drop :], data.qvel]).astype(np.float32)
+        return np.concatenate([data.qpos[self.qpos_drop :], data.qvel]).astype(
+            np.float32
+        )
 
     def reset(self, key: Key) -> np.ndarray:
         """Gymnasium's noisy initial pose, seeded from ``key``."""
@@ -78,7 +80,11 @@ class MujocoEnv:
 
 
 def simulate_batch(
-    env_id: str, action_scale: float, qpos_drop: int, states: np.ndarray, actions: np.ndarray
+    env_id: str,
+    action_scale: float,
+    qpos_drop: int,
+    states: np.ndarray,
+    actions: np.ndarray,
 ) -> np.ndarray:
     """Next states ``[R, nx]`` of ``states[R, nx]`` under ``actions[R, nu]`` (host)."""
     import mujoco
@@ -127,11 +133,18 @@ class MujocoModel(eqx.Module):
         del key, num_rows
         return None
 
-    def step(self, key: Key, rollout_state: None, states: Array, actions: Array) -> Array:
+    def step(
+        self, key: Key, rollout_state: None, states: Array, actions: Array
+    ) -> Array:
         """Next states ``[R, nx]`` simulated on the host."""
         del key, rollout_state
-        fn = functools.partial(simulate_batch, self.env_id, self.action_scale, self.qpos_drop)
+        fn = functools.partial(
+            simulate_batch, self.env_id, self.action_scale, self.qpos_drop
+        )
         return jax.pure_callback(
-            fn, jax.ShapeDtypeStruct(states.shape, states.dtype), states, actions,
+            fn,
+            jax.ShapeDtypeStruct(states.shape, states.dtype),
+            states,
+            actions,
             vmap_method="sequential",
         )

@@ -40,7 +40,9 @@ class Normalizer(eqx.Module):
         """Fit mean and std on ``data[B, D]`` (B >= 1)."""
         data = jnp.asarray(data)
         if data.ndim != 2 or data.shape[0] < 1:
-            raise ValueError(f"data must have shape [B >= 1, D], got shape {tuple(data.shape)}")
+            raise ValueError(
+                f"data must have shape [B >= 1, D], got shape {tuple(data.shape)}"
+            )
         mean = data.mean(axis=0)
         std = data.std(axis=0)
         std = jnp.where(std < STD_FLOOR, jnp.ones_like(std), std)

@@ -74,7 +74,9 @@ class TrainConfig:
         if self.max_epochs < 1:
             raise ValueError(f"max_epochs must be >= 1, got {self.max_epochs}")
         if not 0.0 <= self.holdout_fraction < 1.0:
-            raise ValueError(f"holdout_fraction must be in [0, 1), got {self.holdout_fraction}")
+            raise ValueError(
+                f"holdout_fraction must be in [0, 1), got {self.holdout_fraction}"
+            )
         if self.learning_rate <= 0:
             raise ValueError(f"learning_rate must be > 0, got {self.learning_rate}")
 
@@ -115,10 +117,12 @@ def gaussian_nll(mean: Array, logvar: Array, target: Array) -> Array:
 
 
 def member_loss(member: Member, x: Array, y: Array, config: TrainConfig) -> Array:
-    """NLL + bound regulariser + weight decay of one member on ``x[B, in], y[B, nx]``."""
+    """NLL + bound regulariser + weight decay of a member on ``x[B, in], y[B, nx]``."""
     mean, logvar = member(x)
     loss = gaussian_nll(mean, logvar, y)
-    loss = loss + config.bound_weight * (member.max_logvar.sum() - member.min_logvar.sum())
+    loss = loss + config.bound_weight * (
+        member.max_logvar.sum() - member.min_logvar.sum()
+    )
     decay = config.weight_decay
     for i, w in enumerate(member.weights):
         coef = decay[min(i, len(decay) - 1)] if decay else 0.0
@@ -146,7 +150,9 @@ def train_step(
     """
 
     def total(m):
-        losses = eqx.filter_vmap(lambda mi, xi, yi: member_loss(mi, xi, yi, config))(m, x, y)
+        losses = eqx.filter_vmap(lambda mi, xi, yi: member_loss(mi, xi, yi, config))(
+            m, x, y
+        )
         return losses.sum(), losses
 
     (_, losses), grads = eqx.filter_value_and_grad(total, has_aux=True)(members)
@@ -177,7 +183,10 @@ def select_members(improved: Array, new: Member, old: Member) -> Member:
 
 
 def transitions(
-    model: ProbabilisticEnsemble, states: np.ndarray, actions: np.ndarray, next_states: np.ndarray
+    model: ProbabilisticEnsemble,
+    states: np.ndarray,
+    actions: np.ndarray,
+    next_states: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Unnormalised inputs ``[B, F + nu]`` and delta targets ``[B, nx]`` of the data."""
     states = np.asarray(states, np.float32)
@@ -187,7 +196,9 @@ def transitions(
             f"states must have shape [B, {model.state_dim}], got shape {states.shape}"
         )
     if next_states.shape != states.shape:
-        raise ValueError(f"next_states shape {next_states.shape} != states shape {states.shape}")
+        raise ValueError(
+            f"next_states shape {next_states.shape} != states shape {states.shape}"
+        )
     actions = np.asarray(actions, np.float32)
     if actions.shape != (states.shape[0], model.action_dim):
         raise ValueError(
@@ -200,8 +211,12 @@ def transitions(
         # Pad to a power of two so that a growing data set compiles log2(B) times.
         num = states.shape[0]
         size = 1 << max(0, (num - 1).bit_length())
-        padded = np.concatenate([states, np.zeros((size - num, states.shape[1]), np.float32)])
-        feats = np.asarray(_batched_features(model.feature_fn)(jnp.asarray(padded)))[:num]
+        padded = np.concatenate(
+            [states, np.zeros((size - num, states.shape[1]), np.float32)]
+        )
+        feats = np.asarray(_batched_features(model.feature_fn)(jnp.asarray(padded)))[
+            :num
+        ]
     inputs = np.concatenate([feats, actions], axis=1).astype(np.float32)
     return inputs, next_states - states
 
@@ -245,7 +260,9 @@ def fit(
         ValueError: no data, or shapes that do not fit the model.
     """
     if len(states) == 0:
-        raise ValueError("cannot fit the model: the replay buffer is empty (0 transitions)")
+        raise ValueError(
+            "cannot fit the model: the replay buffer is empty (0 transitions)"
+        )
     inputs, targets = transitions(model, states, actions, next_states)
     num = inputs.shape[0]
     rng = _rng(key)
@@ -258,7 +275,9 @@ def fit(
     mean = inputs[train_idx].mean(axis=0, dtype=np.float64)
     std = inputs[train_idx].std(axis=0, dtype=np.float64)
     std = np.where(std < STD_FLOOR, 1.0, std)
-    normalizer = Normalizer(jnp.asarray(mean, jnp.float32), jnp.asarray(std, jnp.float32))
+    normalizer = Normalizer(
+        jnp.asarray(mean, jnp.float32), jnp.asarray(std, jnp.float32)
+    )
     model = eqx.tree_at(lambda m: m.normalizer, model, normalizer)
     x_all = ((inputs - mean) / std).astype(np.float32)
     y_all = targets.astype(np.float32)
@@ -283,9 +302,13 @@ def fit(
         for start in range(0, num_holdout, _HOLDOUT_CHUNK):
             idx = holdout_idx[start : start + _HOLDOUT_CHUNK]
             pad = _HOLDOUT_CHUNK - idx.size
-            mask = np.concatenate([np.ones(idx.size, np.float32), np.zeros(pad, np.float32)])
+            mask = np.concatenate(
+                [np.ones(idx.size, np.float32), np.zeros(pad, np.float32)]
+            )
             idx = np.concatenate([idx, np.full(pad, idx[0])])
-            total += np.asarray(sse_fn(members, x_all[idx], y_all[idx], mask), np.float64)
+            total += np.asarray(
+                sse_fn(members, x_all[idx], y_all[idx], mask), np.float64
+            )
         return total / max(num_holdout, 1) / model.state_dim
 
     members = model.members
@@ -293,25 +316,32 @@ def fit(
     best_mse = evaluate(members) if num_holdout else np.full((num_members,), np.nan)
     stale = 0
     losses = []
-    epoch = 0
+    epochs_run = 0
     for epoch in range(1, config.max_epochs + 1):
+        epochs_run = epoch
         perm = np.stack([rng.permutation(num_train) for _ in range(num_members)])
         shuffled = np.take_along_axis(boots, perm, axis=1)
         # Wrap around so that every batch is full: fixed shapes, no retrace.
         total = num_batches * batch
         reps = math.ceil(total / num_train)
-        shuffled = np.tile(shuffled, (1, reps))[:, :total].reshape(num_members, num_batches, batch)
+        shuffled = np.tile(shuffled, (1, reps))[:, :total].reshape(
+            num_members, num_batches, batch
+        )
         epoch_loss = 0.0
         for b in range(num_batches):
             idx = shuffled[:, b]
-            members, opt_state, loss = step_fn(members, opt_state, x_all[idx], y_all[idx], config)
+            members, opt_state, loss = step_fn(
+                members, opt_state, x_all[idx], y_all[idx], config
+            )
             epoch_loss += float(np.mean(np.asarray(loss)))
         losses.append(epoch_loss / num_batches)
         if not num_holdout:
             best = members
             continue
         mse = evaluate(members)
-        improved = (best_mse - mse) / np.maximum(best_mse, 1e-12) > config.min_improvement
+        improved = (best_mse - mse) / np.maximum(
+            best_mse, 1e-12
+        ) > config.min_improvement
         if improved.any():
             best = select_fn(jnp.asarray(improved), members, best)
             best_mse = np.where(improved, mse, best_mse)
@@ -322,7 +352,7 @@ def fit(
                 break
     model = eqx.tree_at(lambda m: m.members, model, best)
     info = FitInfo(
-        epochs=epoch,
+        epochs=epochs_run,
         train_loss=np.asarray(losses),
         holdout_mse=np.asarray(best_mse),
         num_train=int(num_train),

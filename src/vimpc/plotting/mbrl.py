@@ -53,10 +53,17 @@ def learning_curves(
         x = np.arange(1, length + 1)
         ax.plot(x, data.mean(axis=0), color=color, label=f"{label} ({len(runs)} seeds)")
         if len(runs) > 1:
-            ax.fill_between(x, data.min(axis=0), data.max(axis=0), color=color, alpha=0.2)
+            ax.fill_between(
+                x, data.min(axis=0), data.max(axis=0), color=color, alpha=0.2
+            )
         if oracle and oracle.get(label) is not None:
-            ax.axhline(oracle[label], color=color, linestyle="--", linewidth=1.0,
-                       label=f"{label} oracle")
+            ax.axhline(
+                oracle[label],
+                color=color,
+                linestyle="--",
+                linewidth=1.0,
+                label=f"{label} oracle",
+            )
     ax.set_xlabel("episode")
     ax.set_ylabel(ylabel)
     if title:

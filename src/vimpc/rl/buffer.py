@@ -68,4 +68,6 @@ class ReplayBuffer(NamedTuple):
     def require_data(self) -> None:
         """Raise a ValueError if the buffer holds no transition."""
         if self.size == 0:
-            raise ValueError("the replay buffer is empty: collect data before fitting a model")
+            raise ValueError(
+                "the replay buffer is empty: collect data before fitting a model"
+            )

@@ -1,4 +1,4 @@
-"""Atomic checkpoints of the MBRL loop: model, optimiser state, replay buffer, key, metrics.
+"""Atomic checkpoints of the MBRL loop: model, optimiser, buffer, key, metrics.
 
 A checkpoint is one pickle of NumPy arrays and plain Python values (no code objects),
 written to a temporary file in the same directory, flushed and fsynced, then moved
@@ -113,11 +113,15 @@ def load(path: Path, config: dict[str, Any], model_template: Any, opt_template: 
     """
     file = Path(path) / CHECKPOINT
     if not file.is_file():
-        raise ValueError(f"no checkpoint to resume in {str(path)!r} (missing {CHECKPOINT})")
+        raise ValueError(
+            f"no checkpoint to resume in {str(path)!r} (missing {CHECKPOINT})"
+        )
     with open(file, "rb") as handle:
         record = pickle.load(handle)
     if not isinstance(record, dict) or record.get("version") != FORMAT_VERSION:
-        raise ValueError(f"{str(file)!r} is not a vimpc checkpoint of version {FORMAT_VERSION}")
+        raise ValueError(
+            f"{str(file)!r} is not a vimpc checkpoint of version {FORMAT_VERSION}"
+        )
     diffs = config_differences(record["config"], config)
     if diffs:
         raise ValueError(
@@ -131,7 +135,9 @@ def load(path: Path, config: dict[str, Any], model_template: Any, opt_template: 
         if len(old) != len(leaves) or any(
             np.shape(a) != np.shape(b) for a, b in zip(old, leaves, strict=True)
         ):
-            raise ValueError(f"checkpoint {what} does not match the configuration's structure")
+            raise ValueError(
+                f"checkpoint {what} does not match the configuration's structure"
+            )
         return jax.tree.unflatten(treedef, [jax.numpy.asarray(x) for x in leaves])
 
     model = rebuild(model_template, record["model"], "model")

@@ -1,4 +1,4 @@
-"""Configuration of the model-based RL loop (PETS / PaETS), with ``key=value`` overrides.
+"""Configuration of the MBRL loop (PETS / PaETS), with ``key=value`` overrides.
 
 Okada & Taniguchi 2019 (https://arxiv.org/abs/1907.04202), table 4: a nested frozen
 dataclass (loop settings, the model, the training, planner and task overrides) that a
@@ -50,7 +50,9 @@ class LoopConfig:
         if self.episodes < 0:
             raise ValueError(f"episodes must be >= 0, got {self.episodes}")
         if self.random_episodes < 1:
-            raise ValueError(f"random_episodes must be >= 1, got {self.random_episodes}")
+            raise ValueError(
+                f"random_episodes must be >= 1, got {self.random_episodes}"
+            )
         if self.num_particles < 1:
             raise ValueError(f"num_particles must be >= 1, got {self.num_particles}")
 
@@ -81,7 +83,9 @@ class LoopConfig:
 
 
 def _pairs(mapping: Mapping[str, Any]) -> tuple[tuple[str, Any], ...]:
-    return tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in mapping.items()))
+    return tuple(
+        sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in mapping.items())
+    )
 
 
 def _jsonable(value):
@@ -93,7 +97,7 @@ def _jsonable(value):
 
 
 def parse_value(text: str) -> Any:
-    """``"5" -> 5``, ``"1e-3" -> 0.001``, ``"64,64" -> (64, 64)``, ``"true" -> True``."""
+    """Parse a value: ``"5" -> 5``, ``"64,64" -> (64, 64)``, ``"true" -> True``."""
     lowered = text.strip().lower()
     if lowered in ("true", "false"):
         return lowered == "true"
@@ -146,7 +150,8 @@ def apply_overrides(config: LoopConfig, settings: Iterable[str]) -> LoopConfig:
             field = name[len("train.") :]
             if field not in train_fields:
                 raise ValueError(
-                    f"unknown setting {name!r}; train settings: {', '.join(sorted(train_fields))}"
+                    f"unknown setting {name!r}; train settings: "
+                    f"{', '.join(sorted(train_fields))}"
                 )
             if field == "weight_decay" and not isinstance(value, tuple):
                 value = (value,)

@@ -152,7 +152,9 @@ def metrics_arrays(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
         if all(isinstance(v, str) for v in values):
             out[name] = np.asarray(values)
         else:
-            out[name] = np.asarray([np.nan if v is None else v for v in values], np.float64)
+            out[name] = np.asarray(
+                [np.nan if v is None else v for v in values], np.float64
+            )
     return out
 
 
@@ -221,7 +223,9 @@ def train(
 
         def step_fn(t, _, index=index):
             if progress_fn is not None:
-                progress_fn({"event": "step", "episode": index, "t": t, "length": built.length})
+                progress_fn(
+                    {"event": "step", "episode": index, "t": t, "length": built.length}
+                )
 
         row: dict[str, Any] = {"episode": index}
         model, opt_state = state.model, state.opt_state
@@ -260,11 +264,17 @@ def train(
                 model=model,
                 step_fn=step_fn,
             )
-        buffer = state.buffer.add(episode.states[:-1], episode.actions, episode.states[1:])
-        row.update(_summary(episode), data=buffer.size, time_s=time.perf_counter() - start)
+        buffer = state.buffer.add(
+            episode.states[:-1], episode.actions, episode.states[1:]
+        )
+        row.update(
+            _summary(episode), data=buffer.size, time_s=time.perf_counter() - start
+        )
         if task.is_jax:
             row["success"] = bool(_success_fn(task)(jax.numpy.asarray(episode.states)))
-        state = LoopState(index + 1, key_next, model, opt_state, buffer, state.metrics + [row])
+        state = LoopState(
+            index + 1, key_next, model, opt_state, buffer, state.metrics + [row]
+        )
         if out is not None:
             _write_outputs(out, state, config)
         if progress_fn is not None:
@@ -275,7 +285,7 @@ def train(
 def oracle_episodes(
     key: Key, config: LoopConfig, *, num_episodes: int = 1
 ) -> list[Episode]:
-    """The oracle baseline: the same planner and settings with the true dynamics (P = 1).
+    """The oracle baseline: the same planner with the true dynamics (P = 1).
 
     For JAX tasks the oracle model is the task's own dynamics; simulator tasks supply
     theirs through ``task.oracle_model()``.
@@ -285,8 +295,13 @@ def oracle_episodes(
     act_fn = eqx.filter_jit(built.controller.act)
     return [
         run_episode(
-            k, built.task, env, length=built.length, controller=built.controller,
-            act_fn=act_fn, model=None,
+            k,
+            built.task,
+            env,
+            length=built.length,
+            controller=built.controller,
+            act_fn=act_fn,
+            model=None,
         )
         for k in jax.random.split(key, num_episodes)
     ]

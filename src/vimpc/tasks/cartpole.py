@@ -102,18 +102,20 @@ class CartpoleSwingup(Task):
         )
 
     def reward(self, state: Array, action: Array, next_state: Array) -> Array:
-        """PETS's reward ``exp(-||tip - (0, L)||^2 / L^2) - 0.01 u^2`` of ``next_state``."""
+        """PETS's reward ``exp(-||tip - (0, L)||^2 / L^2) - 0.01 u^2`` (next state)."""
         del state
         target = jnp.asarray([0.0, self.pole_length], next_state.dtype)
         dist2 = jnp.sum((self.tip(next_state) - target) ** 2)
-        return jnp.exp(-dist2 / self.pole_length**2) - self.action_cost * jnp.sum(action**2)
+        return jnp.exp(-dist2 / self.pole_length**2) - self.action_cost * jnp.sum(
+            action**2
+        )
 
     def cost(self, state: Array, action: Array, next_state: Array) -> Array:
         """``-reward`` (costs are minimised)."""
         return -self.reward(state, action, next_state)
 
     def success(self, states: Array) -> Array:
-        """The pole is up: the last quarter's mean tip reward exceeds ``success_reward``."""
+        """Pole up: the last quarter's mean tip reward exceeds ``success_reward``."""
         tail = states[-max(1, states.shape[0] // 4) :]
         target = jnp.asarray([0.0, self.pole_length], states.dtype)
         dist2 = jnp.sum((jax.vmap(self.tip)(tail) - target[None]) ** 2, axis=-1)
@@ -127,7 +129,9 @@ class CartpoleSwingup(Task):
         )
 
     def planner_defaults(self, planner: str) -> dict[str, Any]:
-        """A 2-core CPU budget: 100 samples x 5 iterations, H = 20 (PETS: 400 x 5, H = 25).
+        """A 2-core CPU budget: 100 samples x 5 iterations, H = 20.
+
+        (PETS: 400 x 5, H = 25.)
 
         ``init_std = 1`` (normalised units): with 0.5 the oracle occasionally stays
         hanging, since from rest no 1 s plan reaches much reward.

@@ -9,7 +9,8 @@ rewards computed from the state:
 * Ant: ``v_x Phi(z, 0.75) - 1e-3 ||a||^2``
 * Hopper, Walker2d: ``v_x Phi(z, 1.2) Psi(phi) - 1e-3 ||a||^2``
 
-with ``Phi(z, z_des) = exp(-(z - z_des)^2)`` (eq. 37), ``Psi(phi) = (1 + cos 2 phi) / 2``
+with ``Phi(z, z_des) = exp(-(z - z_des)^2)`` (eq. 37),
+``Psi(phi) = (1 + cos 2 phi) / 2``
 (eq. 38), ``a`` the applied torque and ``v_x, phi, z`` read from the next state.
 
 State ``(qpos[drop:], qvel)``: the root x (and y for Ant) are left out, as gymnasium's
@@ -80,7 +81,9 @@ class Locomotion(Task):
 
     def dynamics(self, key: Key, state: Array, action: Array) -> Array:
         """Not a JAX task: the true dynamics run in MuJoCo."""
-        raise ValueError(f"task {self.name!r} runs in MuJoCo; use make_env() or oracle_model()")
+        raise ValueError(
+            f"task {self.name!r} runs in MuJoCo; use make_env() or oracle_model()"
+        )
 
     def success(self, states: Array) -> Array:
         """Locomotion has no success criterion; always False."""
@@ -91,7 +94,9 @@ class Locomotion(Task):
         """The host environment (gymnasium MuJoCo, no termination, widened torques)."""
         from vimpc.models.mujoco import MujocoEnv
 
-        return MujocoEnv(self.env_id, action_scale=self.action_scale, qpos_drop=self.qpos_drop)
+        return MujocoEnv(
+            self.env_id, action_scale=self.action_scale, qpos_drop=self.qpos_drop
+        )
 
     def oracle_model(self):
         """The MuJoCo simulator as a batched model (slow: host, one row at a time)."""
