@@ -142,8 +142,16 @@ def gram(particles: Array, bandwidths: Array, kernel: str = "rbf") -> tuple[Arra
     return K, grads.sum(axis=0)
 
 
+NORMALISATIONS = ("mean", "kernel_sum")
+
+
 def svgd_direction(
-    particles: Array, scores: Array, *, kernel: str = "rbf", bandwidths: Array | None = None
+    particles: Array,
+    scores: Array,
+    *,
+    kernel: str = "rbf",
+    bandwidths: Array | None = None,
+    normalisation: str = "mean",
 ) -> Array:
     """The SVGD direction of eq. (15): ``phi_i = mean_j [k_ji s_j + grad_j k_ji]``.
 
@@ -152,12 +160,20 @@ def svgd_direction(
         scores: ``[m, H, nu]``, ``grad log p`` at each particle.
         kernel: ``"rbf"`` or ``"time_factorised"``.
         bandwidths: fixed bandwidth(s); the median heuristic by default.
+        normalisation: ``"mean"`` divides by m (eq. 15); ``"kernel_sum"`` divides
+            particle i's sum by ``sum_j k_ji`` instead, a per-particle positive
+            rescaling (same fixed points) under which a particle far from the others
+            takes the step of a single particle, whatever m and the bandwidth are.
 
     Returns:
         ``[m, H, nu]`` the direction (ascent on ``log p``).
     """
+    if normalisation not in NORMALISATIONS:
+        raise ValueError(f"normalisation must be one of {NORMALISATIONS}, got {normalisation!r}")
     if bandwidths is None:
         bandwidths = bandwidth(jax.lax.stop_gradient(particles), kernel)
     K, repulsive = gram(particles, bandwidths, kernel)
     driving = jnp.einsum("ji,jhu->ihu", K, scores)
-    return (driving + repulsive) / particles.shape[0]
+    if normalisation == "mean":
+        return (driving + repulsive) / particles.shape[0]
+    return (driving + repulsive) / K.sum(axis=0)[:, None, None]

@@ -47,6 +47,8 @@ CASES: dict[str, str] = {
     "paets_k500_p20_h30": "vimpc.experiments.bench_pets:paets_k500_p20_h30",
     "mppi_pointmass_k1000_h30": "vimpc.experiments.bench_cases:mppi_pointmass_k1000_h30",
     "mppi_pointmass_k4096_h64": "vimpc.experiments.bench_cases:mppi_pointmass_k4096_h64",
+    "svmpc_planar_nav": "vimpc.experiments.bench_svmpc:svmpc_planar_nav",
+    "svmpc_planar_nav_peer_setting": "vimpc.experiments.bench_svmpc:svmpc_planar_nav_peer_setting",
 }
 
 

@@ -18,6 +18,8 @@ from typing import Any
 REPRODUCTIONS: dict[str, str] = {
     "pets-cartpole": "vimpc.experiments.mbrl_repro:pets_cartpole",
     "paets-locomotion": "vimpc.experiments.mbrl_repro:paets_locomotion",
+    "svmpc-table6": "vimpc.experiments.svmpc_repro:run_table6",
+    "svtrajopt-fig5": "vimpc.experiments.svmpc_repro:run_fig5",
 }
 
 

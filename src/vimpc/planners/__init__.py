@@ -12,6 +12,8 @@ from typing import Any
 
 from vimpc.planners.presets import cem, cmaes, mppi, paets, pets, prop_cem, random_shooting, vimpc
 from vimpc.planners.sampling import SamplingState, sampling_planner
+from vimpc.planners.svmpc import svmpc, svmpc_plc
+from vimpc.planners.svtrajopt import svtrajopt
 from vimpc.types import Planner
 
 PLANNERS: dict[str, Callable[..., Planner]] = {
@@ -22,6 +24,9 @@ PLANNERS: dict[str, Callable[..., Planner]] = {
     "pets": pets,
     "paets": paets,
     "random_shooting": random_shooting,
+    "svmpc": svmpc,
+    "svmpc_plc": svmpc_plc,
+    "svtrajopt": svtrajopt,
 }
 
 

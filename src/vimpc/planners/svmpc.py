@@ -117,6 +117,7 @@ def svmpc(
     num_iterations: int = 1,
     warmstart_iterations: int | None = None,
     kernel: str = "rbf",
+    kernel_normalisation: str = "mean",
     prior: str = "mixture",
     prior_std: float | None = None,
     init_std: float | None = None,
@@ -145,6 +146,8 @@ def svmpc(
         warmstart_iterations: iterations of the first plan after ``init`` (default:
             ``num_iterations``).
         kernel: ``"rbf"`` or ``"time_factorised"`` (eq. 21).
+        kernel_normalisation: ``"mean"`` (1 / m, eq. 15) or ``"kernel_sum"`` (see
+            :func:`vimpc.kernels.svgd_direction`).
         prior: ``"mixture"`` (shifted particles, app. C) or ``"uniform"``.
         prior_std: std of the mixture components (default ``noise_std``).
         init_std: spread of the initial particles around the nominal (default
@@ -188,6 +191,7 @@ def svmpc(
         raise ValueError(f"temperature must be > 0, got {temperature}")
     _check("likelihood", likelihood, LIKELIHOODS)
     kernels.check_kernel(kernel)
+    _check("kernel_normalisation", kernel_normalisation, kernels.NORMALISATIONS)
     _check("prior", prior, PRIORS)
     _check("action", action, ACTIONS)
     _check("gradient", gradient, GRADIENTS)
@@ -300,7 +304,9 @@ def svmpc(
             log_q = log_prior(particles, state)
             grad_prior = jax.grad(lambda th: jnp.sum(log_prior(th, state)))(particles)
         scores = grad_lik + grad_prior  # eq. (16)-(17)
-        phi = kernels.svgd_direction(particles, scores, kernel=kernel)
+        phi = kernels.svgd_direction(
+            particles, scores, kernel=kernel, normalisation=kernel_normalisation
+        )
         if optimizer is None:
             new = particles + step_size * phi
         else:

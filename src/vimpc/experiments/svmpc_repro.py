@@ -1,0 +1,313 @@
+"""Reproductions of the SV-MPC paper: table 6 (planar navigation) and fig. 5 (SV-TrajOpt).
+
+Lambert et al., *Stein Variational Model Predictive Control*, CoRL 2020,
+https://arxiv.org/abs/2011.07641.
+
+* ``svmpc-table6``: 25 closed-loop trials of ``planar_nav`` (300 steps) for SV-MPC
+  with 32, 12 and 6 particles (8 samples each), MPPI (32 samples) and CEM (32
+  samples) at the settings of table 3 (horizon 64, 30 warm-start iterations at the
+  first step, 1 iteration per step, sigma^2 = 100, epsilon = 10, alpha = 1e-3, CEM
+  elites 10 %). Rows carry the success rate and the mean episode cost of the
+  successful trials beside the paper's numbers. Each planner is compiled once and its
+  trials are vmapped.
+* ``svtrajopt-fig5``: SV-TrajOpt on ``motion_planning_2d`` from prior samples; the
+  particles after 0, 10 and 100 SVGD iterations and after SGD refinement, the number
+  of distinct routes and whether the best particle is collision-free.
+
+Also :func:`plan_figure`, one SV-MPC plan on ``planar_nav`` with every particle's
+sampled rollouts in its own colour (fig. 2).
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import time
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vimpc.planners import build_planner
+from vimpc.tasks import make_task
+
+# Table 6 (success rate in %, cost of the successful trials in 1e3); MPPI's cost is
+# not given in the paper.
+PAPER_TABLE6 = {
+    "svmpc-32": {"success_rate": 0.96, "mean_cost": 20.7e3},
+    "svmpc-12": {"success_rate": 0.96, "mean_cost": 21.8e3},
+    "svmpc-6": {"success_rate": 0.84, "mean_cost": 25.6e3},
+    "svmpc-32-eq15": {"success_rate": 0.96, "mean_cost": 20.7e3},
+    "mppi": {"success_rate": 0.64, "mean_cost": None},
+    "cem": {"success_rate": 0.64, "mean_cost": 25.4e3},
+}
+
+
+def _rows_to_console(rows: list[dict[str, Any]]) -> str:
+    lines = [f"{'row':<10} {'success':>8} {'paper':>6} {'cost(succ)':>11} {'paper':>8} {'crash':>6}"]
+    for row in rows:
+        paper = row["paper"]
+        cost = row["mean_cost"]
+        pcost = paper.get("mean_cost")
+        lines.append(
+            f"{row['label']:<10} {row['success_rate']:>8.2f} {paper['success_rate']:>6.2f} "
+            f"{(f'{cost:.0f}' if cost is not None else '-'):>11} "
+            f"{(f'{pcost:.0f}' if pcost is not None else '-'):>8} {row['crash_rate']:>6.2f}"
+        )
+    return "\n".join(lines)
+
+
+def closed_loop(key, task, planner, warm_planner, num_trials: int, episode_length: int):
+    """Vmapped, jitted closed-loop trials with a warm-start planner for the first step.
+
+    ``warm_planner`` shares ``planner``'s state structure (the same factory with more
+    iterations); it plans only the first step. The model is the task's oracle.
+
+    Args:
+        key: one key; each trial gets its own split.
+        task: a JAX task.
+        planner: the planner of steps 1..T-1.
+        warm_planner: the planner of step 0.
+        num_trials: E.
+        episode_length: T.
+
+    Returns:
+        ``(states[E, T + 1, nx], costs[E, T])`` as NumPy arrays.
+    """
+
+    def act(plan_with, key_t, pstate, state):
+        key_plan, key_env = jax.random.split(key_t)
+        controls, pstate, _ = plan_with.plan(key_plan, pstate, task.problem(state))
+        pstate = plan_with.shift(pstate, 1)
+        action = controls[0]
+        next_state = task.dynamics(key_env, state, action)
+        return pstate, next_state, task.cost(state, action, next_state)
+
+    def episode(key_episode):
+        key_init, key_loop = jax.random.split(key_episode)
+        state0 = task.initial_state(key_init)
+        keys = jax.random.split(key_loop, episode_length)
+        pstate, state1, cost0 = act(warm_planner, keys[0], planner.init(key_init), state0)
+
+        def body(carry, key_t):
+            pstate, state = carry
+            pstate, next_state, cost = act(planner, key_t, pstate, state)
+            return (pstate, next_state), (next_state, cost)
+
+        _, (states, costs) = jax.lax.scan(body, (pstate, state1), keys[1:])
+        states = jnp.concatenate([state0[None], state1[None], states], axis=0)
+        return states, jnp.concatenate([cost0[None], costs], axis=0)
+
+    run = eqx.filter_jit(jax.vmap(episode))
+    states, costs = run(jax.random.split(key, num_trials))
+    return np.asarray(states), np.asarray(costs)
+
+
+def table6_configs(quick: bool) -> list[tuple[str, str, dict[str, Any]]]:
+    """``(label, planner, overrides)`` of the rows of table 6."""
+    counts = (32, 12, 6)
+    rows = [(f"svmpc-{m}", "svmpc", {"num_particles": m}) for m in counts]
+    # Table 3's epsilon = 10 taken literally, with the 1 / m of eq. (15).
+    literal = {"num_particles": 32, "step_size": 10.0 / 50.0**2, "kernel_normalisation": "mean"}
+    rows += [("svmpc-32-eq15", "svmpc", literal)]
+    rows += [("mppi", "mppi", {}), ("cem", "cem", {})]
+    if quick:
+        return rows
+    return rows
+
+
+def run_table6(
+    *,
+    quick: bool = False,
+    out_dir: pathlib.Path | str = "runs/reproduce/svmpc-table6",
+    seed: int = 0,
+    overrides: dict[str, Any] | None = None,
+    num_trials: int | None = None,
+) -> dict[str, Any]:
+    """``vimpc reproduce svmpc-table6``: table 6 of Lambert et al. (25 trials).
+
+    Args:
+        quick: 4 trials instead of 25 (same settings otherwise).
+        out_dir: where ``results.json`` is written.
+        seed: PRNG seed.
+        overrides: extra SV-MPC settings (e.g. ``{"kernel": "time_factorised"}``).
+        num_trials: override the trial count.
+
+    Returns:
+        ``{"rows": [...], "figures": [...]}``.
+    """
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    task = make_task("planar_nav")
+    trials = num_trials or (4 if quick else 25)
+    rows = []
+    key = jax.random.key(seed)
+    for label, name, extra in table6_configs(quick):
+        defaults = dict(task.planner_defaults(name))
+        settings = {**(overrides or {}), **extra} if name == "svmpc" else dict(extra)
+        planner = build_planner(
+            name, horizon=task.horizon, action_dim=task.action_dim,
+            defaults=defaults, overrides=settings,
+        )
+        if name == "svmpc":
+            warm = planner  # warm start inside the planner (warmstart_iterations)
+        else:
+            warm = build_planner(
+                name, horizon=task.horizon, action_dim=task.action_dim, defaults=defaults,
+                overrides={**settings, "num_iterations": 30},
+            )
+        start = time.perf_counter()
+        # Every row sees the same trial keys (common random numbers).
+        states, costs = closed_loop(key, task, planner, warm, trials, task.episode_length)
+        wall = time.perf_counter() - start
+        success = np.asarray(jax.vmap(task.success)(jnp.asarray(states)))
+        crashed = np.asarray(jax.vmap(task.crashed)(jnp.asarray(states)))
+        episode_cost = costs.sum(axis=1)
+        final_dist = np.linalg.norm(states[:, -1, :2] - np.asarray(task.goal)[None], axis=1)
+        row = {
+            "label": label,
+            "success_rate": float(success.mean()),
+            "mean_cost": float(episode_cost[success].mean()) if success.any() else None,
+            "crash_rate": float(crashed.mean()),
+            "mean_cost_all": float(episode_cost.mean()),
+            "median_final_dist": float(np.median(final_dist)),
+            "trials": int(trials),
+            "wall_s": wall,
+            "settings": {k: v for k, v in {**defaults, **settings}.items() if _jsonable(v)},
+            "paper": PAPER_TABLE6[label],
+        }
+        rows.append(row)
+        print(f"{label}: success {row['success_rate']:.2f} crash {row['crash_rate']:.2f} "
+              f"cost(succ) {row['mean_cost']} ({wall:.0f} s)", flush=True)
+    result = {"name": "svmpc-table6", "quick": quick, "rows": rows, "figures": []}
+    _write_json(out_dir / "results.json", result)
+    print(_rows_to_console(rows), flush=True)
+    return result
+
+
+def _jsonable(value: Any) -> bool:
+    return isinstance(value, int | float | str | bool) or value is None
+
+
+def _write_json(path: pathlib.Path, payload: dict[str, Any]) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(payload, indent=2))
+    tmp.replace(path)
+
+
+def route_labels(positions: np.ndarray, points) -> list[str]:
+    """Route of each path ``positions[S, T, 2]``: the side of each route point it passes.
+
+    The sign of the angle swept by ``p_t - c`` per point ``c`` (its winding), one
+    letter per point.
+    """
+    positions = np.asarray(positions, np.float64)
+    centres = np.asarray(points, np.float64).reshape(-1, 2)
+    rel = positions[:, None] - centres[None, :, None]
+    angle = np.unwrap(np.arctan2(rel[..., 1], rel[..., 0]), axis=-1)
+    swept = angle[..., -1] - angle[..., 0]
+    return ["".join("L" if a < 0 else "R" for a in row) for row in swept]
+
+
+def run_fig5(
+    *,
+    quick: bool = False,
+    out_dir: pathlib.Path | str = "runs/reproduce/svtrajopt-fig5",
+    seed: int = 0,
+) -> dict[str, Any]:
+    """``vimpc reproduce svtrajopt-fig5``: SV-TrajOpt on the Gaussian-mixture map.
+
+    Args:
+        quick: the same run (it takes seconds); kept for the registry signature.
+        out_dir: where the figure and ``results.json`` go.
+        seed: PRNG seed.
+
+    Returns:
+        ``{"rows": [...], "figures": [...]}``.
+    """
+    del quick
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    task = make_task("motion_planning_2d")
+    defaults = dict(task.planner_defaults("svtrajopt"))
+    problem = task.problem(task.initial_state(None))
+    key_init, key_a, key_b = jax.random.split(jax.random.key(seed), 3)
+    first = build_planner("svtrajopt", horizon=task.horizon, action_dim=2,
+                          defaults=defaults, overrides={"num_iterations": 10})
+    rest = build_planner("svtrajopt", horizon=task.horizon, action_dim=2,
+                         defaults=defaults, overrides={"num_iterations": 90})
+    rollout = jax.jit(lambda k, c, p: p.rollout(k, c)[0][:, 0])
+    state0 = first.init(key_init)
+    _, state10, _ = jax.jit(first.plan)(key_a, state0, problem)
+    controls, state100, info = jax.jit(rest.plan)(key_b, state10, problem)
+    snapshots = [
+        ("t=0 (prior samples)", np.asarray(rollout(key_a, state0.particles, problem))),
+        ("t=10", np.asarray(rollout(key_a, state10.particles, problem))),
+        ("t=100", np.asarray(rollout(key_a, state100.particles, problem))),
+        ("refined (50 SGD steps)", np.asarray(rollout(key_a, state100.refined, problem))),
+    ]
+    refined = snapshots[-1][1]
+    labels = route_labels(refined, task.route_points())
+    best = int(np.argmax(np.asarray(info.log_weights)))
+    collide = np.asarray(jax.vmap(lambda s: jnp.any(task.in_collision(s)))(jnp.asarray(refined)))
+    final = np.linalg.norm(refined[:, -1] - np.asarray(task.goal)[None], axis=1)
+    feasible = (~collide) & (final < 1.0)
+    routes = sorted({lab for lab, ok in zip(labels, feasible, strict=True) if ok})
+    figures = []
+    try:
+        from vimpc.plotting.svmpc import plot_fig5
+
+        path = out_dir / "fig5.png"
+        plot_fig5(task, snapshots, best, path)
+        figures.append(str(path))
+    except ImportError:  # matplotlib is an optional extra
+        pass
+    row = {
+        "label": "svtrajopt",
+        "routes": len(routes),
+        "route_labels": routes,
+        "best_collision_free": bool(not collide[best]),
+        "best_final_dist": float(final[best]),
+        "best_cost": float(np.asarray(info.costs)[best]),
+        "collision_free_particles": int((~collide).sum()),
+        "particles": int(refined.shape[0]),
+        "paper": {"routes": ">= 2 (fig. 5)", "best_collision_free": True},
+    }
+    result = {"name": "svtrajopt-fig5", "quick": False, "rows": [row], "figures": figures}
+    _write_json(out_dir / "results.json", result)
+    print(json.dumps(row), flush=True)
+    return result
+
+
+def plan_figure(
+    *, seed: int = 0, out: pathlib.Path | str = "runs/svmpc_plan.png", num_rollouts: int = 8
+) -> str:
+    """One SV-MPC plan on ``planar_nav`` drawn as fig. 2: rollouts per particle, one colour each.
+
+    Args:
+        seed: PRNG seed.
+        out: the PNG path.
+        num_rollouts: sampled rollouts drawn per particle.
+
+    Returns:
+        The path written.
+    """
+    from vimpc.plotting.svmpc import plot_particle_rollouts
+
+    task = make_task("planar_nav")
+    planner = build_planner("svmpc", horizon=task.horizon, action_dim=2,
+                            defaults=task.planner_defaults("svmpc"))
+    problem = task.problem(task.initial_state(None))
+    key_init, key_plan, key_post, key_roll = jax.random.split(jax.random.key(seed), 4)
+    state = planner.init(key_init)
+    _, state, _ = jax.jit(planner.plan)(key_plan, state, problem)
+    m = state.particles.shape[0]
+    controls, log_w = planner.posterior(key_post, state, m * num_rollouts)
+    positions = jax.jit(lambda k, c: problem.rollout(k, c)[0][:, 0, :, :2])(key_roll, controls)
+    positions = np.asarray(positions).reshape(num_rollouts, m, -1, 2).transpose(1, 0, 2, 3)
+    return plot_particle_rollouts(
+        task, positions, np.exp(np.asarray(state.log_weights)), out,
+        title=f"SV-MPC plan, {m} particles (fig. 2)",
+    )

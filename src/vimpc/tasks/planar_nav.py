@@ -1,0 +1,174 @@
+"""Planar navigation through a 4 x 4 grid of obstacles (SV-MPC, sec. 6 and app. K).
+
+Lambert et al., *Stein Variational Model Predictive Control*, CoRL 2020,
+https://arxiv.org/abs/2011.07641, fig. 2-3, tables 2, 3 and 6.
+
+A holonomic point robot, state ``x = (p, v) in R^4``, acceleration control
+``u in [-50, 50]^2`` (normalised actions times ``max_accel``), explicit Euler with
+``dt = 0.015``: ``p' = p + dt v``, ``v' = v + dt (u + w)``, additive noise
+``w ~ N(0, 0.1 I)`` in the acceleration channel (table 2). A robot that is inside an
+obstacle has crashed: it stays where it is for the rest of the episode. Costs are
+eq. (92)-(93) in physical units:
+``c = 0.5 ||p - g||^2 + 0.25 ||v||^2 + 0.2 ||u||^2``, ``c_T = 1000 ||p - g||^2 +
+0.1 ||v||^2``, with no explicit collision term (``collision_cost`` adds one).
+
+Start ``(-9, -9)``, goal ``(9, 9)``, obstacles centred on the grid ``{-6, -2, 2, 6}^2``
+(so the straight line to the goal runs through four of them). The paper gives neither
+the layout nor the obstacle shape; the layout follows the reference code's
+``grid_4x4`` preset (squares of side 2.1 at spacing 4), drawn here as circles of the
+same area (radius 1.2). Success: the final position within 1 of the goal and no crash.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from vimpc.tasks.base import Planar
+from vimpc.types import Array, Key
+
+_GRID = (-6.0, -2.0, 2.0, 6.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanarNav(Planar):
+    """The SV-MPC planar-navigation task (tables 2-3, eq. 92-93).
+
+    Attributes:
+        dt: integration step (s).
+        max_accel: acceleration of a unit normalised action (m/s^2).
+        noise_var: variance of the additive acceleration noise (table 2: 0.1).
+        goal_radius: success radius around the goal.
+        w_pos, w_vel, w_ctrl: weights of eq. (92).
+        w_pos_terminal, w_vel_terminal: weights of eq. (93).
+        collision_cost: cost per step spent in collision (0 in the paper).
+    """
+
+    name = "planar_nav"
+    state_dim = 4
+    action_dim = 2
+    episode_length: int = 300
+    horizon: int = 64
+    start: tuple[float, float] = (-9.0, -9.0)
+    goal: tuple[float, float] = (9.0, 9.0)
+    obstacles: tuple[tuple[float, float, float], ...] = tuple(
+        (x, y, 1.2) for y in _GRID for x in _GRID
+    )
+    bounds: tuple[float, float] = (-11.0, 11.0)
+    dt: float = 0.015
+    max_accel: float = 50.0
+    noise_var: float = 0.1
+    goal_radius: float = 1.0
+    w_pos: float = 0.5
+    w_vel: float = 0.25
+    w_ctrl: float = 0.2
+    w_pos_terminal: float = 1000.0
+    w_vel_terminal: float = 0.1
+    collision_cost: float = 0.0
+
+    def initial_state(self, key: Key) -> Array:
+        """At rest at ``start``."""
+        del key
+        return jnp.array([*self.start, 0.0, 0.0], jnp.float32)
+
+    def in_collision(self, position: Array) -> Array:
+        """Whether ``position[..., 2]`` lies inside an obstacle (bool ``[...]``)."""
+        obstacles = jnp.asarray(self.obstacles, position.dtype)
+        obstacles = obstacles.reshape((1,) * (position.ndim - 1) + obstacles.shape)
+        diff = position[..., None, :] - obstacles[..., :2]
+        dist2 = jnp.sum(diff**2, axis=-1)
+        return jnp.any(dist2 < obstacles[..., 2] ** 2, axis=-1)
+
+    def _step(self, state: Array, accel: Array) -> Array:
+        position, velocity = state[:2], state[2:]
+        moved = jnp.concatenate([position + self.dt * velocity, velocity + self.dt * accel])
+        # A crash stops all further motion (sec. 6).
+        return jnp.where(self.in_collision(position), state, moved)
+
+    def dynamics(self, key: Key, state: Array, action: Array) -> Array:
+        """Double integrator with acceleration noise; frozen after a crash."""
+        noise = math.sqrt(self.noise_var) * jax.random.normal(key, (2,), state.dtype)
+        return self._step(state, self.max_accel * action + noise)
+
+    def cost(self, state: Array, action: Array, next_state: Array) -> Array:
+        """Eq. (92) at the current state and control (physical units)."""
+        del next_state
+        goal = jnp.asarray(self.goal, state.dtype)
+        accel = self.max_accel * action
+        value = (
+            self.w_pos * jnp.sum((state[:2] - goal) ** 2)
+            + self.w_vel * jnp.sum(state[2:] ** 2)
+            + self.w_ctrl * jnp.sum(accel**2)
+        )
+        if self.collision_cost:
+            value = value + self.collision_cost * self.in_collision(state[:2]).astype(state.dtype)
+        return value
+
+    def terminal_cost(self, state: Array) -> Array:
+        """Eq. (93)."""
+        goal = jnp.asarray(self.goal, state.dtype)
+        return self.w_pos_terminal * jnp.sum(
+            (state[:2] - goal) ** 2
+        ) + self.w_vel_terminal * jnp.sum(state[2:] ** 2)
+
+    def crashed(self, states: Array) -> Array:
+        """Whether an episode ``states[T + 1, nx]`` ever entered an obstacle."""
+        return jnp.any(self.in_collision(states[:, :2]))
+
+    def success(self, states: Array) -> Array:
+        """Final position within ``goal_radius`` of the goal and no crash."""
+        goal = jnp.asarray(self.goal, states.dtype)
+        final = jnp.sqrt(jnp.sum((states[-1, :2] - goal) ** 2))
+        return (final < self.goal_radius) & ~self.crashed(states)
+
+    def planner_defaults(self, planner: str) -> dict[str, Any]:
+        """Table 3: sigma^2 = 100, alpha = 1e-3, H = 64, 1 iteration per step, 8 samples.
+
+        Physical units are mapped to normalised controls (u / 50): sigma = 10 / 50 and
+        the EU temperature ``1 / alpha`` acts on raw costs. The SV-MPC step is the
+        one deviation: table 3's epsilon = 10 (``step_size = 10 / 50^2``, i.e.
+        epsilon / sigma^2 = 0.1) with the 1 / m of eq. (15) moves 32 particles by
+        about 1 % of their likelihood step per MPC step here, and that planner
+        reaches the goal in none of 4 trials, so the default is epsilon = sigma^2
+        (the MPPI limit of app. F) with the kernel-sum normalisation of
+        :func:`vimpc.kernels.svgd_direction`. ``{"step_size": 0.004,
+        "kernel_normalisation": "mean"}`` gives the literal setting.
+        """
+        sigma = 10.0 / self.max_accel
+        if planner.startswith("svmpc"):
+            return {
+                "num_particles": 32,
+                "num_samples": 8,
+                "noise_std": sigma,
+                "step_size": sigma**2,
+                "kernel_normalisation": "kernel_sum",
+                "temperature": 1e3,
+                "elite_fraction": 0.1,
+                "num_iterations": 1,
+                "warmstart_iterations": 30,
+                "prior_std": sigma,
+                "init_std": sigma,
+            }
+        if planner == "mppi":
+            return {
+                "num_samples": 32,
+                "num_iterations": 1,
+                "init_std": sigma,
+                "temperature": 1e3,
+                "normalize": False,
+                "alpha": 0.0,
+            }
+        if planner == "cem":
+            return {
+                "num_samples": 32,
+                "num_iterations": 1,
+                "init_std": sigma,
+                "elite_fraction": 0.1,
+                "update_std": False,
+                "alpha": 0.0,
+            }
+        return {"num_samples": 256, "num_iterations": 1, "init_std": sigma}

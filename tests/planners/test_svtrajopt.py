@@ -1,0 +1,111 @@
+"""SV-TrajOpt (Lambert et al. 2020, alg. 2, app. H): closed forms, prior, chaining."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from vimpc.planners.svtrajopt import smoothness_precision, svtrajopt
+
+H, NU = 6, 2
+
+
+class QuadProblem(eqx.Module):
+    """Deterministic costs ``||U - target||^2``."""
+
+    target: jax.Array
+
+    def evaluate(self, key, controls):
+        del key
+        return jnp.sum((controls - self.target[None]) ** 2, axis=(1, 2))[:, None]
+
+
+TARGET = jnp.linspace(-0.4, 0.4, H * NU).reshape(H, NU)
+
+
+def test_precision_is_tridiagonal_and_positive_definite():
+    Q = smoothness_precision(H, 0.5, 0.1)
+    assert np.allclose(Q, Q.T)
+    assert np.all(np.linalg.eigvalsh(Q) > 0)
+    assert np.allclose(np.triu(Q, 2), 0) and np.allclose(np.tril(Q, -2), 0)
+
+
+def test_prior_samples_have_the_prior_covariance():
+    planner = svtrajopt(horizon=H, action_dim=1, num_particles=4000, prior_std=0.3,
+                        smoothness_std=0.5)
+    samples = np.asarray(planner.init(jax.random.key(0)).particles)[..., 0]
+    cov = np.cov(samples.T)
+    want = np.linalg.inv(smoothness_precision(H, 0.3, 0.5))
+    # 4000 samples: entries within ~4 standard errors (0.1 * max variance).
+    np.testing.assert_allclose(cov, want, atol=0.1 * want.max())
+
+
+def test_one_particle_step_is_minus_alpha_grad_cost_plus_prior():
+    eps, temp = 0.01, 2.0
+    planner = svtrajopt(horizon=H, action_dim=NU, num_particles=1, step_size=eps,
+                        temperature=temp, num_iterations=1, refine_iterations=0)
+    state = planner.init(jax.random.key(1))
+    theta = np.asarray(state.particles[0], np.float64)
+    _, new, _ = jax.jit(planner.plan)(jax.random.key(2), state, QuadProblem(TARGET))
+    Q = smoothness_precision(H, 0.5, 0.1)
+    grad = -2 * (theta - np.asarray(TARGET)) / temp - Q @ theta  # eq. (91) + prior
+    np.testing.assert_allclose(new.particles[0], np.clip(theta + eps * grad, -1, 1), atol=1e-5)
+
+
+def test_chained_plans_equal_one_longer_plan():
+    kwargs = dict(horizon=H, action_dim=NU, num_particles=4, step_size=0.005, refine_iterations=3)
+    problem = QuadProblem(TARGET)
+    state0 = svtrajopt(**kwargs).init(jax.random.key(3))
+    long = svtrajopt(num_iterations=4, **kwargs)
+    short = svtrajopt(num_iterations=2, **kwargs)
+    key = jax.random.key(4)
+    c4, s4, _ = jax.jit(long.plan)(key, state0, problem)
+    _, s2, _ = jax.jit(short.plan)(key, state0, problem)
+    c22, s22, _ = jax.jit(short.plan)(key, s2, problem)
+    np.testing.assert_allclose(s22.particles, s4.particles, atol=1e-6)
+    np.testing.assert_allclose(c22, c4, atol=1e-6)
+
+
+def test_tolerance_stops_svgd_early():
+    kwargs = dict(horizon=H, action_dim=NU, num_particles=3, step_size=0.005, refine_iterations=0)
+    problem, key = QuadProblem(TARGET), jax.random.key(5)
+    state0 = svtrajopt(**kwargs).init(jax.random.key(6))
+    _, stopped, _ = jax.jit(svtrajopt(num_iterations=50, tolerance=10.0, **kwargs).plan)(key, state0, problem)
+    _, once, _ = jax.jit(svtrajopt(num_iterations=1, **kwargs).plan)(key, state0, problem)
+    np.testing.assert_allclose(stopped.particles, once.particles, atol=1e-6)
+
+
+def test_refinement_and_best_particle():
+    planner = svtrajopt(horizon=H, action_dim=NU, num_particles=5, step_size=0.005,
+                        num_iterations=20, refine_iterations=30, refine_step_size=0.005,
+                        temperature=0.5)
+    problem = QuadProblem(TARGET)
+    controls, state, info = jax.jit(planner.plan)(jax.random.key(7), planner.init(jax.random.key(8)), problem)
+    cost_svgd = np.asarray(problem.evaluate(None, state.particles))[:, 0]
+    cost_refined = np.asarray(info.costs)
+    assert np.all(cost_refined <= cost_svgd + 1e-6)  # gradient steps on a convex cost
+    best = int(np.argmax(np.asarray(state.log_weights)))
+    np.testing.assert_array_equal(controls, state.refined[best])
+    assert info.component_weights.shape == (5,)
+    posterior, log_w = planner.posterior(jax.random.key(0), state, 5)
+    np.testing.assert_array_equal(posterior, state.refined)
+    np.testing.assert_allclose(np.exp(np.asarray(log_w)).sum(), 1.0, rtol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "bad"),
+    [({"num_particles": 0}, "0"), ({"step_size": 0.0}, "0.0"), ({"kernel": "cosine"}, "'cosine'")],
+)
+def test_bad_settings_raise(kwargs, bad):
+    with pytest.raises(ValueError, match=bad):
+        svtrajopt(horizon=H, action_dim=NU, **kwargs)
+
+
+@pytest.mark.slow
+def test_fig5_two_routes_and_feasible_best(tmp_path):
+    from vimpc.experiments.svmpc_repro import run_fig5
+
+    row = run_fig5(quick=True, out_dir=tmp_path, seed=0)["rows"][0]
+    assert row["routes"] >= 2
+    assert row["best_collision_free"] and row["best_final_dist"] < 1.0
