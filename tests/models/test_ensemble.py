@@ -6,8 +6,17 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from vimpc.models.ensemble import Member, bound_logvar, ensemble
+from vimpc.models.ensemble import Member, bound_logvar
+from vimpc.models.ensemble import ensemble as _ensemble
 from vimpc.rollout import ModelProblem
+
+# Jitted once per configuration: op-by-op eager dispatch is far slower on 2 cores.
+ensemble = eqx.filter_jit(_ensemble)
+
+
+@eqx.filter_jit
+def jstep(model, key, rollout_state, states, actions):
+    return model.step(key, rollout_state, states, actions)
 
 
 @pytest.fixture
@@ -76,7 +85,8 @@ def member_trace(model, key, rows, steps):
     ids = []
     states = jnp.zeros((rows, 2), jnp.float32)
     for t in range(steps):
-        nxt = model.step(
+        nxt = jstep(
+            model,
             jax.random.fold_in(key, t),
             rollout_state,
             states,
@@ -109,7 +119,7 @@ def test_expectation_averages_members(key):
     ids = member_trace(mock_ensemble(key, "expectation"), key, 8, 2)
     # Mean of (id + 1) over ids 0..3 is 2.5, i.e. "id" 1.5 for every row.
     model = mock_ensemble(key, "expectation")
-    out = model.step(key, None, jnp.zeros((8, 2)), jnp.zeros((8, 1)))
+    out = jstep(model, key, None, jnp.zeros((8, 2)), jnp.zeros((8, 1)))
     np.testing.assert_allclose(out, 2.5, rtol=1e-6)
     assert ids.shape == (2, 8)
 
@@ -140,16 +150,16 @@ def test_identical_members_expectation_equal_single_member(key):
     actions = jax.random.uniform(jax.random.fold_in(key, 2), (11, 2), minval=-1.0)
     # Identical members: the average is the single member up to summation rounding.
     np.testing.assert_allclose(
-        many.step(key, None, states, actions),
-        single.step(key, None, states, actions),
+        jstep(many, key, None, states, actions),
+        jstep(single, key, None, states, actions),
         rtol=1e-6,
         atol=1e-6,
     )
     # And TS1 without noise equals it too (every member is the same network).
     ts1 = many.with_propagation("ts1", deterministic=True)
     np.testing.assert_allclose(
-        ts1.step(key, None, states, actions),
-        single.step(key, None, states, actions),
+        jstep(ts1, key, None, states, actions),
+        jstep(single, key, None, states, actions),
         rtol=1e-6,
         atol=1e-6,
     )
@@ -177,7 +187,7 @@ def test_step_matches_numpy_reference(key):
         means.append(out[:, :2])
     ref = states + np.mean(means, axis=0)
     np.testing.assert_allclose(
-        model.step(key, None, jnp.asarray(states), jnp.asarray(actions)),
+        jstep(model, key, None, jnp.asarray(states), jnp.asarray(actions)),
         ref,
         rtol=1e-5,
         atol=1e-6,
@@ -187,9 +197,9 @@ def test_step_matches_numpy_reference(key):
 def test_deterministic_given_key_and_noise_differs_across_keys(key):
     model = ensemble(key=key, state_dim=3, action_dim=1, num_members=5, hidden=(16,))
     s, a = jnp.ones((10, 3)), jnp.zeros((10, 1))
-    out1 = model.step(key, None, s, a)
-    np.testing.assert_array_equal(out1, model.step(key, None, s, a))
-    assert not np.allclose(out1, model.step(jax.random.fold_in(key, 1), None, s, a))
+    out1 = jstep(model, key, None, s, a)
+    np.testing.assert_array_equal(out1, jstep(model, key, None, s, a))
+    assert not np.allclose(out1, jstep(model, jax.random.fold_in(key, 1), None, s, a))
 
 
 def test_model_problem_costs_shape_with_particles(key):
@@ -209,9 +219,9 @@ def test_model_problem_costs_shape_with_particles(key):
 def test_wrong_state_dimension_raises(key):
     model = ensemble(key=key, state_dim=4, action_dim=1, num_members=2, hidden=(8,))
     with pytest.raises(ValueError, match=r"states must have shape \[R, 4\].*\(3, 5\)"):
-        model.step(key, None, jnp.zeros((3, 5)), jnp.zeros((3, 1)))
+        jstep(model, key, None, jnp.zeros((3, 5)), jnp.zeros((3, 1)))
     with pytest.raises(ValueError, match="actions must have shape"):
-        model.step(key, None, jnp.zeros((3, 4)), jnp.zeros((3, 2)))
+        jstep(model, key, None, jnp.zeros((3, 4)), jnp.zeros((3, 2)))
     with pytest.raises(ValueError, match="propagation"):
         ensemble(key=key, state_dim=4, action_dim=1, propagation="ts2")
     with pytest.raises(ValueError, match="num_members"):

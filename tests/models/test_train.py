@@ -97,10 +97,14 @@ def test_fit_is_deterministic_and_keeps_best():
     ):
         np.testing.assert_array_equal(x, y)
     # The kept parameters are those of the best hold-out epoch, so their hold-out MSE
-    # is the reported one.
+    # is the reported one (recomputed here from the same split).
     m, info = outs[0]
     inputs, targets = tr.transitions(m, s, a, ns)
-    assert info.holdout_mse.shape == (2,)
+    holdout = tr._rng(key).permutation(len(s))[: info.num_holdout]
+    x = m.normalizer.normalize(jnp.asarray(inputs[holdout]))
+    mean, _ = m.predict_members(jnp.broadcast_to(x[None], (2,) + x.shape))
+    mse = np.mean((np.asarray(mean) - targets[holdout][None]) ** 2, axis=(1, 2))
+    np.testing.assert_allclose(mse, info.holdout_mse, rtol=1e-4)
 
 
 def test_empty_data_and_bad_shapes_raise():
