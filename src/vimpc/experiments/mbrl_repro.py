@@ -208,6 +208,8 @@ def pets_cartpole(*, quick: bool, out_dir: Path, seed: int = 0) -> dict[str, Any
     out_dir = Path(out_dir)
     settings = CARTPOLE_SETTINGS + (CARTPOLE_QUICK if quick else ())
     seeds = [seed] if quick else [seed, seed + 1, seed + 2]
+    # Quick and full runs are cached apart (their configs differ).
+    root = out_dir / "quick" if quick else out_dir
     rows = []
     for planner in PLANNERS:
         results = [
@@ -216,7 +218,7 @@ def pets_cartpole(*, quick: bool, out_dir: Path, seed: int = 0) -> dict[str, Any
                 planner=planner,
                 seed=s,
                 settings=settings,
-                out_dir=out_dir / f"{planner}-seed{s}",
+                out_dir=root / f"{planner}-seed{s}",
             )
             for s in seeds
         ]
@@ -232,6 +234,7 @@ def paets_locomotion(*, quick: bool, out_dir: Path, seed: int = 0) -> dict[str, 
     out_dir = Path(out_dir)
     tasks = ("halfcheetah",) if quick else tuple(LOCOMOTION_TABLE4)
     seeds = [seed] if quick else [seed + i for i in range(8)]
+    root = out_dir if quick else out_dir / "full"
     rows, figures = [], []
     for task in tasks:
         task_rows = []
@@ -246,7 +249,7 @@ def paets_locomotion(*, quick: bool, out_dir: Path, seed: int = 0) -> dict[str, 
                     planner=planner,
                     seed=s,
                     settings=settings,
-                    out_dir=out_dir / task / f"{planner}-seed{s}",
+                    out_dir=root / task / f"{planner}-seed{s}",
                     oracle=False,
                 )
                 for s in seeds
