@@ -67,7 +67,9 @@ def test_repulsive_term_vanishes_for_coincident_particles(kernel):
 def test_one_particle_is_a_plain_gradient_step():
     particle = jax.random.normal(jax.random.key(3), (1, 4, 2))
     score = jax.random.normal(jax.random.key(4), (1, 4, 2))
-    np.testing.assert_allclose(kernels.svgd_direction(particle, score), score, rtol=1e-6)
+    np.testing.assert_allclose(
+        kernels.svgd_direction(particle, score), score, rtol=1e-6
+    )
 
 
 def test_repulsion_pushes_two_particles_apart():
@@ -98,7 +100,10 @@ def test_svgd_covers_both_modes_of_a_gaussian_mixture():
     near_left = np.linalg.norm(final - np.array([[-2.0, 0.0]]), axis=1) < 1.25
     near_right = np.linalg.norm(final - np.array([[2.0, 0.0]]), axis=1) < 1.25
     # Both modes hold at least a quarter of the particles, almost none are lost between.
-    assert near_left.sum() >= 10 and near_right.sum() >= 10, (near_left.sum(), near_right.sum())
+    assert near_left.sum() >= 10 and near_right.sum() >= 10, (
+        near_left.sum(),
+        near_right.sum(),
+    )
     assert near_left.sum() + near_right.sum() >= 38
     # The repulsive term keeps each mode spread (gradient ascent would collapse it to
     # a point): the within-mode std is near 0.5, certainly above 0.3.

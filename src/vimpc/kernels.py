@@ -101,7 +101,7 @@ def time_factorised(x: Array, y: Array, bandwidths: Array) -> Array:
 
 
 def bandwidth(particles: Array, kernel: str = "rbf") -> Array:
-    """The median bandwidth(s) of ``particles[m, H, nu]`` for ``kernel``.
+    """Median-heuristic bandwidths of ``particles[m, H, nu]`` for ``kernel``.
 
     Returns:
         ``[]`` for ``"rbf"``, ``[H]`` for ``"time_factorised"``.
@@ -112,7 +112,9 @@ def bandwidth(particles: Array, kernel: str = "rbf") -> Array:
     return time_factorised_bandwidths(particles)
 
 
-def gram(particles: Array, bandwidths: Array, kernel: str = "rbf") -> tuple[Array, Array]:
+def gram(
+    particles: Array, bandwidths: Array, kernel: str = "rbf"
+) -> tuple[Array, Array]:
     """Gram matrix and repulsive term of ``particles[m, H, nu]``.
 
     Args:
@@ -169,7 +171,9 @@ def svgd_direction(
         ``[m, H, nu]`` the direction (ascent on ``log p``).
     """
     if normalisation not in NORMALISATIONS:
-        raise ValueError(f"normalisation must be one of {NORMALISATIONS}, got {normalisation!r}")
+        raise ValueError(
+            f"normalisation must be one of {NORMALISATIONS}, got {normalisation!r}"
+        )
     if bandwidths is None:
         bandwidths = bandwidth(jax.lax.stop_gradient(particles), kernel)
     K, repulsive = gram(particles, bandwidths, kernel)

@@ -1,4 +1,4 @@
-"""SV-MPC (Lambert et al. 2020): limits, app. C shift/prior, eq. (22) weights, errors."""
+"""SV-MPC (Lambert et al. 2020): limits, app. C shift/prior, eq. (22), errors."""
 
 import math
 
@@ -49,34 +49,65 @@ def _legacy():
 def test_one_particle_eu_equals_mppi(num_iterations):
     sigma, temperature = 0.3, 0.05
     sv = svmpc(
-        horizon=H, action_dim=NU, num_particles=1, num_samples=64, noise_std=sigma,
-        step_size=sigma**2, temperature=temperature, prior="uniform", init_std=0.0,
+        horizon=H,
+        action_dim=NU,
+        num_particles=1,
+        num_samples=64,
+        noise_std=sigma,
+        step_size=sigma**2,
+        temperature=temperature,
+        prior="uniform",
+        init_std=0.0,
         num_iterations=num_iterations,
     )
     mp = mppi(
-        horizon=H, action_dim=NU, num_samples=64, init_std=sigma, temperature=temperature,
-        normalize=False, alpha=0.0, num_iterations=num_iterations,
+        horizon=H,
+        action_dim=NU,
+        num_samples=64,
+        init_std=sigma,
+        temperature=temperature,
+        normalize=False,
+        alpha=0.0,
+        num_iterations=num_iterations,
     )
     key, problem = jax.random.key(7), _problem()
     controls, state, info = jax.jit(sv.plan)(key, sv.init(jax.random.key(0)), problem)
     r1, r2 = _legacy()
     with r1, r2:
-        ref, ref_state, ref_info = jax.jit(mp.plan)(key, mp.init(jax.random.key(0)), problem)
+        ref, ref_state, ref_info = jax.jit(mp.plan)(
+            key, mp.init(jax.random.key(0)), problem
+        )
     # App. F, eq. (83): the same samples, weights and new mean; float32 sums: 1e-5.
     np.testing.assert_allclose(controls, ref, atol=1e-5)
     np.testing.assert_allclose(state.particles[0], ref_state.dist.mean, atol=1e-5)
     np.testing.assert_allclose(info.costs, ref_info.costs, rtol=1e-6)
-    np.testing.assert_allclose(np.exp(info.log_weights), np.exp(ref_info.log_weights), atol=1e-5)
+    np.testing.assert_allclose(
+        np.exp(info.log_weights), np.exp(ref_info.log_weights), atol=1e-5
+    )
 
 
 def test_one_particle_plc_equals_cem():
     sigma = 0.3
     sv = svmpc(
-        horizon=H, action_dim=NU, num_particles=1, num_samples=50, noise_std=sigma,
-        likelihood="plc", elite_fraction=0.1, prior="uniform", init_std=0.0,
+        horizon=H,
+        action_dim=NU,
+        num_particles=1,
+        num_samples=50,
+        noise_std=sigma,
+        likelihood="plc",
+        elite_fraction=0.1,
+        prior="uniform",
+        init_std=0.0,
     )
-    ce = cem(horizon=H, action_dim=NU, num_samples=50, init_std=sigma, alpha=0.0,
-             elite_fraction=0.1, num_iterations=1)
+    ce = cem(
+        horizon=H,
+        action_dim=NU,
+        num_samples=50,
+        init_std=sigma,
+        alpha=0.0,
+        elite_fraction=0.1,
+        num_iterations=1,
+    )
     key, problem = jax.random.key(8), _problem()
     controls, _, _ = jax.jit(sv.plan)(key, sv.init(jax.random.key(0)), problem)
     r1, r2 = _legacy()
@@ -87,8 +118,14 @@ def test_one_particle_plc_equals_cem():
 
 
 def test_weights_follow_eq_22():
-    sv = svmpc(horizon=H, action_dim=NU, num_particles=4, num_samples=16, temperature=2.0,
-               prior="uniform")
+    sv = svmpc(
+        horizon=H,
+        action_dim=NU,
+        num_particles=4,
+        num_samples=16,
+        temperature=2.0,
+        prior="uniform",
+    )
     key, problem = jax.random.key(9), _problem()
     controls, state, info = jax.jit(sv.plan)(key, sv.init(jax.random.key(1)), problem)
     costs = np.asarray(info.costs, np.float64).reshape(4, 16)
@@ -103,13 +140,17 @@ def test_weights_follow_eq_22():
 
 
 def test_sampled_action_is_a_particle_and_deterministic():
-    sv = svmpc(horizon=H, action_dim=NU, num_particles=5, num_samples=8, action="sample")
+    sv = svmpc(
+        horizon=H, action_dim=NU, num_particles=5, num_samples=8, action="sample"
+    )
     key, problem = jax.random.key(10), _problem()
     state0 = sv.init(jax.random.key(2))
     c1, s1, _ = jax.jit(sv.plan)(key, state0, problem)
     c2, _, _ = jax.jit(sv.plan)(key, state0, problem)
     np.testing.assert_array_equal(c1, c2)
-    assert np.any(np.all(np.isclose(np.asarray(s1.particles), np.asarray(c1)[None]), axis=(1, 2)))
+    assert np.any(
+        np.all(np.isclose(np.asarray(s1.particles), np.asarray(c1)[None]), axis=(1, 2))
+    )
 
 
 def test_chained_iterations_and_warm_start():
@@ -136,18 +177,24 @@ def test_chained_iterations_and_warm_start():
 
 def test_shift_rolls_particles_and_makes_them_the_prior():
     sv = svmpc(horizon=H, action_dim=NU, num_particles=3, num_samples=8)
-    _, state, _ = jax.jit(sv.plan)(jax.random.key(12), sv.init(jax.random.key(4)), _problem())
+    _, state, _ = jax.jit(sv.plan)(
+        jax.random.key(12), sv.init(jax.random.key(4)), _problem()
+    )
     assert sv.shift(state, 0) is state
     shifted = sv.shift(state, 2)
     p = np.asarray(state.particles)
-    want = np.concatenate([p[:, 2:], np.repeat(p[:, -1:], 2, axis=1)], axis=1)  # eq. (29)
+    want = np.concatenate(
+        [p[:, 2:], np.repeat(p[:, -1:], 2, axis=1)], axis=1
+    )  # eq. (29)
     np.testing.assert_array_equal(shifted.particles, want)
     # App. C: the next prior is sum_i w^i N(shifted theta^i, .) (eq. 27).
     np.testing.assert_array_equal(shifted.prior_means, want)
     np.testing.assert_array_equal(shifted.prior_log_weights, state.log_weights)
     full = sv.shift(state, H)
     np.testing.assert_array_equal(full.particles, np.repeat(p[:, -1:], H, axis=1))
-    init_fill = svmpc(horizon=H, action_dim=NU, num_particles=3, fill="init").shift(state, H)
+    init_fill = svmpc(horizon=H, action_dim=NU, num_particles=3, fill="init").shift(
+        state, H
+    )
     np.testing.assert_array_equal(init_fill.particles, 0.0)
 
 
@@ -159,34 +206,58 @@ def test_mixture_prior_density_and_gradient_match_numpy():
     std = 0.8
     sq = ((theta[None] - means) ** 2).sum(axis=(1, 2))
     dens = np.exp(log_w) * np.exp(-0.5 * sq / std**2) / (2 * np.pi * std**2) ** (8 / 2)
-    got = mixture_log_prob(jnp.asarray(theta), jnp.asarray(means), jnp.asarray(log_w), std)
+    got = mixture_log_prob(
+        jnp.asarray(theta), jnp.asarray(means), jnp.asarray(log_w), std
+    )
     np.testing.assert_allclose(got, np.log(dens.sum()), rtol=1e-5)
     resp = dens / dens.sum()
     want_grad = np.einsum("k,khu->hu", resp, means - theta[None]) / std**2
-    grad = jax.grad(mixture_log_prob)(jnp.asarray(theta), jnp.asarray(means), jnp.asarray(log_w), std)
+    grad = jax.grad(mixture_log_prob)(
+        jnp.asarray(theta), jnp.asarray(means), jnp.asarray(log_w), std
+    )
     np.testing.assert_allclose(grad, want_grad, rtol=1e-4, atol=1e-5)
 
 
 def test_mixture_prior_pulls_a_particle_to_its_shifted_mean():
     # A flat likelihood (zero cost, exact gradient): one particle follows the prior,
     # theta += eps (mu - theta) / s^2, and contracts onto the prior mean.
-    sv = svmpc(horizon=H, action_dim=NU, num_particles=1, noise_std=0.5, step_size=0.05,
-               prior_std=0.5, num_iterations=20, gradient="autodiff")
+    sv = svmpc(
+        horizon=H,
+        action_dim=NU,
+        num_particles=1,
+        noise_std=0.5,
+        step_size=0.05,
+        prior_std=0.5,
+        num_iterations=20,
+        gradient="autodiff",
+    )
     state = sv.init(jax.random.key(5))
     target = jnp.full((H, NU), 0.3)
     state = state._replace(prior_means=target[None])
     _, new, _ = jax.jit(sv.plan)(jax.random.key(13), state, Flat())
     gap0 = np.abs(np.asarray(state.particles[0] - target))
     gap = np.abs(np.asarray(new.particles[0] - target))
-    np.testing.assert_allclose(gap, gap0 * (1 - 0.05 / 0.25) ** 20, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(
+        gap, gap0 * (1 - 0.05 / 0.25) ** 20, rtol=1e-4, atol=1e-6
+    )
 
 
 def test_autodiff_gradient_is_minus_alpha_grad_cost():
     target = jnp.linspace(-0.5, 0.5, H * NU).reshape(H, NU)
-    sv = svmpc(horizon=H, action_dim=NU, num_particles=1, gradient="autodiff",
-               temperature=4.0, step_size=0.5, prior="uniform", init_std=0.0)
+    sv = svmpc(
+        horizon=H,
+        action_dim=NU,
+        num_particles=1,
+        gradient="autodiff",
+        temperature=4.0,
+        step_size=0.5,
+        prior="uniform",
+        init_std=0.0,
+    )
     state = sv.init(jax.random.key(0))
-    controls, _, info = jax.jit(sv.plan)(jax.random.key(14), state, QuadProblem(target=target))
+    controls, _, info = jax.jit(sv.plan)(
+        jax.random.key(14), state, QuadProblem(target=target)
+    )
     # App. H, eq. (91): theta' = theta - eps * alpha * 2 (theta - target), theta = 0.
     np.testing.assert_allclose(controls, 0.5 / 4.0 * 2 * np.asarray(target), rtol=1e-6)
     assert info.costs.shape == (1,)
@@ -195,8 +266,14 @@ def test_autodiff_gradient_is_minus_alpha_grad_cost():
 def test_time_factorised_kernel_and_optax_optimiser_run():
     import optax
 
-    sv = svmpc(horizon=H, action_dim=NU, num_particles=4, num_samples=8,
-               kernel="time_factorised", optimizer=optax.sgd(0.05, momentum=0.9))
+    sv = svmpc(
+        horizon=H,
+        action_dim=NU,
+        num_particles=4,
+        num_samples=8,
+        kernel="time_factorised",
+        optimizer=optax.sgd(0.05, momentum=0.9),
+    )
     state = sv.init(jax.random.key(6))
     controls, state, info = jax.jit(sv.plan)(jax.random.key(15), state, _problem())
     assert controls.shape == (H, NU) and np.all(np.isfinite(controls))
@@ -207,7 +284,9 @@ def test_time_factorised_kernel_and_optax_optimiser_run():
 
 def test_posterior_returns_particles_with_their_weights():
     sv = svmpc(horizon=H, action_dim=NU, num_particles=3, num_samples=8)
-    _, state, _ = jax.jit(sv.plan)(jax.random.key(16), sv.init(jax.random.key(7)), _problem())
+    _, state, _ = jax.jit(sv.plan)(
+        jax.random.key(16), sv.init(jax.random.key(7)), _problem()
+    )
     controls, log_w = sv.posterior(jax.random.key(1), state, 3)
     np.testing.assert_array_equal(controls, state.particles)
     np.testing.assert_allclose(log_w, state.log_weights, atol=1e-6)
@@ -248,8 +327,14 @@ def test_bad_settings_raise(kwargs, bad):
 def test_registered():
     for name in ("svmpc", "svmpc_plc", "svtrajopt"):
         assert name in PLANNERS
-    planner = build_planner("svmpc_plc", horizon=H, action_dim=NU,
-                            defaults={"num_particles": 2, "num_samples": 4, "bogus": 1})
+    planner = build_planner(
+        "svmpc_plc",
+        horizon=H,
+        action_dim=NU,
+        defaults={"num_particles": 2, "num_samples": 4, "bogus": 1},
+    )
     state = planner.init(jax.random.key(0))
     assert isinstance(state, SVMPCState) and state.particles.shape == (2, H, NU)
-    assert math.isclose(float(np.exp(np.asarray(state.log_weights)).sum()), 1.0, rel_tol=1e-6)
+    assert math.isclose(
+        float(np.exp(np.asarray(state.log_weights)).sum()), 1.0, rel_tol=1e-6
+    )

@@ -32,8 +32,9 @@ def test_precision_is_tridiagonal_and_positive_definite():
 
 
 def test_prior_samples_have_the_prior_covariance():
-    planner = svtrajopt(horizon=H, action_dim=1, num_particles=4000, prior_std=0.3,
-                        smoothness_std=0.5)
+    planner = svtrajopt(
+        horizon=H, action_dim=1, num_particles=4000, prior_std=0.3, smoothness_std=0.5
+    )
     samples = np.asarray(planner.init(jax.random.key(0)).particles)[..., 0]
     cov = np.cov(samples.T)
     want = np.linalg.inv(smoothness_precision(H, 0.3, 0.5))
@@ -43,18 +44,29 @@ def test_prior_samples_have_the_prior_covariance():
 
 def test_one_particle_step_is_minus_alpha_grad_cost_plus_prior():
     eps, temp = 0.01, 2.0
-    planner = svtrajopt(horizon=H, action_dim=NU, num_particles=1, step_size=eps,
-                        temperature=temp, num_iterations=1, refine_iterations=0)
+    planner = svtrajopt(
+        horizon=H,
+        action_dim=NU,
+        num_particles=1,
+        step_size=eps,
+        temperature=temp,
+        num_iterations=1,
+        refine_iterations=0,
+    )
     state = planner.init(jax.random.key(1))
     theta = np.asarray(state.particles[0], np.float64)
     _, new, _ = jax.jit(planner.plan)(jax.random.key(2), state, QuadProblem(TARGET))
     Q = smoothness_precision(H, 0.5, 0.1)
     grad = -2 * (theta - np.asarray(TARGET)) / temp - Q @ theta  # eq. (91) + prior
-    np.testing.assert_allclose(new.particles[0], np.clip(theta + eps * grad, -1, 1), atol=1e-5)
+    np.testing.assert_allclose(
+        new.particles[0], np.clip(theta + eps * grad, -1, 1), atol=1e-5
+    )
 
 
 def test_chained_plans_equal_one_longer_plan():
-    kwargs = dict(horizon=H, action_dim=NU, num_particles=4, step_size=0.005, refine_iterations=3)
+    kwargs = dict(
+        horizon=H, action_dim=NU, num_particles=4, step_size=0.005, refine_iterations=3
+    )
     problem = QuadProblem(TARGET)
     state0 = svtrajopt(**kwargs).init(jax.random.key(3))
     long = svtrajopt(num_iterations=4, **kwargs)
@@ -68,20 +80,35 @@ def test_chained_plans_equal_one_longer_plan():
 
 
 def test_tolerance_stops_svgd_early():
-    kwargs = dict(horizon=H, action_dim=NU, num_particles=3, step_size=0.005, refine_iterations=0)
+    kwargs = dict(
+        horizon=H, action_dim=NU, num_particles=3, step_size=0.005, refine_iterations=0
+    )
     problem, key = QuadProblem(TARGET), jax.random.key(5)
     state0 = svtrajopt(**kwargs).init(jax.random.key(6))
-    _, stopped, _ = jax.jit(svtrajopt(num_iterations=50, tolerance=10.0, **kwargs).plan)(key, state0, problem)
-    _, once, _ = jax.jit(svtrajopt(num_iterations=1, **kwargs).plan)(key, state0, problem)
+    _, stopped, _ = jax.jit(
+        svtrajopt(num_iterations=50, tolerance=10.0, **kwargs).plan
+    )(key, state0, problem)
+    _, once, _ = jax.jit(svtrajopt(num_iterations=1, **kwargs).plan)(
+        key, state0, problem
+    )
     np.testing.assert_allclose(stopped.particles, once.particles, atol=1e-6)
 
 
 def test_refinement_and_best_particle():
-    planner = svtrajopt(horizon=H, action_dim=NU, num_particles=5, step_size=0.005,
-                        num_iterations=20, refine_iterations=30, refine_step_size=0.005,
-                        temperature=0.5)
+    planner = svtrajopt(
+        horizon=H,
+        action_dim=NU,
+        num_particles=5,
+        step_size=0.005,
+        num_iterations=20,
+        refine_iterations=30,
+        refine_step_size=0.005,
+        temperature=0.5,
+    )
     problem = QuadProblem(TARGET)
-    controls, state, info = jax.jit(planner.plan)(jax.random.key(7), planner.init(jax.random.key(8)), problem)
+    controls, state, info = jax.jit(planner.plan)(
+        jax.random.key(7), planner.init(jax.random.key(8)), problem
+    )
     cost_svgd = np.asarray(problem.evaluate(None, state.particles))[:, 0]
     cost_refined = np.asarray(info.costs)
     assert np.all(cost_refined <= cost_svgd + 1e-6)  # gradient steps on a convex cost
@@ -95,7 +122,11 @@ def test_refinement_and_best_particle():
 
 @pytest.mark.parametrize(
     ("kwargs", "bad"),
-    [({"num_particles": 0}, "0"), ({"step_size": 0.0}, "0.0"), ({"kernel": "cosine"}, "'cosine'")],
+    [
+        ({"num_particles": 0}, "0"),
+        ({"step_size": 0.0}, "0.0"),
+        ({"kernel": "cosine"}, "'cosine'"),
+    ],
 )
 def test_bad_settings_raise(kwargs, bad):
     with pytest.raises(ValueError, match=bad):

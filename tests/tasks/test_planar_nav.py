@@ -19,7 +19,12 @@ def test_registered_and_planar():
 
 def test_table2_parameters():
     task = make_task("planar_nav")
-    assert (task.episode_length, task.horizon, task.state_dim, task.action_dim) == (300, 64, 4, 2)
+    assert (task.episode_length, task.horizon, task.state_dim, task.action_dim) == (
+        300,
+        64,
+        4,
+        2,
+    )
     assert (task.dt, task.max_accel, task.noise_var) == (0.015, 50.0, 0.1)
     assert len(task.obstacles) == 16
     # The straight line from start to goal is blocked (4 obstacles on the diagonal).
@@ -32,7 +37,12 @@ def test_free_motion_is_explicit_euler():
     state = jnp.array([-9.0, -9.0, 1.0, -2.0])
     action = jnp.array([0.5, -1.0])
     nxt = np.asarray(task.dynamics(jax.random.key(0), state, action))
-    want = [-9.0 + 0.015 * 1.0, -9.0 - 0.015 * 2.0, 1.0 + 0.015 * 25.0, -2.0 - 0.015 * 50.0]
+    want = [
+        -9.0 + 0.015 * 1.0,
+        -9.0 - 0.015 * 2.0,
+        1.0 + 0.015 * 25.0,
+        -2.0 - 0.015 * 50.0,
+    ]
     np.testing.assert_allclose(nxt, want, rtol=1e-6)
 
 
@@ -52,7 +62,9 @@ def test_crash_stops_all_motion():
     assert bool(task.in_collision(inside[:2]))
     for seed in range(3):
         action = jax.random.uniform(jax.random.key(seed), (2,), minval=-1, maxval=1)
-        np.testing.assert_array_equal(task.dynamics(jax.random.key(seed), inside, action), inside)
+        np.testing.assert_array_equal(
+            task.dynamics(jax.random.key(seed), inside, action), inside
+        )
 
 
 def test_costs_are_eq_92_93():
@@ -60,7 +72,9 @@ def test_costs_are_eq_92_93():
     state = jnp.array([1.0, 2.0, 3.0, -1.0])
     action = jnp.array([0.2, -0.4])
     c = float(task.cost(state, action, state))
-    want = 0.5 * ((1 - 9) ** 2 + (2 - 9) ** 2) + 0.25 * (9 + 1) + 0.2 * (10.0**2 + 20.0**2)
+    want = (
+        0.5 * ((1 - 9) ** 2 + (2 - 9) ** 2) + 0.25 * (9 + 1) + 0.2 * (10.0**2 + 20.0**2)
+    )
     np.testing.assert_allclose(c, want, rtol=1e-6)
     terminal = float(task.terminal_cost(state))
     np.testing.assert_allclose(terminal, 1000 * (64 + 49) + 0.1 * 10, rtol=1e-6)
@@ -69,12 +83,18 @@ def test_costs_are_eq_92_93():
 def test_success_needs_goal_and_no_crash():
     task = make_task("planar_nav")
     path = jnp.linspace(jnp.array([-9.0, -9.0, 0, 0]), jnp.array([8.6, 9.0, 0, 0]), 301)
-    # This diagonal runs through obstacles: crash, no success despite ending at the goal.
+    # The diagonal runs through obstacles: a crash, no success despite the goal.
     assert bool(task.crashed(path)) and not bool(task.success(path))
-    detour = jnp.concatenate([
-        jnp.linspace(jnp.array([-9.0, -9.0, 0, 0]), jnp.array([-9.0, 9.0, 0, 0]), 150),
-        jnp.linspace(jnp.array([-9.0, 9.0, 0, 0]), jnp.array([8.5, 9.0, 0, 0]), 151),
-    ])
+    detour = jnp.concatenate(
+        [
+            jnp.linspace(
+                jnp.array([-9.0, -9.0, 0, 0]), jnp.array([-9.0, 9.0, 0, 0]), 150
+            ),
+            jnp.linspace(
+                jnp.array([-9.0, 9.0, 0, 0]), jnp.array([8.5, 9.0, 0, 0]), 151
+            ),
+        ]
+    )
     assert bool(task.success(detour))
     short = detour.at[-1, :2].set(jnp.array([7.0, 9.0]))
     assert not bool(task.success(short))
@@ -86,7 +106,11 @@ def test_table3_defaults_keep_the_paper_ratios():
     # sigma^2 = 100 in units of 50 m/s^2; epsilon = sigma^2 (see planner_defaults).
     np.testing.assert_allclose((sv["noise_std"] * 50) ** 2, 100.0)
     np.testing.assert_allclose(sv["step_size"], sv["noise_std"] ** 2)
-    assert (sv["num_samples"], sv["warmstart_iterations"], sv["num_iterations"]) == (8, 30, 1)
+    assert (sv["num_samples"], sv["warmstart_iterations"], sv["num_iterations"]) == (
+        8,
+        30,
+        1,
+    )
     assert task.planner_defaults("mppi")["temperature"] == 1e3  # alpha = 1e-3
     assert task.planner_defaults("cem")["elite_fraction"] == 0.1
 
@@ -98,9 +122,13 @@ def test_motion_planning_map_and_costs():
     assert float(task.p_obs(jnp.asarray(task.goal))) < 1e-6
     x = jnp.array([1.0, 2.0])
     np.testing.assert_allclose(
-        task.dynamics(jax.random.key(0), x, jnp.array([1.0, -0.5])), [1.3, 1.85], rtol=1e-6
+        task.dynamics(jax.random.key(0), x, jnp.array([1.0, -0.5])),
+        [1.3, 1.85],
+        rtol=1e-6,
     )
-    np.testing.assert_allclose(task.cost(x, jnp.zeros(2), x), 1e5 * task.p_obs(x), rtol=1e-6)
+    np.testing.assert_allclose(
+        task.cost(x, jnp.zeros(2), x), 1e5 * task.p_obs(x), rtol=1e-6
+    )
     np.testing.assert_allclose(task.terminal_cost(x), 1000 * (9 + 4), rtol=1e-6)
     # Both obstacle circles cover the start-goal line: two routes, above and below.
     line = jnp.linspace(jnp.asarray(task.start), jnp.asarray(task.goal), 200)

@@ -25,8 +25,9 @@ def _case(name: str, horizon: int, overrides: dict) -> Case:
     task = make_task("planar_nav", horizon=horizon)
     defaults = dict(task.planner_defaults("svmpc"))
     defaults["warmstart_iterations"] = None
-    planner = build_planner("svmpc", horizon=horizon, action_dim=2, defaults=defaults,
-                            overrides=overrides)
+    planner = build_planner(
+        "svmpc", horizon=horizon, action_dim=2, defaults=defaults, overrides=overrides
+    )
     problem = task.problem(task.initial_state(None))
     state = planner.init(jax.random.key(0))
 
@@ -63,10 +64,14 @@ def _case(name: str, horizon: int, overrides: dict) -> Case:
 def svmpc_planar_nav(*, repeats: int = 20) -> Case:
     """Table 3: m = 32, 8 samples each, H = 64, 1 iteration per step."""
     del repeats
-    return _case("table3", 64, {"num_particles": 32, "num_samples": 8, "num_iterations": 1})
+    return _case(
+        "table3", 64, {"num_particles": 32, "num_samples": 8, "num_iterations": 1}
+    )
 
 
 def svmpc_planar_nav_peer_setting(*, repeats: int = 20) -> Case:
     """The peer's setting: 500 samples (4 x 125), 3 SVGD iterations, H = 15."""
     del repeats
-    return _case("peer", 15, {"num_particles": 4, "num_samples": 125, "num_iterations": 3})
+    return _case(
+        "peer", 15, {"num_particles": 4, "num_samples": 125, "num_iterations": 3}
+    )

@@ -1,4 +1,4 @@
-"""Reproductions of the SV-MPC paper: table 6 (planar navigation) and fig. 5 (SV-TrajOpt).
+"""Reproductions of the SV-MPC paper: table 6 (planar navigation) and fig. 5.
 
 Lambert et al., *Stein Variational Model Predictive Control*, CoRL 2020,
 https://arxiv.org/abs/2011.07641.
@@ -46,15 +46,20 @@ PAPER_TABLE6 = {
 
 
 def _rows_to_console(rows: list[dict[str, Any]]) -> str:
-    lines = [f"{'row':<10} {'success':>8} {'paper':>6} {'cost(succ)':>11} {'paper':>8} {'crash':>6}"]
+    lines = [
+        f"{'row':<14} {'success':>8} {'paper':>6} {'cost(succ)':>11} "
+        f"{'paper':>8} {'crash':>6}"
+    ]
     for row in rows:
         paper = row["paper"]
         cost = row["mean_cost"]
         pcost = paper.get("mean_cost")
         lines.append(
-            f"{row['label']:<10} {row['success_rate']:>8.2f} {paper['success_rate']:>6.2f} "
+            f"{row['label']:<14} {row['success_rate']:>8.2f} "
+            f"{paper['success_rate']:>6.2f} "
             f"{(f'{cost:.0f}' if cost is not None else '-'):>11} "
-            f"{(f'{pcost:.0f}' if pcost is not None else '-'):>8} {row['crash_rate']:>6.2f}"
+            f"{(f'{pcost:.0f}' if pcost is not None else '-'):>8} "
+            f"{row['crash_rate']:>6.2f}"
         )
     return "\n".join(lines)
 
@@ -89,7 +94,9 @@ def closed_loop(key, task, planner, warm_planner, num_trials: int, episode_lengt
         key_init, key_loop = jax.random.split(key_episode)
         state0 = task.initial_state(key_init)
         keys = jax.random.split(key_loop, episode_length)
-        pstate, state1, cost0 = act(warm_planner, keys[0], planner.init(key_init), state0)
+        pstate, state1, cost0 = act(
+            warm_planner, keys[0], planner.init(key_init), state0
+        )
 
         def body(carry, key_t):
             pstate, state = carry
@@ -110,11 +117,14 @@ def table6_configs(quick: bool) -> list[tuple[str, str, dict[str, Any]]]:
     counts = (32, 12, 6)
     rows = [(f"svmpc-{m}", "svmpc", {"num_particles": m}) for m in counts]
     # Table 3's epsilon = 10 taken literally, with the 1 / m of eq. (15).
-    literal = {"num_particles": 32, "step_size": 10.0 / 50.0**2, "kernel_normalisation": "mean"}
+    literal = {
+        "num_particles": 32,
+        "step_size": 10.0 / 50.0**2,
+        "kernel_normalisation": "mean",
+    }
     rows += [("svmpc-32-eq15", "svmpc", literal)]
     rows += [("mppi", "mppi", {}), ("cem", "cem", {})]
-    if quick:
-        return rows
+    del quick  # the quick run keeps every row and cuts the trials
     return rows
 
 
@@ -148,24 +158,34 @@ def run_table6(
         defaults = dict(task.planner_defaults(name))
         settings = {**(overrides or {}), **extra} if name == "svmpc" else dict(extra)
         planner = build_planner(
-            name, horizon=task.horizon, action_dim=task.action_dim,
-            defaults=defaults, overrides=settings,
+            name,
+            horizon=task.horizon,
+            action_dim=task.action_dim,
+            defaults=defaults,
+            overrides=settings,
         )
         if name == "svmpc":
             warm = planner  # warm start inside the planner (warmstart_iterations)
         else:
             warm = build_planner(
-                name, horizon=task.horizon, action_dim=task.action_dim, defaults=defaults,
+                name,
+                horizon=task.horizon,
+                action_dim=task.action_dim,
+                defaults=defaults,
                 overrides={**settings, "num_iterations": 30},
             )
         start = time.perf_counter()
         # Every row sees the same trial keys (common random numbers).
-        states, costs = closed_loop(key, task, planner, warm, trials, task.episode_length)
+        states, costs = closed_loop(
+            key, task, planner, warm, trials, task.episode_length
+        )
         wall = time.perf_counter() - start
         success = np.asarray(jax.vmap(task.success)(jnp.asarray(states)))
         crashed = np.asarray(jax.vmap(task.crashed)(jnp.asarray(states)))
         episode_cost = costs.sum(axis=1)
-        final_dist = np.linalg.norm(states[:, -1, :2] - np.asarray(task.goal)[None], axis=1)
+        final_dist = np.linalg.norm(
+            states[:, -1, :2] - np.asarray(task.goal)[None], axis=1
+        )
         row = {
             "label": label,
             "success_rate": float(success.mean()),
@@ -175,12 +195,17 @@ def run_table6(
             "median_final_dist": float(np.median(final_dist)),
             "trials": int(trials),
             "wall_s": wall,
-            "settings": {k: v for k, v in {**defaults, **settings}.items() if _jsonable(v)},
+            "settings": {
+                k: v for k, v in {**defaults, **settings}.items() if _jsonable(v)
+            },
             "paper": PAPER_TABLE6[label],
         }
         rows.append(row)
-        print(f"{label}: success {row['success_rate']:.2f} crash {row['crash_rate']:.2f} "
-              f"cost(succ) {row['mean_cost']} ({wall:.0f} s)", flush=True)
+        print(
+            f"{label}: success {row['success_rate']:.2f} crash {row['crash_rate']:.2f} "
+            f"cost(succ) {row['mean_cost']} ({wall:.0f} s)",
+            flush=True,
+        )
     result = {"name": "svmpc-table6", "quick": quick, "rows": rows, "figures": []}
     _write_json(out_dir / "results.json", result)
     print(_rows_to_console(rows), flush=True)
@@ -198,7 +223,7 @@ def _write_json(path: pathlib.Path, payload: dict[str, Any]) -> None:
 
 
 def route_labels(positions: np.ndarray, points) -> list[str]:
-    """Route of each path ``positions[S, T, 2]``: the side of each route point it passes.
+    """Route of each path ``positions[S, T, 2]``: the side of each route point passed.
 
     The sign of the angle swept by ``p_t - c`` per point ``c`` (its winding), one
     letter per point.
@@ -234,10 +259,20 @@ def run_fig5(
     defaults = dict(task.planner_defaults("svtrajopt"))
     problem = task.problem(task.initial_state(None))
     key_init, key_a, key_b = jax.random.split(jax.random.key(seed), 3)
-    first = build_planner("svtrajopt", horizon=task.horizon, action_dim=2,
-                          defaults=defaults, overrides={"num_iterations": 10})
-    rest = build_planner("svtrajopt", horizon=task.horizon, action_dim=2,
-                         defaults=defaults, overrides={"num_iterations": 90})
+    first = build_planner(
+        "svtrajopt",
+        horizon=task.horizon,
+        action_dim=2,
+        defaults=defaults,
+        overrides={"num_iterations": 10},
+    )
+    rest = build_planner(
+        "svtrajopt",
+        horizon=task.horizon,
+        action_dim=2,
+        defaults=defaults,
+        overrides={"num_iterations": 90},
+    )
     rollout = jax.jit(lambda k, c, p: p.rollout(k, c)[0][:, 0])
     state0 = first.init(key_init)
     _, state10, _ = jax.jit(first.plan)(key_a, state0, problem)
@@ -246,12 +281,17 @@ def run_fig5(
         ("t=0 (prior samples)", np.asarray(rollout(key_a, state0.particles, problem))),
         ("t=10", np.asarray(rollout(key_a, state10.particles, problem))),
         ("t=100", np.asarray(rollout(key_a, state100.particles, problem))),
-        ("refined (50 SGD steps)", np.asarray(rollout(key_a, state100.refined, problem))),
+        (
+            "refined (50 SGD steps)",
+            np.asarray(rollout(key_a, state100.refined, problem)),
+        ),
     ]
     refined = snapshots[-1][1]
     labels = route_labels(refined, task.route_points())
     best = int(np.argmax(np.asarray(info.log_weights)))
-    collide = np.asarray(jax.vmap(lambda s: jnp.any(task.in_collision(s)))(jnp.asarray(refined)))
+    collide = np.asarray(
+        jax.vmap(lambda s: jnp.any(task.in_collision(s)))(jnp.asarray(refined))
+    )
     final = np.linalg.norm(refined[:, -1] - np.asarray(task.goal)[None], axis=1)
     feasible = (~collide) & (final < 1.0)
     routes = sorted({lab for lab, ok in zip(labels, feasible, strict=True) if ok})
@@ -275,16 +315,24 @@ def run_fig5(
         "particles": int(refined.shape[0]),
         "paper": {"routes": ">= 2 (fig. 5)", "best_collision_free": True},
     }
-    result = {"name": "svtrajopt-fig5", "quick": False, "rows": [row], "figures": figures}
+    result = {
+        "name": "svtrajopt-fig5",
+        "quick": False,
+        "rows": [row],
+        "figures": figures,
+    }
     _write_json(out_dir / "results.json", result)
     print(json.dumps(row), flush=True)
     return result
 
 
 def plan_figure(
-    *, seed: int = 0, out: pathlib.Path | str = "runs/svmpc_plan.png", num_rollouts: int = 8
+    *,
+    seed: int = 0,
+    out: pathlib.Path | str = "runs/svmpc_plan.png",
+    num_rollouts: int = 8,
 ) -> str:
-    """One SV-MPC plan on ``planar_nav`` drawn as fig. 2: rollouts per particle, one colour each.
+    """One SV-MPC plan on ``planar_nav`` drawn as fig. 2, one colour per particle.
 
     Args:
         seed: PRNG seed.
@@ -297,17 +345,28 @@ def plan_figure(
     from vimpc.plotting.svmpc import plot_particle_rollouts
 
     task = make_task("planar_nav")
-    planner = build_planner("svmpc", horizon=task.horizon, action_dim=2,
-                            defaults=task.planner_defaults("svmpc"))
+    planner = build_planner(
+        "svmpc",
+        horizon=task.horizon,
+        action_dim=2,
+        defaults=task.planner_defaults("svmpc"),
+    )
     problem = task.problem(task.initial_state(None))
     key_init, key_plan, key_post, key_roll = jax.random.split(jax.random.key(seed), 4)
     state = planner.init(key_init)
     _, state, _ = jax.jit(planner.plan)(key_plan, state, problem)
     m = state.particles.shape[0]
     controls, log_w = planner.posterior(key_post, state, m * num_rollouts)
-    positions = jax.jit(lambda k, c: problem.rollout(k, c)[0][:, 0, :, :2])(key_roll, controls)
-    positions = np.asarray(positions).reshape(num_rollouts, m, -1, 2).transpose(1, 0, 2, 3)
+    positions = jax.jit(lambda k, c: problem.rollout(k, c)[0][:, 0, :, :2])(
+        key_roll, controls
+    )
+    positions = (
+        np.asarray(positions).reshape(num_rollouts, m, -1, 2).transpose(1, 0, 2, 3)
+    )
     return plot_particle_rollouts(
-        task, positions, np.exp(np.asarray(state.log_weights)), out,
+        task,
+        positions,
+        np.exp(np.asarray(state.log_weights)),
+        out,
         title=f"SV-MPC plan, {m} particles (fig. 2)",
     )

@@ -78,8 +78,10 @@ class SVMPCState(NamedTuple):
     step: Array
 
 
-def mixture_log_prob(theta: Array, means: Array, log_weights: Array, std: float) -> Array:
-    """Log-density of ``theta[H, nu]`` under ``sum_k w_k N(means[k], std^2 I)`` (eq. 27).
+def mixture_log_prob(
+    theta: Array, means: Array, log_weights: Array, std: float
+) -> Array:
+    """Log-density of ``theta[H, nu]`` under ``sum_k w_k N(mu_k, std^2 I)`` (eq. 27).
 
     Args:
         theta: one sequence ``[H, nu]``.
@@ -173,7 +175,9 @@ def svmpc(
     if num_samples < 1:
         raise ValueError(f"num_samples must be >= 1, got {num_samples}")
     if horizon < 1 or action_dim < 1:
-        raise ValueError(f"horizon and action_dim must be >= 1, got {horizon}, {action_dim}")
+        raise ValueError(
+            f"horizon and action_dim must be >= 1, got {horizon}, {action_dim}"
+        )
     if not noise_std > 0:
         raise ValueError(f"noise_std (sigma) must be > 0, got {noise_std}")
     if step_size is None:
@@ -181,7 +185,9 @@ def svmpc(
     if not step_size > 0:
         raise ValueError(f"step_size (epsilon) must be > 0, got {step_size}")
     if temperature is not None and alpha is not None:
-        raise ValueError(f"give temperature or alpha, not both (got {temperature}, {alpha})")
+        raise ValueError(
+            f"give temperature or alpha, not both (got {temperature}, {alpha})"
+        )
     if alpha is not None:
         if not alpha > 0:
             raise ValueError(f"alpha must be > 0, got {alpha}")
@@ -197,11 +203,15 @@ def svmpc(
     _check("gradient", gradient, GRADIENTS)
     _check("fill", fill, FILLS)
     if gradient == "autodiff" and likelihood != "eu":
-        raise ValueError(f"gradient='autodiff' needs likelihood='eu', got {likelihood!r}")
+        raise ValueError(
+            f"gradient='autodiff' needs likelihood='eu', got {likelihood!r}"
+        )
     if num_iterations < 1:
         raise ValueError(f"num_iterations must be >= 1, got {num_iterations}")
     if warmstart_iterations is not None and warmstart_iterations < 1:
-        raise ValueError(f"warmstart_iterations must be >= 1, got {warmstart_iterations}")
+        raise ValueError(
+            f"warmstart_iterations must be >= 1, got {warmstart_iterations}"
+        )
     prior_std = noise_std if prior_std is None else prior_std
     if not prior_std > 0:
         raise ValueError(f"prior_std must be > 0, got {prior_std}")
@@ -223,9 +233,12 @@ def svmpc(
     def init(key: Key, nominal: Array | None = None) -> SVMPCState:
         if nominal is not None and tuple(nominal.shape) != shape[1:]:
             raise ValueError(
-                f"nominal must have shape {list(shape[1:])}, got shape {tuple(nominal.shape)}"
+                f"nominal must have shape {list(shape[1:])}, "
+                f"got shape {tuple(nominal.shape)}"
             )
-        mean = jnp.full(shape[1:], init_mean, jnp.float32) if nominal is None else nominal
+        mean = (
+            jnp.full(shape[1:], init_mean, jnp.float32) if nominal is None else nominal
+        )
         noise = jax.random.normal(key, shape, mean.dtype)
         particles = jnp.clip(mean[None] + init_std * noise, CONTROL_LOW, CONTROL_HIGH)
         uniform = jnp.full((num_particles,), -math.log(num_particles), mean.dtype)
@@ -240,7 +253,7 @@ def svmpc(
         )
 
     def log_prior(particles: Array, state: SVMPCState) -> Array:
-        """``[m]`` log prior of each particle (mixture or uniform, plus control cost)."""
+        """``[m]`` log prior of each particle (mixture or uniform, + control cost)."""
         value = jnp.zeros((num_particles,), particles.dtype)
         if prior == "mixture":
             value = value + jax.vmap(
@@ -262,7 +275,9 @@ def svmpc(
         costs = problem.evaluate(key_eval, samples)
         check_costs(costs, num_rows)
         costs = opt.sanitize(costs)
-        log_lik = opt.log_likelihood(costs, transform).reshape(num_particles, num_samples)
+        log_lik = opt.log_likelihood(costs, transform).reshape(
+            num_particles, num_samples
+        )
         log_evidence = jax.nn.logsumexp(log_lik, axis=1)  # [m], up to a constant
         has_finite = jnp.isfinite(log_evidence)
         within = jax.vmap(opt.normalize)(log_lik)  # [m, S], softmax per particle
@@ -296,7 +311,9 @@ def svmpc(
 
     def iteration(key: Key, carry: tuple, state: SVMPCState, problem) -> tuple:
         particles, opt_state = carry
-        grad_lik, log_evidence, mean_costs, within = likelihood_fn(key, particles, problem)
+        grad_lik, log_evidence, mean_costs, within = likelihood_fn(
+            key, particles, problem
+        )
         if prior == "uniform" and control_cost == 0:
             log_q = jnp.zeros((num_particles,), particles.dtype)
             grad_prior = jnp.zeros_like(particles)
@@ -330,7 +347,9 @@ def svmpc(
         )
         return (new, opt_state), log_weights, info
 
-    def plan(key: Key, state: SVMPCState, problem) -> tuple[Array, SVMPCState, PlanInfo]:
+    def plan(
+        key: Key, state: SVMPCState, problem
+    ) -> tuple[Array, SVMPCState, PlanInfo]:
         if warm == num_iterations:
             count = num_iterations
         else:
@@ -400,10 +419,14 @@ def svmpc(
         index = jnp.arange(num) % num_particles
         noise = jax.random.normal(key, (num,) + shape[1:], state.particles.dtype)
         noise = jnp.where((jnp.arange(num) < num_particles)[:, None, None], 0.0, noise)
-        controls = jnp.clip(state.particles[index] + noise_std * noise, CONTROL_LOW, CONTROL_HIGH)
+        controls = jnp.clip(
+            state.particles[index] + noise_std * noise, CONTROL_LOW, CONTROL_HIGH
+        )
         copies = jnp.bincount(index, length=num_particles)
         with jax.numpy_dtype_promotion("standard"):
-            log_w = state.log_weights[index] - jnp.log(copies[index].astype(controls.dtype))
+            log_w = state.log_weights[index] - jnp.log(
+                copies[index].astype(controls.dtype)
+            )
         return controls, opt.normalize(log_w)
 
     return Planner(
@@ -417,7 +440,7 @@ def svmpc(
 
 
 def svmpc_plc(**kwargs) -> Planner:
-    """SV-MPC with the probability-of-low-cost likelihood (eq. 19); see :func:`svmpc`."""
+    """SV-MPC with the probability-of-low-cost likelihood (eq. 19), see ``svmpc``."""
     kwargs.setdefault("likelihood", "plc")
     return svmpc(**kwargs)
 

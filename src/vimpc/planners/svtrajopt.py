@@ -51,7 +51,9 @@ class SVTrajOptState(NamedTuple):
     step: Array
 
 
-def smoothness_precision(horizon: int, prior_std: float, smoothness_std: float) -> np.ndarray:
+def smoothness_precision(
+    horizon: int, prior_std: float, smoothness_std: float
+) -> np.ndarray:
     """Tri-diagonal precision ``I / s_u^2 + D^T D / s_a^2`` of one action dimension.
 
     Args:
@@ -115,7 +117,10 @@ def svtrajopt(
     if refine_iterations < 0:
         raise ValueError(f"refine_iterations must be >= 0, got {refine_iterations}")
     if not (prior_std > 0 and smoothness_std > 0):
-        raise ValueError(f"prior_std and smoothness_std must be > 0, got {prior_std}, {smoothness_std}")
+        raise ValueError(
+            "prior_std and smoothness_std must be > 0, "
+            f"got {prior_std}, {smoothness_std}"
+        )
     if tolerance < 0:
         raise ValueError(f"tolerance must be >= 0, got {tolerance}")
     kernels.check_kernel(kernel)
@@ -137,12 +142,17 @@ def svtrajopt(
 
     def init(key: Key, nominal: Array | None = None) -> SVTrajOptState:
         if nominal is not None and tuple(nominal.shape) != shape[1:]:
-            raise ValueError(f"nominal must have shape {list(shape[1:])}, got shape {tuple(nominal.shape)}")
+            raise ValueError(
+                f"nominal must have shape {list(shape[1:])}, "
+                f"got shape {tuple(nominal.shape)}"
+            )
         mean = jnp.zeros(shape[1:], jnp.float32) if nominal is None else nominal
         L = jnp.asarray(chol_cov, mean.dtype)
         noise = jax.random.normal(key, shape, mean.dtype)
         # theta^i ~ N(nominal, Q^-1) per action dimension (app. K, "Motion Planning").
-        particles = jnp.clip(mean[None] + jnp.einsum("ht,mtu->mhu", L, noise), CONTROL_LOW, CONTROL_HIGH)
+        particles = jnp.clip(
+            mean[None] + jnp.einsum("ht,mtu->mhu", L, noise), CONTROL_LOW, CONTROL_HIGH
+        )
         uniform = jnp.full((num_particles,), -math.log(num_particles), mean.dtype)
         return SVTrajOptState(
             particles=particles,
@@ -153,7 +163,7 @@ def svtrajopt(
         )
 
     def log_posterior(key: Key, theta: Array, problem) -> tuple[Array, Array]:
-        """``(sum_i log p(theta^i | O), costs[m])`` with ``log p = -C / T + log p_0``."""
+        """``(sum_i log p(theta^i | O), costs[m])``, ``log p = -C / T + log p_0``."""
         costs = problem.evaluate(key, theta)
         check_costs(costs, num_particles)
         costs = costs.mean(axis=1)
@@ -161,10 +171,14 @@ def svtrajopt(
         return jnp.sum(value), costs
 
     def scores(key: Key, theta: Array, problem) -> tuple[Array, Array]:
-        grad, costs = jax.grad(log_posterior, argnums=1, has_aux=True)(key, theta, problem)
+        grad, costs = jax.grad(log_posterior, argnums=1, has_aux=True)(
+            key, theta, problem
+        )
         return jnp.where(jnp.isfinite(grad), grad, 0.0), costs
 
-    def plan(key: Key, state: SVTrajOptState, problem) -> tuple[Array, SVTrajOptState, PlanInfo]:
+    def plan(
+        key: Key, state: SVTrajOptState, problem
+    ) -> tuple[Array, SVTrajOptState, PlanInfo]:
         def cond(carry):
             j, _, _, _, moved = carry
             return (j < num_iterations) & (moved >= tolerance)
@@ -183,8 +197,13 @@ def svtrajopt(
             return j + 1, new, opt_state, key_next, moved
 
         if tolerance > 0:
-            carry = (jnp.zeros((), jnp.int32), state.particles, state.opt_state, key,
-                     jnp.asarray(jnp.inf, state.particles.dtype))
+            carry = (
+                jnp.zeros((), jnp.int32),
+                state.particles,
+                state.opt_state,
+                key,
+                jnp.asarray(jnp.inf, state.particles.dtype),
+            )
             _, particles, opt_state, key_last, _ = jax.lax.while_loop(cond, body, carry)
         else:
             # A fixed count: a scan, so that chained plans equal one longer plan.
@@ -254,7 +273,9 @@ def svtrajopt(
         index = jnp.arange(num) % num_particles
         copies = jnp.bincount(index, length=num_particles)
         with jax.numpy_dtype_promotion("standard"):
-            log_w = state.log_weights[index] - jnp.log(copies[index].astype(state.refined.dtype))
+            log_w = state.log_weights[index] - jnp.log(
+                copies[index].astype(state.refined.dtype)
+            )
         return state.refined[index], opt.normalize(log_w)
 
     return Planner(

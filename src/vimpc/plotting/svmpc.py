@@ -22,11 +22,25 @@ def _draw_task(ax, task, background=None) -> None:
     lo, hi = task.bounds
     if background is not None:
         grid = np.linspace(lo, hi, 200)
-        ax.imshow(background(grid), origin="lower", extent=(lo, hi, lo, hi), cmap="Greys",
-                  alpha=0.6)
+        ax.imshow(
+            background(grid),
+            origin="lower",
+            extent=(lo, hi, lo, hi),
+            cmap="Greys",
+            alpha=0.6,
+        )
     for cx, cy, r in task.obstacles:
-        ax.add_patch(plt.Circle((cx, cy), r, color="0.35", alpha=0.8 if background is None else 0.0,
-                                fill=background is None, ec="0.2", lw=0.8))
+        ax.add_patch(
+            plt.Circle(
+                (cx, cy),
+                r,
+                color="0.35",
+                alpha=0.8 if background is None else 0.0,
+                fill=background is None,
+                ec="0.2",
+                lw=0.8,
+            )
+        )
     ax.plot(*task.start, "o", color="tab:orange", ms=8, zorder=5)
     ax.plot(*task.goal, "x", color="red", ms=10, mew=3, zorder=5)
     ax.set_xlim(lo, hi)
@@ -67,15 +81,21 @@ def plot_particle_rollouts(
         for path_i in positions[i]:
             ax.plot(path_i[:, 0], path_i[:, 1], color=colours[i], alpha=0.35, lw=0.8)
         if weights is not None:
-            ax.plot(positions[i, 0, :, 0], positions[i, 0, :, 1], color=colours[i],
-                    lw=0.8 + 4.0 * float(weights[i]))
+            ax.plot(
+                positions[i, 0, :, 0],
+                positions[i, 0, :, 1],
+                color=colours[i],
+                lw=0.8 + 4.0 * float(weights[i]),
+            )
     if executed is not None:
         ax.plot(executed[:, 0], executed[:, 1], color="k", lw=2)
     ax.set_title(title)
     return str(save(fig, path))
 
 
-def plot_fig5(task, snapshots: Sequence[tuple[str, np.ndarray]], best: int, path: str | Path) -> str:
+def plot_fig5(
+    task, snapshots: Sequence[tuple[str, np.ndarray]], best: int, path: str | Path
+) -> str:
     """Fig. 5: SV-TrajOpt particles (blue) over the cost map, the best one in green.
 
     Args:
@@ -95,12 +115,20 @@ def plot_fig5(task, snapshots: Sequence[tuple[str, np.ndarray]], best: int, path
         return np.asarray(task.p_obs(pts))
 
     fig, axes = plt.subplots(1, len(snapshots), figsize=(4 * len(snapshots), 4))
-    for k, (ax, (title, positions)) in enumerate(zip(np.atleast_1d(axes), snapshots, strict=True)):
+    for k, (ax, (title, positions)) in enumerate(
+        zip(np.atleast_1d(axes), snapshots, strict=True)
+    ):
         _draw_task(ax, task, background)
         for i, p in enumerate(np.asarray(positions)):
             last = k == len(snapshots) - 1
             colour = "tab:green" if last and i == best else "tab:blue"
-            ax.plot(p[:, 0], p[:, 1], color=colour, lw=2.5 if colour == "tab:green" else 1.0,
-                    alpha=1.0 if colour == "tab:green" else 0.7, zorder=4 if colour == "tab:green" else 3)
+            ax.plot(
+                p[:, 0],
+                p[:, 1],
+                color=colour,
+                lw=2.5 if colour == "tab:green" else 1.0,
+                alpha=1.0 if colour == "tab:green" else 0.7,
+                zorder=4 if colour == "tab:green" else 3,
+            )
         ax.set_title(title)
     return str(save(fig, path))

@@ -51,7 +51,10 @@ class MotionPlanning2D(Planar):
         (0.0, 0.6, 0.5, 0.5),
         (0.0, -0.6, 0.5, 0.5),
     )
-    obstacles: tuple[tuple[float, float, float], ...] = ((0.0, 0.6, 1.0), (0.0, -0.6, 1.0))
+    obstacles: tuple[tuple[float, float, float], ...] = (
+        (0.0, 0.6, 1.0),
+        (0.0, -0.6, 1.0),
+    )
     bounds: tuple[float, float] = (-5.0, 5.0)
     dt: float = 0.1
     max_speed: float = 3.0

@@ -85,7 +85,9 @@ class PlanarNav(Planar):
 
     def _step(self, state: Array, accel: Array) -> Array:
         position, velocity = state[:2], state[2:]
-        moved = jnp.concatenate([position + self.dt * velocity, velocity + self.dt * accel])
+        moved = jnp.concatenate(
+            [position + self.dt * velocity, velocity + self.dt * accel]
+        )
         # A crash stops all further motion (sec. 6).
         return jnp.where(self.in_collision(position), state, moved)
 
@@ -105,7 +107,9 @@ class PlanarNav(Planar):
             + self.w_ctrl * jnp.sum(accel**2)
         )
         if self.collision_cost:
-            value = value + self.collision_cost * self.in_collision(state[:2]).astype(state.dtype)
+            value = value + self.collision_cost * self.in_collision(state[:2]).astype(
+                state.dtype
+            )
         return value
 
     def terminal_cost(self, state: Array) -> Array:
@@ -126,7 +130,7 @@ class PlanarNav(Planar):
         return (final < self.goal_radius) & ~self.crashed(states)
 
     def planner_defaults(self, planner: str) -> dict[str, Any]:
-        """Table 3: sigma^2 = 100, alpha = 1e-3, H = 64, 1 iteration per step, 8 samples.
+        """Table 3: sigma^2 = 100, alpha = 1e-3, H = 64, 1 iteration/step, 8 samples.
 
         Physical units are mapped to normalised controls (u / 50): sigma = 10 / 50 and
         the EU temperature ``1 / alpha`` acts on raw costs. The SV-MPC step is the
