@@ -12,6 +12,7 @@ from typing import Any
 
 from vimpc.planners.presets import cem, cmaes, mppi, paets, pets, prop_cem, random_shooting, vimpc
 from vimpc.planners.sampling import SamplingState, sampling_planner
+from vimpc.planners.smc import smc_sir, smc_sis
 from vimpc.planners.svmpc import svmpc, svmpc_plc
 from vimpc.planners.svtrajopt import svtrajopt
 from vimpc.types import Planner
@@ -24,6 +25,8 @@ PLANNERS: dict[str, Callable[..., Planner]] = {
     "pets": pets,
     "paets": paets,
     "random_shooting": random_shooting,
+    "smc_sir": smc_sir,
+    "smc_sis": smc_sis,
     "svmpc": svmpc,
     "svmpc_plc": svmpc_plc,
     "svtrajopt": svtrajopt,

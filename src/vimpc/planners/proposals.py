@@ -1,0 +1,294 @@
+"""Proposals and values of Sequential Monte Carlo planning (SMCP).
+
+Piché, Thomas, Ibrahim, Bengio & Pal, *Probabilistic Planning with Sequential Monte
+Carlo Methods*, ICLR 2019, https://arxiv.org/abs/1811.00353
+(https://openreview.net/forum?id=ByetGn0cYX), sec. 3.2-3.4.
+
+SMCP draws the next action of every particle from a **proposal** ``pi(a | s)`` (a
+policy) and corrects with the weight update of eq. (3.3), which needs the proposal's
+log-density and a **value** ``V(s)``, the log backward message
+``log p(O_{t:T} | s_t)`` (eq. 3.2). Both are :class:`equinox.Module` s, so that their
+parameters are pytree leaves: the SMC planner keeps them in its state, and a learned
+policy or value network (SAC, a later issue) can replace them between calls without a
+retrace.
+
+Interfaces (batched over particles, actions in normalised units ``[-1, 1]``):
+
+* :class:`Proposal`: ``sample(key, states[N, nx], nominal[nu]) -> (actions[N, nu],
+  log_prob[N])`` and ``log_prob(states[N, nx], actions[N, nu], nominal[nu]) -> [N]``.
+  ``nominal`` is the previous MPC step's plan at the current depth (after the shift);
+  proposals that do not use it (a policy network) ignore it.
+* :class:`Value`: ``value(states[N, nx]) -> [N]``.
+
+Shipped: :class:`GaussianProposal` (isotropic, the paper's toy proposal, sec. 4.1),
+:class:`PlanProposal` (isotropic around the shifted previous plan),
+:class:`UniformProposal`, :class:`MixtureProposal` (a defensive mixture of proposals),
+:class:`ZeroValue` (``V = 0``, sec. 4.1) and :class:`FunctionValue`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jax.scipy.special import log_ndtr, ndtr
+
+from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
+
+
+class Proposal(eqx.Module):
+    """A batched policy ``pi(a | s)`` that SMC draws actions from (sec. 3.4)."""
+
+    def sample(self, key: Key, states: Array, nominal: Array) -> tuple[Array, Array]:
+        """Draw one action per state.
+
+        Args:
+            key: randomness.
+            states: ``[N, nx]`` particle states.
+            nominal: ``[nu]`` the previous plan's action at this depth.
+
+        Returns:
+            ``(actions[N, nu], log_prob[N])``, log-density of each drawn action.
+        """
+        raise NotImplementedError
+
+    def log_prob(self, states: Array, actions: Array, nominal: Array) -> Array:
+        """Log-density ``[N]`` of ``actions[N, nu]`` given ``states[N, nx]``."""
+        raise NotImplementedError
+
+
+class Value(eqx.Module):
+    """A batched soft value ``V(s) = log p(O_{t:T} | s_t)`` (eq. 3.2)."""
+
+    def value(self, states: Array) -> Array:
+        """``V`` of ``states[N, nx]``, shape ``[N]``."""
+        raise NotImplementedError
+
+
+class ZeroValue(Value):
+    """``V = 0``: no backward message, the paper's toy setting (sec. 4.1)."""
+
+    def value(self, states: Array) -> Array:
+        """Zeros ``[N]``."""
+        return jnp.zeros(states.shape[:1], states.dtype)
+
+
+class FunctionValue(Value):
+    """A value from a per-state function (e.g. a network), vmapped over particles.
+
+    Attributes:
+        fn: ``(state[nx]) -> []``; an :class:`equinox.Module` keeps its parameters as
+            leaves of this pytree.
+    """
+
+    fn: Callable[[Array], Array]
+
+    def value(self, states: Array) -> Array:
+        """``fn`` of every state, shape ``[N]``."""
+        return jax.vmap(self.fn)(states)
+
+
+def _truncated_log_prob(actions: Array, mean: Array, std: Array) -> Array:
+    """Log-density ``[N]`` of a diagonal normal truncated to ``[-1, 1]^nu``."""
+    mean = jnp.broadcast_to(mean, actions.shape)
+    z = (actions - mean) / std
+    lower = (CONTROL_LOW - mean) / std
+    upper = (CONTROL_HIGH - mean) / std
+    # log(Phi(b) - Phi(a)) written so that neither tail underflows: use the tail
+    # that holds the smaller mass.
+    mass = jnp.where(
+        lower > 0,
+        ndtr(-lower) - ndtr(-upper),
+        ndtr(upper) - ndtr(lower),
+    )
+    log_mass = jnp.log(jnp.maximum(mass, jnp.finfo(actions.dtype).tiny))
+    per_axis = -0.5 * z**2 - jnp.log(std) - 0.5 * math.log(2 * math.pi) - log_mass
+    return jnp.sum(per_axis, axis=-1)
+
+
+def _normal_log_prob(actions: Array, mean: Array, std: Array) -> Array:
+    z = (actions - jnp.broadcast_to(mean, actions.shape)) / std
+    per_axis = -0.5 * z**2 - jnp.log(std) - 0.5 * math.log(2 * math.pi)
+    return jnp.sum(per_axis, axis=-1)
+
+
+def _gaussian_sample(
+    key: Key, mean: Array, std: Array, num: int, truncate: bool, dtype
+) -> tuple[Array, Array]:
+    mean = jnp.broadcast_to(mean, (num, mean.shape[-1]))
+    if truncate:
+        lower = (CONTROL_LOW - mean) / std
+        upper = (CONTROL_HIGH - mean) / std
+        z = jax.random.truncated_normal(key, lower, upper, mean.shape, dtype)
+        actions = jnp.clip(mean + std * z, CONTROL_LOW, CONTROL_HIGH)
+        return actions, _truncated_log_prob(actions, mean, std)
+    actions = mean + std * jax.random.normal(key, mean.shape, dtype)
+    return actions, _normal_log_prob(actions, mean, std)
+
+
+class GaussianProposal(Proposal):
+    """Isotropic normal ``N(mean, noise_std^2 I)``, the proposal of sec. 4.1.
+
+    With ``truncate=True`` (default) it is truncated to the control box ``[-1, 1]^nu``
+    and the log-density is the truncated one. This is a deliberate deviation from a
+    plain Gaussian: controls are clipped before they are evaluated, and the weight
+    correction ``-log pi`` of eq. (3.3) is only exact for the density of the action
+    that is actually executed. ``truncate=False`` gives the plain Gaussian (raw
+    samples, clipped by the problem, weighted by the unclipped density).
+
+    Attributes:
+        noise_std: ``[]`` float, standard deviation in normalised units (> 0).
+        mean: ``[]`` or ``[nu]`` float, the centre.
+        truncate: static, truncate to the control box.
+    """
+
+    noise_std: Array
+    mean: Array
+    truncate: bool = eqx.field(static=True, default=True)
+
+    def __init__(self, noise_std: float | Array = 0.5, mean: float | Array = 0.0, *, truncate: bool = True):
+        if isinstance(noise_std, int | float) and not noise_std > 0:
+            raise ValueError(f"noise_std must be > 0, got {noise_std}")
+        self.noise_std = jnp.asarray(noise_std, jnp.float32)
+        self.mean = jnp.asarray(mean, jnp.float32)
+        self.truncate = truncate
+
+    def _mean(self, nominal: Array) -> Array:
+        return jnp.broadcast_to(self.mean, nominal.shape).astype(nominal.dtype)
+
+    def sample(self, key: Key, states: Array, nominal: Array) -> tuple[Array, Array]:
+        """Draw ``[N, nu]`` actions around ``mean``; ``states`` only give N."""
+        std = self.noise_std.astype(nominal.dtype)
+        return _gaussian_sample(
+            key, self._mean(nominal), std, states.shape[0], self.truncate, nominal.dtype
+        )
+
+    def log_prob(self, states: Array, actions: Array, nominal: Array) -> Array:
+        """Log-density ``[N]`` of ``actions``."""
+        del states
+        std = self.noise_std.astype(actions.dtype)
+        fn = _truncated_log_prob if self.truncate else _normal_log_prob
+        return fn(actions, self._mean(nominal), std)
+
+
+class PlanProposal(Proposal):
+    """Isotropic normal around the shifted previous plan, ``N(nominal, noise_std^2 I)``.
+
+    The SMC planner passes the previous MPC step's drawn sequence (shifted by the
+    controller) as ``nominal``, one action per depth, so that the particles start
+    from the last plan and the planner is useful in closed loop without learning.
+    Truncated to the control box like :class:`GaussianProposal`.
+
+    Attributes:
+        noise_std: ``[]`` float, standard deviation in normalised units (> 0).
+        truncate: static, truncate to the control box.
+    """
+
+    noise_std: Array
+    truncate: bool = eqx.field(static=True, default=True)
+
+    def __init__(self, noise_std: float | Array = 0.5, *, truncate: bool = True):
+        if isinstance(noise_std, int | float) and not noise_std > 0:
+            raise ValueError(f"noise_std must be > 0, got {noise_std}")
+        self.noise_std = jnp.asarray(noise_std, jnp.float32)
+        self.truncate = truncate
+
+    def sample(self, key: Key, states: Array, nominal: Array) -> tuple[Array, Array]:
+        """Draw ``[N, nu]`` actions around ``nominal``."""
+        std = self.noise_std.astype(nominal.dtype)
+        mean = jnp.clip(nominal, CONTROL_LOW, CONTROL_HIGH)
+        return _gaussian_sample(key, mean, std, states.shape[0], self.truncate, nominal.dtype)
+
+    def log_prob(self, states: Array, actions: Array, nominal: Array) -> Array:
+        """Log-density ``[N]`` of ``actions``."""
+        del states
+        std = self.noise_std.astype(actions.dtype)
+        mean = jnp.clip(nominal, CONTROL_LOW, CONTROL_HIGH)
+        fn = _truncated_log_prob if self.truncate else _normal_log_prob
+        return fn(actions, mean, std)
+
+
+class UniformProposal(Proposal):
+    """Uniform on the control box ``[-1, 1]^nu`` (log-density ``-nu log 2``)."""
+
+    def sample(self, key: Key, states: Array, nominal: Array) -> tuple[Array, Array]:
+        """Draw ``[N, nu]`` uniform actions."""
+        shape = (states.shape[0],) + nominal.shape
+        actions = jax.random.uniform(
+            key, shape, nominal.dtype, minval=CONTROL_LOW, maxval=CONTROL_HIGH
+        )
+        return actions, self.log_prob(states, actions, nominal)
+
+    def log_prob(self, states: Array, actions: Array, nominal: Array) -> Array:
+        """``-nu log(2)`` inside the box, ``-inf`` outside."""
+        del states, nominal
+        inside = jnp.all((actions >= CONTROL_LOW) & (actions <= CONTROL_HIGH), axis=-1)
+        log_density = -actions.shape[-1] * math.log(CONTROL_HIGH - CONTROL_LOW)
+        return jnp.where(inside, jnp.asarray(log_density, actions.dtype), -jnp.inf)
+
+
+class MixtureProposal(Proposal):
+    """A mixture ``sum_k c_k pi_k(a | s)`` of proposals (defensive importance sampling).
+
+    Each particle picks a component with probability ``c_k``; its log-density is that
+    of the whole mixture, so the weights of eq. (3.3) stay exact. Mixing the previous
+    plan with a broad proposal keeps a share of particles exploring.
+
+    Attributes:
+        components: the proposals.
+        log_mix: ``[K]`` normalised log mixture weights.
+    """
+
+    components: tuple[Proposal, ...]
+    log_mix: Array
+
+    def __init__(self, components: Sequence[Proposal], weights: Sequence[float] | Array | None = None):
+        components = tuple(components)
+        if not components:
+            raise ValueError("MixtureProposal needs at least one component, got none")
+        if weights is None:
+            weights = [1.0] * len(components)
+        weights = jnp.asarray(weights, jnp.float32)
+        if weights.shape != (len(components),):
+            raise ValueError(
+                f"weights must have shape [{len(components)}], got shape {tuple(weights.shape)}"
+            )
+        if not isinstance(weights, jax.core.Tracer) and not bool(
+            jnp.all(weights >= 0) & (jnp.sum(weights) > 0)
+        ):
+            raise ValueError(f"weights must be >= 0 with a positive sum, got {weights.tolist()}")
+        self.components = components
+        with jax.numpy_dtype_promotion("standard"):
+            self.log_mix = jnp.log(weights / jnp.sum(weights))
+
+    def sample(self, key: Key, states: Array, nominal: Array) -> tuple[Array, Array]:
+        """Draw a component per particle, then its action."""
+        key_pick, key_draw = jax.random.split(key)
+        num = states.shape[0]
+        keys = jax.random.split(key_draw, len(self.components))
+        draws = jnp.stack(
+            [c.sample(k, states, nominal)[0] for c, k in zip(self.components, keys, strict=True)]
+        )  # [K, N, nu]
+        pick = jax.random.categorical(key_pick, self.log_mix.astype(nominal.dtype), shape=(num,))
+        actions = jnp.take_along_axis(draws, pick[None, :, None], axis=0)[0]
+        return actions, self.log_prob(states, actions, nominal)
+
+    def log_prob(self, states: Array, actions: Array, nominal: Array) -> Array:
+        """``logsumexp_k (log c_k + log pi_k(a | s))``."""
+        per = jnp.stack([c.log_prob(states, actions, nominal) for c in self.components])
+        return jax.nn.logsumexp(per + self.log_mix.astype(per.dtype)[:, None], axis=0)
+
+
+__all__ = [
+    "FunctionValue",
+    "GaussianProposal",
+    "MixtureProposal",
+    "PlanProposal",
+    "Proposal",
+    "UniformProposal",
+    "Value",
+    "ZeroValue",
+]
