@@ -101,6 +101,15 @@ def wait_for_quiet(max_wait_s: float, threshold: float = 0.1, window_s: float = 
             return time.perf_counter() - t0
 
 
+def _autogroup() -> str:
+    """The scheduler autogroup line of this process, e.g. '/autogroup-7 nice -20'."""
+    try:
+        with open("/proc/self/autogroup") as f:
+            return f.read().strip()
+    except OSError:
+        return "n/a"
+
+
 def time_calls(fn, n_warmup: int, n_timed: int) -> tuple[list[float], float]:
     """Wall-clock seconds of n_timed calls of fn() after n_warmup untimed calls.
 
@@ -158,5 +167,7 @@ def base_record(name: str, peer: str, peer_dist: str, num_threads: int) -> dict:
         "device": "cpu",
         "cpu": cpu_name(),
         "num_threads": num_threads,
+        "nice": os.nice(0),
+        "autogroup": _autogroup(),
         "git_commit": git_commit(),
     }
