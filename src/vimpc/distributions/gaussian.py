@@ -53,7 +53,7 @@ def roll(values: Array, num_steps: int, fill: Array | str) -> Array:
 
 def diag_log_prob(mean: Array, std: Array, controls: Array) -> Array:
     """Log-density of ``controls[N, H, nu]`` under ``N(mean[H, nu], std^2)``."""
-    z = (controls - mean) / std
+    z = (controls - mean[None]) / std[None]
     log_det = jnp.sum(jnp.log(std))
     dim = mean.size
     return -0.5 * jnp.sum(z**2, axis=(-2, -1)) - log_det - 0.5 * dim * math.log(2 * math.pi)
@@ -97,7 +97,7 @@ def gaussian(
 
     def sample(key: Key, params: GaussianParams, noise: Array) -> Array:
         del key
-        return jnp.clip(params.mean + params.std * noise, CONTROL_LOW, CONTROL_HIGH)
+        return jnp.clip(params.mean[None] + params.std[None] * noise, CONTROL_LOW, CONTROL_HIGH)
 
     def log_prob(params: GaussianParams, controls: Array) -> Array:
         return diag_log_prob(params.mean, params.std, controls)
@@ -105,7 +105,7 @@ def gaussian(
     def update(params: GaussianParams, controls: Array, log_weights: Array) -> GaussianParams:
         w = jnp.exp(log_weights)[:, None, None]
         mean = jnp.sum(w * controls, axis=0)
-        var = jnp.sum(w * (controls - mean) ** 2, axis=0)
+        var = jnp.sum(w * (controls - mean[None]) ** 2, axis=0)
         mean = alpha * params.mean + (1 - alpha) * mean
         if not update_std:
             return GaussianParams(mean=mean, std=params.std)

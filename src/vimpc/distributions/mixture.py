@@ -88,8 +88,9 @@ def mixture(
     alpha: float = 0.0,
     fill: str = "last",
     init_mean: float = 0.0,
-    random_init: bool | None = None,
+    random_init: bool | str | None = None,
     selection: str = "heaviest",
+    component_sampling: str = "systematic",
 ) -> Distribution:
     """A Gaussian mixture with M components (VIMPC(*, 'GMM(M=*)', *)).
 
@@ -106,6 +107,9 @@ def mixture(
         selection: the sequence to execute: ``"heaviest"`` component's mean (the
             default), the ``"weighted"`` average of the means, or a component drawn
             by weight (``"sample"``).
+        component_sampling: how samples are allotted to components:
+            ``"systematic"`` (counts proportional to pi, one random offset; default)
+            or ``"categorical"`` (independent draws from pi, as in the paper's text).
 
     Returns:
         The distribution.
@@ -113,6 +117,10 @@ def mixture(
     check_common(horizon, action_dim, init_std, std_min, alpha, fill)
     if num_components < 1:
         raise ValueError(f"num_components must be >= 1, got {num_components}")
+    if component_sampling not in ("systematic", "categorical"):
+        raise ValueError(
+            f"component_sampling must be 'systematic' or 'categorical', got {component_sampling!r}"
+        )
     if selection not in SELECTIONS:
         raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
     num = num_components
@@ -123,16 +131,29 @@ def mixture(
     def init(key: Key, nominal: Array | None = None) -> MixtureParams:
         base = jnp.full(shape, init_mean, jnp.float32) if nominal is None else nominal
         means = jnp.broadcast_to(base, (num,) + shape)
-        if random_init:
+        if random_init == "heading":
             headings = jax.random.uniform(
                 key, (num, 1, action_dim), base.dtype, CONTROL_LOW, CONTROL_HIGH
             )
             means = jnp.broadcast_to(headings, (num,) + shape)
+        elif random_init:
+            noise = init_std * jax.random.normal(key, (num,) + shape, base.dtype)
+            means = jnp.clip(base[None] + noise, CONTROL_LOW, CONTROL_HIGH)
         stds = jnp.full((num,) + shape, init_std, base.dtype)
         return MixtureParams(uniform_log_pi.astype(base.dtype), means, stds)
 
     def sample(key: Key, params: MixtureParams, noise: Array) -> Array:
-        comp = jax.random.categorical(key, params.log_pi, shape=(noise.shape[0],))
+        num_samples = noise.shape[0]
+        if component_sampling == "systematic":
+            # Counts proportional to pi with one shared uniform offset: the same
+            # marginal as drawing components from pi, with far less variance in the
+            # number of samples a component gets (so no component dies of bad luck).
+            offset = jax.random.uniform(key, (), noise.dtype)
+            grid = (jnp.arange(num_samples, dtype=noise.dtype) + offset) / num_samples
+            cdf = jnp.cumsum(jnp.exp(params.log_pi))
+            comp = jnp.minimum(jnp.searchsorted(cdf, grid), num - 1)
+        else:
+            comp = jax.random.categorical(key, params.log_pi, shape=(num_samples,))
         controls = params.means[comp] + params.stds[comp] * noise
         return jnp.clip(controls, CONTROL_LOW, CONTROL_HIGH)
 

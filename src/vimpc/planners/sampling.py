@@ -14,6 +14,7 @@ without a single finite cost leaves ``q`` unchanged and is flagged by
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
@@ -110,7 +111,8 @@ def sampling_planner(
             log_weights=log_weights,
             ess=opt.effective_sample_size(log_weights),
             best_cost=jnp.min(mean_costs),
-            mean_cost=jnp.sum(jnp.where(finite, mean_costs, 0.0)) / jnp.maximum(num_finite, 1),
+            mean_cost=jnp.sum(jnp.where(finite, mean_costs, 0.0))
+            / jnp.maximum(num_finite, 1).astype(mean_costs.dtype),
             num_finite=num_finite,
             component_weights=dist_fns.component_weights(params),
             ess_per_depth=jnp.zeros((1,), mean_costs.dtype),
@@ -141,7 +143,7 @@ def sampling_planner(
         key_sample, key_assign = jax.random.split(key)
         noise = jax.random.normal(key_sample, (num,) + shape[1:], dist_fns_dtype(state.dist))
         controls = dist_fns.sample(key_assign, state.dist, noise)
-        return controls, jnp.full((num,), -jnp.log(num), controls.dtype)
+        return controls, jnp.full((num,), -math.log(num), controls.dtype)
 
     return Planner(
         init=init,

@@ -1,0 +1,129 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from vimpc.distributions import MixtureParams, em_step, gaussian, mixture
+from vimpc.distributions.gaussian import GaussianParams
+
+H, NU = 4, 2
+
+
+def numpy_weighted_em(log_pi, means, stds, a, w):
+    """Eq. (29)-(33) written directly in float64 NumPy, component by component."""
+    m_count, k_count = means.shape[0], a.shape[0]
+    flat = a.reshape(k_count, -1)
+    dens = np.zeros((m_count, k_count))
+    for m in range(m_count):
+        mu, sd = means[m].reshape(-1), stds[m].reshape(-1)
+        log_n = -0.5 * (((flat - mu) / sd) ** 2).sum(1) - np.log(sd).sum() - 0.5 * mu.size * np.log(2 * np.pi)
+        dens[m] = np.exp(log_pi[m] + log_n)
+    eta = dens / dens.sum(0, keepdims=True)
+    n_m = (eta * w[None]).sum(1)
+    new_means, new_vars = [], []
+    for m in range(m_count):
+        omega = eta[m] * w / n_m[m]
+        mu = (omega[:, None] * flat).sum(0)
+        var = (omega[:, None] * (flat - mu) ** 2).sum(0)
+        new_means.append(mu.reshape(H, NU))
+        new_vars.append(var.reshape(H, NU))
+    return np.log(n_m / n_m.sum()), np.stack(new_means), np.stack(new_vars)
+
+
+def test_em_step_matches_numpy(key):
+    k1, k2, k3, k4 = jax.random.split(key, 4)
+    means = jax.random.normal(k1, (3, H, NU)) * 0.3
+    stds = 0.5 + 0.2 * jax.random.uniform(k2, (3, H, NU))
+    log_pi = jnp.log(jnp.array([0.5, 0.3, 0.2]))
+    params = MixtureParams(log_pi, means, stds)
+    a = jax.random.normal(k3, (64, H, NU)) * 0.6
+    log_w = jax.nn.log_softmax(jax.random.normal(k4, (64,)))
+    got = em_step(params, a, log_w)
+    want = numpy_weighted_em(*(np.asarray(x, np.float64) for x in (log_pi, means, stds, a, jnp.exp(log_w))))
+    # float32 against float64: relative 1e-4 on O(1) quantities.
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_allclose(np.asarray(g), w, rtol=1e-3, atol=1e-4)
+
+
+def test_dead_component_keeps_parameters(key):
+    means = jnp.stack([jnp.zeros((H, NU)), jnp.full((H, NU), 50.0)])
+    params = MixtureParams(jnp.array([0.0, -jnp.inf]), means, jnp.full((2, H, NU), 0.1))
+    a = jax.random.normal(key, (16, H, NU)) * 0.1
+    log_pi, new_means, var = em_step(params, a, jnp.full((16,), -np.log(16.0)))
+    assert float(log_pi[1]) == -np.inf and float(log_pi[0]) == pytest.approx(0.0, abs=1e-6)
+    np.testing.assert_allclose(new_means[1], means[1])
+    assert np.all(np.isfinite(np.asarray(new_means))) and np.all(np.isfinite(np.asarray(var)))
+
+
+def test_one_component_equals_gaussian(key):
+    g = gaussian(horizon=H, action_dim=NU, init_std=0.4, alpha=0.2)
+    m = mixture(horizon=H, action_dim=NU, num_components=1, init_std=0.4, alpha=0.2)
+    k1, k2, k3 = jax.random.split(key, 3)
+    gp, mp = g.init(k1), m.init(k1)
+    noise = jax.random.normal(k2, (32, H, NU))
+    a_g, a_m = g.sample(k3, gp, noise), m.sample(k3, mp, noise)
+    np.testing.assert_allclose(a_g, a_m)
+    log_w = jax.nn.log_softmax(-jnp.sum(a_g**2, axis=(1, 2)))
+    gp2, mp2 = g.update(gp, a_g, log_w), m.update(mp, a_m, log_w)
+    np.testing.assert_allclose(gp2.mean, mp2.means[0], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(gp2.std, mp2.stds[0], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(g.log_prob(gp, a_g), m.log_prob(mp, a_g), rtol=1e-5)
+
+
+def test_mixture_shift_resets_sigma_and_pi(key):
+    m = mixture(horizon=H, action_dim=NU, num_components=3, init_std=0.5)
+    params = m.init(key)
+    moved = MixtureParams(jnp.log(jnp.array([0.7, 0.2, 0.1])), params.means + 0.1, params.stds * 0.1)
+    shifted = m.shift(moved, 1)
+    np.testing.assert_allclose(jnp.exp(shifted.log_pi), np.full(3, 1 / 3), rtol=1e-6)
+    np.testing.assert_allclose(shifted.stds, 0.5)
+    np.testing.assert_allclose(shifted.means[:, :-1], moved.means[:, 1:])
+    np.testing.assert_allclose(shifted.means[:, -1], moved.means[:, -1])
+    assert m.shift(moved, 0) is moved
+
+
+def test_mixture_random_init_is_independent(key):
+    m = mixture(horizon=H, action_dim=NU, num_components=4)
+    params = m.init(key)
+    assert len({tuple(np.asarray(x[0]).round(6)) for x in params.means}) == 4
+    assert np.all(np.abs(np.asarray(params.means)) <= 1.0)
+
+
+def test_gaussian_update_moments_and_smoothing(key):
+    k1, k2 = jax.random.split(key)
+    a = jax.random.normal(k1, (40, H, NU))
+    log_w = jax.nn.log_softmax(jax.random.normal(k2, (40,)))
+    w = np.exp(np.asarray(log_w, np.float64))[:, None, None]
+    an = np.asarray(a, np.float64)
+    mu = (w * an).sum(0)
+    var = (w * (an - mu) ** 2).sum(0)
+    g = gaussian(horizon=H, action_dim=NU, init_std=1.0, std_min=0.0)
+    p = g.update(g.init(key), a, log_w)
+    np.testing.assert_allclose(p.mean, mu, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(p.std, np.sqrt(var), rtol=1e-4, atol=1e-5)
+    frozen = gaussian(horizon=H, action_dim=NU, init_std=1.0, alpha=1.0)
+    p0 = frozen.init(key)
+    p1 = frozen.update(p0, a, log_w)
+    np.testing.assert_allclose(p1.mean, p0.mean)
+    np.testing.assert_allclose(p1.std, p0.std)
+
+
+def test_gaussian_shift_fills():
+    g = gaussian(horizon=H, action_dim=NU, init_std=0.5, fill="last")
+    p = GaussianParams(jnp.arange(H * NU, dtype=jnp.float32).reshape(H, NU), jnp.full((H, NU), 0.1))
+    s = g.shift(p, 1)
+    np.testing.assert_allclose(s.mean[:-1], p.mean[1:])
+    np.testing.assert_allclose(s.mean[-1], p.mean[-1])
+    np.testing.assert_allclose(s.std[-1], 0.5)
+    np.testing.assert_allclose(s.std[:-1], 0.1)
+    init_fill = gaussian(horizon=H, action_dim=NU, fill="init").shift(p, H)
+    np.testing.assert_allclose(init_fill.mean, 0.0)
+
+
+def test_bad_distribution_arguments():
+    with pytest.raises(ValueError, match="num_components"):
+        mixture(horizon=H, action_dim=NU, num_components=0)
+    with pytest.raises(ValueError, match="init_std"):
+        gaussian(horizon=H, action_dim=NU, init_std=0.0)
+    with pytest.raises(ValueError, match="fill"):
+        gaussian(horizon=H, action_dim=NU, fill="zeros")
