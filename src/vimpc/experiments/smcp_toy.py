@@ -1,0 +1,228 @@
+"""Reproduction ``smcp-toy``: fig. 4.1 of Piché et al. 2019 (SIR, SIS and CEM on the wall).
+
+Piché, Thomas, Ibrahim, Bengio & Pal, *Probabilistic Planning with Sequential Monte
+Carlo Methods*, ICLR 2019, https://arxiv.org/abs/1811.00353, sec. 4.1.
+
+One open-loop plan from the start of ``pointmass_wall`` with each of SMCP-SIR,
+SMCP-SIS (isotropic Gaussian proposal around 0, ``V = 0``) and CEM (Gaussian
+initialised with the same isotropic spread, updated for ``CEM_ITERATIONS`` iterations,
+the paper's "until convergence": 50 updates), 1500 particles each. For every plan the
+share of the planned mass that passes above and below the wall is measured: a path
+passes the wall when it ends beyond the wall's abscissa, and its side is its route
+class around the wall's centre (:mod:`vimpc.routes`, ``"L"`` = above), the same
+classes that ``vimpc plan`` counts as ``mode_mass``. Paths that end before the wall
+count for neither side, so ``mass_above + mass_below <= 1``.
+
+The paper gives no numbers, only the figure: SIR keeps both routes, SIS explores
+poorly, CEM finds one route and forgets the other. The paper gives neither the
+horizon nor the temperature nor the proposal's spread; the values below are ours
+(chosen so that SIR's particles get past the wall within the horizon).
+"""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vimpc import routes
+from vimpc.planners.presets import cem
+from vimpc.planners.proposals import GaussianProposal, ZeroValue
+from vimpc.planners.smc import normalized_ess, smc_particles
+from vimpc.tasks import make_task
+
+NUM_PARTICLES = 1500  # sec. 4.1
+HORIZON = 50
+TEMPERATURE = 0.1
+NOISE_STD = 1.0
+CEM_ITERATIONS = 50  # fig. 4.1 (c): "we needed to update the parameters 50 times"
+SEEDS_FULL = 10
+SEEDS_QUICK = 3
+BOTH_ROUTES = 0.2  # each side carries at least this share (issue 5)
+ONE_SIDE = 0.95
+
+
+def side_masses(task, states: np.ndarray, weights: np.ndarray) -> dict[str, float]:
+    """Shares of the weighted paths that pass above and below the wall.
+
+    Args:
+        task: the :class:`~vimpc.tasks.pointmass.PointmassWall` task.
+        states: ``[S, T + 1, nx]`` paths.
+        weights: ``[S]`` non-negative weights.
+
+    Returns:
+        ``{"mass_above", "mass_below", "mass_past"}``; ``mass_past`` is the share of
+        paths that end beyond the wall (``mass_above + mass_below``).
+    """
+    positions = np.asarray(task.positions(np.asarray(states)), np.float64)
+    weights = np.asarray(weights, np.float64)
+    total = weights.sum()
+    weights = np.full(weights.shape, 1.0 / weights.size) if total <= 0 else weights / total
+    labels = np.asarray(routes.route_labels(positions, task.route_points()))
+    past = positions[:, -1, 0] > task.wall_x
+    above = float(np.sum(weights * (past & (labels == "L"))))
+    below = float(np.sum(weights * (past & (labels == "R"))))
+    return {"mass_above": above, "mass_below": below, "mass_past": above + below}
+
+
+def _smc_plan(task, *, resampling, num_particles, horizon, temperature, noise_std):
+    problem = task.problem(task.initial_state(jax.random.key(0)))
+    sweep = eqx.filter_jit(
+        lambda k: smc_particles(
+            k,
+            problem,
+            proposal=GaussianProposal(noise_std),
+            value=ZeroValue(),
+            nominal=jnp.zeros((horizon, task.action_dim), jnp.float32),
+            num_samples=num_particles,
+            temperature=temperature,
+            resampling=resampling,
+        )
+    )
+    return sweep
+
+
+def _cem_plan(task, *, num_particles, horizon, noise_std, iterations):
+    planner = cem(
+        horizon=horizon,
+        action_dim=task.action_dim,
+        num_samples=num_particles,
+        num_iterations=iterations,
+        init_std=noise_std,
+    )
+    problem = task.problem(task.initial_state(jax.random.key(0)))
+
+    def run(key):
+        key_init, key_plan, key_post, key_roll = jax.random.split(key, 4)
+        state = planner.init(key_init)
+        _, state, info = planner.plan(key_plan, state, problem)
+        controls, log_w = planner.posterior(key_post, state, num_particles)
+        states, _ = problem.rollout(key_roll, controls)
+        return states[:, 0], log_w, info.ess, state.dist.std.mean()
+
+    return eqx.filter_jit(run)
+
+
+def toy(
+    *,
+    seeds: int = SEEDS_FULL,
+    seed: int = 0,
+    num_particles: int = NUM_PARTICLES,
+    horizon: int = HORIZON,
+    temperature: float = TEMPERATURE,
+    noise_std: float = NOISE_STD,
+    cem_iterations: int = CEM_ITERATIONS,
+) -> dict[str, Any]:
+    """Plan once per seed with SIR, SIS and CEM and measure the route masses.
+
+    Args:
+        seeds: independent plans per method.
+        seed: base seed; plan ``i`` uses ``seed + i``.
+        num_particles: N for every method.
+        horizon: H.
+        temperature: SMC's reward temperature.
+        noise_std: spread of the isotropic proposal and of CEM's initial Gaussian.
+        cem_iterations: CEM updates.
+
+    Returns:
+        ``{"task", "per_seed": {label: [dict per seed]}, "paths": {label: (states,
+        weights)}}`` with the paths of the first seed for the figure.
+    """
+    task = make_task("pointmass_wall")
+    settings = dict(num_particles=num_particles, horizon=horizon, noise_std=noise_std)
+    sweeps = {
+        "smc-sir": _smc_plan(task, resampling="multinomial", temperature=temperature, **settings),
+        "smc-sis": _smc_plan(task, resampling=None, temperature=temperature, **settings),
+    }
+    cem_run = _cem_plan(task, iterations=cem_iterations, **settings)
+    per_seed: dict[str, list[dict[str, float]]] = {"smc-sir": [], "smc-sis": [], "cem": []}
+    paths: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for i in range(seeds):
+        key = jax.random.key(seed + i)
+        for label, sweep in sweeps.items():
+            parts = sweep(key)
+            weights = np.exp(np.asarray(parts.log_weights, np.float64))
+            record = side_masses(task, np.asarray(parts.states), weights)
+            record["ess"] = float(parts.ess_per_depth[-1])
+            record["normalized_ess"] = float(normalized_ess(parts.ess_per_depth, num_particles))
+            per_seed[label].append(record)
+            if i == 0:
+                paths[label] = (np.asarray(parts.states), weights)
+        states, log_w, ess, std = cem_run(key)
+        weights = np.exp(np.asarray(log_w, np.float64))
+        record = side_masses(task, np.asarray(states), weights)
+        record["ess"] = float(ess)  # elites of the last update
+        record["final_std"] = float(std)
+        per_seed["cem"].append(record)
+        if i == 0:
+            paths["cem"] = (np.asarray(states), weights)
+    return {"task": task, "per_seed": per_seed, "paths": paths}
+
+
+def summarize(per_seed: list[dict[str, float]]) -> dict[str, Any]:
+    """Mean masses and ESS over seeds and the seed counts the issue's targets use."""
+    above = np.array([r["mass_above"] for r in per_seed])
+    below = np.array([r["mass_below"] for r in per_seed])
+    out: dict[str, Any] = {
+        "mass_above": float(above.mean()),
+        "mass_below": float(below.mean()),
+        "mass_past": float((above + below).mean()),
+        "ess": float(np.mean([r["ess"] for r in per_seed])),
+        "seeds": len(per_seed),
+        "seeds_both_routes": int(np.sum((above >= BOTH_ROUTES) & (below >= BOTH_ROUTES))),
+        "seeds_one_side_95": int(np.sum(np.maximum(above, below) >= ONE_SIDE)),
+        # Sides with at least 20 % of one plan's mass, median over seeds.
+        "routes": float(np.median((above >= BOTH_ROUTES).astype(int) + (below >= BOTH_ROUTES))),
+        "mass_above_per_seed": [round(float(a), 3) for a in above],
+        "mass_below_per_seed": [round(float(b), 3) for b in below],
+    }
+    if "normalized_ess" in per_seed[0]:
+        out["normalized_ess"] = float(np.mean([r["normalized_ess"] for r in per_seed]))
+    if "final_std" in per_seed[0]:
+        out["final_std"] = float(np.mean([r["final_std"] for r in per_seed]))
+    return out
+
+
+PAPER = {
+    # Fig. 4.1 is qualitative: SIR keeps both routes, CEM one, SIS explores poorly.
+    "smc-sir": {"routes": 2},
+    "smc-sis": {"routes": "few particles reach past the wall"},
+    "cem": {"routes": 1, "iterations": CEM_ITERATIONS},
+}
+
+
+def run(*, quick: bool, out_dir: pathlib.Path, seed: int) -> dict[str, Any]:
+    """``vimpc reproduce smcp-toy``: rows ``smc-sir``, ``smc-sis``, ``cem`` and a figure.
+
+    Args:
+        quick: 3 seeds instead of 10 (same particles and horizon).
+        out_dir: where the figure goes.
+        seed: base seed.
+
+    Returns:
+        ``{"rows": [...], "figures": [path]}``.
+    """
+    from vimpc.plotting.smc import draw_toy  # matplotlib only when drawing
+
+    result = toy(seeds=SEEDS_QUICK if quick else SEEDS_FULL, seed=seed)
+    rows = []
+    for label in ("smc-sir", "smc-sis", "cem"):
+        rows.append({"label": label, **summarize(result["per_seed"][label]), "paper": PAPER[label]})
+    out_dir = pathlib.Path(out_dir)
+    figure = draw_toy(result["task"], result["paths"], out_dir / "smcp_toy.png")
+    return {
+        "rows": rows,
+        "figures": [str(figure)],
+        "settings": {
+            "num_particles": NUM_PARTICLES,
+            "horizon": HORIZON,
+            "temperature": TEMPERATURE,
+            "noise_std": NOISE_STD,
+            "cem_iterations": CEM_ITERATIONS,
+            "proposal": "isotropic Gaussian (truncated to [-1, 1]), V = 0",
+        },
+    }

@@ -1,0 +1,83 @@
+"""Fig. 4.1 of Piché et al. 2019: planned particle paths of SIR, SIS and CEM on the wall.
+
+Piché et al., *Probabilistic Planning with Sequential Monte Carlo Methods*, ICLR 2019,
+https://arxiv.org/abs/1811.00353, sec. 4.1. A darker blue marks a path with a larger
+weight, as in the paper's figure.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from vimpc.plotting import plt, save
+
+TITLES = {
+    "smc-sir": "SMCP-SIR",
+    "smc-sis": "SMCP-SIS",
+    "cem": "CEM",
+}
+
+
+def _scene(ax, task) -> None:
+    ax.plot([task.wall_x, task.wall_x], list(task.wall_y), color="0.15", lw=4, zorder=3)
+    ax.plot(*task.start, "o", color="k", ms=8, zorder=5)
+    ax.plot(*task.goal, "*", color="gold", mec="k", ms=16, zorder=5)
+    lo, hi = task.bounds
+    ax.set_xlim(lo, hi)
+    ax.set_ylim(lo, hi)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def draw_particles(ax, task, states: np.ndarray, weights: np.ndarray, *, title: str = "") -> None:
+    """Draw weighted particle paths on the wall scene.
+
+    Args:
+        ax: matplotlib axes.
+        task: the wall task (``wall_x``, ``wall_y``, ``start``, ``goal``, ``bounds``).
+        states: ``[S, T + 1, nx]`` particle paths.
+        weights: ``[S]`` non-negative weights (normalised here).
+        title: axes title.
+    """
+    _scene(ax, task)
+    paths = np.asarray(task.positions(np.asarray(states)), np.float64)
+    weights = np.asarray(weights, np.float64)
+    weights = weights / weights.max() if weights.max() > 0 else np.ones_like(weights)
+    # Light paths first, so that heavy ones stay on top.
+    for i in np.argsort(weights):
+        if weights[i] < 1e-4:
+            continue
+        ax.plot(paths[i, :, 0], paths[i, :, 1], color=plt.cm.Blues(0.25 + 0.75 * weights[i]),
+                lw=0.7, alpha=float(0.1 + 0.6 * weights[i]), zorder=4)
+    ax.set_title(title, fontsize=10)
+
+
+def draw_toy(
+    task, paths: Mapping[str, tuple[np.ndarray, np.ndarray]], path: str | os.PathLike
+) -> Path:
+    """The three panels of fig. 4.1, one per method, saved to ``path``.
+
+    Args:
+        task: the wall task.
+        paths: ``label -> (states[S, T + 1, nx], weights[S])`` for ``smc-sir``,
+            ``smc-sis`` and ``cem``.
+        path: the image file to write (atomically).
+
+    Returns:
+        The path written.
+    """
+    labels = [label for label in TITLES if label in paths]
+    fig, axes = plt.subplots(1, len(labels), figsize=(4 * len(labels), 4.2))
+    axes = np.atleast_1d(axes)
+    for ax, label in zip(axes, labels, strict=True):
+        states, weights = paths[label]
+        draw_particles(ax, task, states, weights, title=TITLES[label])
+    return save(fig, path)
+
+
+__all__ = ["draw_particles", "draw_toy"]

@@ -1,0 +1,406 @@
+"""Sequential Monte Carlo planning (Piché et al. 2019): closed forms, limits, contracts."""
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from vimpc import optimality as opt
+from vimpc.planners import PLANNERS, build_planner
+from vimpc.planners.proposals import (
+    FunctionValue,
+    GaussianProposal,
+    MixtureProposal,
+    PlanProposal,
+    Proposal,
+    UniformProposal,
+    ZeroValue,
+)
+from vimpc.planners.smc import normalized_ess, resample, smc, smc_particles, smc_sir, smc_sis
+from vimpc.tasks import make_task
+from vimpc.types import PlanInfo
+
+
+class LineProblem(eqx.Module):
+    """1-D integrator ``s' = s + 0.1 a`` with cost ``(s' - target)^2`` (and no key use)."""
+
+    state: jax.Array
+    target: float = eqx.field(static=True, default=0.3)
+    constant: bool = eqx.field(static=True, default=False)
+
+    def step(self, key, states, actions):
+        del key
+        nxt = states + 0.1 * actions
+        cost = jnp.sum((nxt - self.target) ** 2, axis=-1)
+        return nxt, (jnp.zeros_like(cost) if self.constant else cost)
+
+
+class NaNProblem(LineProblem):
+    def step(self, key, states, actions):
+        nxt, cost = super().step(key, states, actions)
+        return nxt, jnp.full_like(cost, jnp.nan)
+
+
+class BadProposal(Proposal):
+    def sample(self, key, states, nominal):
+        actions = jnp.zeros((states.shape[0],) + nominal.shape, nominal.dtype)
+        return actions, jnp.full((states.shape[0],), jnp.nan, nominal.dtype)
+
+    def log_prob(self, states, actions, nominal):
+        return jnp.full((states.shape[0],), jnp.nan, actions.dtype)
+
+
+def line(target=0.3, constant=False):
+    return LineProblem(jnp.zeros((1,), jnp.float32), target=target, constant=constant)
+
+
+def wall_setup(name="smc_sir", num=64, horizon=8, **kw):
+    task = make_task("pointmass_wall")
+    planner = build_planner(
+        name,
+        horizon=horizon,
+        action_dim=2,
+        defaults=task.planner_defaults(name),
+        overrides={"num_samples": num, **kw},
+    )
+    return task, planner, task.problem(task.initial_state(jax.random.key(0)))
+
+
+# --- effective sample size ------------------------------------------------------------
+
+
+def test_ess_uniform_is_n_and_one_hot_is_one():
+    n = 50
+    uniform = opt.normalize(jnp.zeros((n,), jnp.float32))
+    np.testing.assert_allclose(float(opt.effective_sample_size(uniform)), n, rtol=1e-5)
+    one_hot = opt.normalize(jnp.full((n,), -jnp.inf, jnp.float32).at[7].set(0.0))
+    np.testing.assert_allclose(float(opt.effective_sample_size(one_hot)), 1.0, rtol=1e-6)
+    # App. A.8: uniform weights at every depth give a normalised ESS of 1.
+    np.testing.assert_allclose(float(normalized_ess(jnp.full((5,), float(n)), n)), 1.0, rtol=1e-6)
+    # Geometric mean of ESS_i / N: (1 * 1/4)^(1/2) = 1/2.
+    ess = jnp.asarray([n, n / 4], jnp.float32)
+    np.testing.assert_allclose(float(normalized_ess(ess, n)), 0.5, rtol=1e-6)
+
+
+def test_planner_ess_is_n_when_weights_stay_uniform():
+    # Constant costs, uniform proposal, V = 0: every increment of eq. (3.3) is equal.
+    planner = smc_sis(horizon=4, action_dim=1, num_samples=32, proposal="uniform")
+    _, _, info = planner.plan(jax.random.key(0), planner.init(jax.random.key(1)), line(constant=True))
+    np.testing.assert_allclose(np.asarray(info.ess_per_depth), 32.0, rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(info.log_weights), -math.log(32), atol=1e-6)
+
+
+# --- resampling -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method", ["multinomial", "systematic"])
+def test_resampling_preserves_weighted_mean(method):
+    n = 20000
+    key_x, key_w, key_r = jax.random.split(jax.random.key(3), 3)
+    x = jax.random.normal(key_x, (n,), jnp.float32)
+    log_w = 2.0 * jax.random.normal(key_w, (n,), jnp.float32)
+    w = np.exp(np.asarray(opt.normalize(log_w), np.float64))
+    xs = np.asarray(x, np.float64)
+    mean = np.sum(w * xs)
+    var = np.sum(w * (xs - mean) ** 2)
+    idx = np.asarray(resample(key_r, log_w, method))
+    assert idx.shape == (n,) and idx.min() >= 0 and idx.max() < n
+    # Multinomial: the resampled mean has standard error sqrt(var / N); 5 standard
+    # errors. Systematic resampling has a smaller variance, so the same bound holds.
+    tol = 5.0 * math.sqrt(var / n)
+    assert abs(xs[idx].mean() - mean) < tol
+    # Each index is drawn about N w_i times (here for the heaviest particle).
+    top = int(np.argmax(w))
+    counts = np.bincount(idx, minlength=n)
+    assert abs(counts[top] - n * w[top]) < 5.0 * math.sqrt(n * w[top]) + 1.0
+
+
+def test_systematic_is_identity_for_uniform_weights():
+    idx = resample(jax.random.key(0), jnp.zeros((64,), jnp.float32), "systematic")
+    np.testing.assert_array_equal(np.asarray(idx), np.arange(64))
+
+
+def test_resample_ignores_minus_inf_and_survives_all_minus_inf():
+    log_w = jnp.full((10,), -jnp.inf, jnp.float32).at[3].set(0.0)
+    for method in ("multinomial", "systematic"):
+        assert set(np.asarray(resample(jax.random.key(1), log_w, method)).tolist()) == {3}
+        idx = resample(jax.random.key(1), jnp.full((10,), -jnp.inf, jnp.float32), method)
+        assert np.all((np.asarray(idx) >= 0) & (np.asarray(idx) < 10))
+    with pytest.raises(ValueError, match="resampling"):
+        resample(jax.random.key(0), log_w, "stratified")
+
+
+# --- closed forms and limits -----------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["smc_sir", "smc_sis"])
+@pytest.mark.parametrize("temperature", [0.05, 1.0])
+def test_horizon_one_weights_are_softmax_of_tempered_rewards(name, temperature):
+    # H = 1, V = 0, uniform proposal: eq. (3.3) gives w ∝ exp(-cost / temperature).
+    planner = PLANNERS[name](
+        horizon=1, action_dim=1, num_samples=256, temperature=temperature, proposal="uniform"
+    )
+    state = planner.init(jax.random.key(0))
+    _, state, info = planner.plan(jax.random.key(1), state, line())
+    actions = np.asarray(state.particles[:, 0, 0], np.float64)
+    cost = (0.1 * actions - 0.3) ** 2
+    logits = -cost / temperature
+    expected = logits - np.log(np.sum(np.exp(logits - logits.max()))) - logits.max()
+    np.testing.assert_allclose(np.asarray(info.log_weights), expected, atol=2e-5)
+    np.testing.assert_allclose(np.asarray(info.costs), cost, rtol=1e-5, atol=1e-7)
+
+
+def test_value_enters_as_in_eq_3_3():
+    # H = 1, uniform proposal: w ∝ exp(-cost / T + V(s') - V(s0)); V(s) = 5 s.
+    value = FunctionValue(lambda s: 5.0 * s[0])
+    planner = smc_sis(horizon=1, action_dim=1, num_samples=128, proposal="uniform", value=value)
+    _, state, info = planner.plan(jax.random.key(0), planner.init(jax.random.key(1)), line())
+    actions = np.asarray(state.particles[:, 0, 0], np.float64)
+    logits = -((0.1 * actions - 0.3) ** 2) + 5.0 * 0.1 * actions
+    expected = logits - np.log(np.sum(np.exp(logits)))
+    np.testing.assert_allclose(np.asarray(info.log_weights), expected, atol=2e-5)
+    # A constant V changes nothing (the one-sample estimates cancel).
+    const = smc_sis(horizon=3, action_dim=1, num_samples=64, value=FunctionValue(lambda s: 7.0 + 0.0 * s[0]))
+    base = smc_sis(horizon=3, action_dim=1, num_samples=64)
+    out_c = const.plan(jax.random.key(2), const.init(None), line())
+    out_b = base.plan(jax.random.key(2), base.init(None), line())
+    np.testing.assert_allclose(out_c[2].log_weights, out_b[2].log_weights, atol=1e-5)
+
+
+def test_sis_weights_are_whole_trajectory_importance_weights():
+    # SIS with a Gaussian proposal: log w = sum_t (-cost_t / T - log q(a_t)) + const.
+    horizon, temperature, std = 3, 0.5, 0.4
+    proposal = GaussianProposal(std, truncate=False)
+    parts = smc_particles(
+        jax.random.key(4),
+        line(),
+        proposal=proposal,
+        value=ZeroValue(),
+        nominal=jnp.zeros((horizon, 1), jnp.float32),
+        num_samples=200,
+        temperature=temperature,
+        resampling=None,
+    )
+    a = np.asarray(parts.actions[..., 0], np.float64)  # [N, H], within [-1, 1] already
+    raw_ok = np.all(np.abs(a) < 1.0, axis=1)  # clipped samples change the executed action
+    s = np.cumsum(0.1 * a, axis=1)
+    cost = np.sum((s - 0.3) ** 2, axis=1)
+    log_q = np.sum(-0.5 * (a / std) ** 2 - math.log(std) - 0.5 * math.log(2 * math.pi), axis=1)
+    logits = -cost / temperature - log_q
+    expected = logits - np.log(np.sum(np.exp(logits - logits.max()))) - logits.max()
+    got = np.asarray(parts.log_weights, np.float64)
+    # Compare relative weights on the unclipped particles (a constant offset is free).
+    diff = (got - expected)[raw_ok]
+    assert raw_ok.sum() > 150
+    np.testing.assert_allclose(diff - diff.mean(), 0.0, atol=1e-4)
+    np.testing.assert_allclose(np.asarray(parts.costs), cost, rtol=1e-5)
+
+
+def test_sir_and_sis_agree_when_weights_stay_uniform():
+    # Constant costs and a uniform proposal keep the weights uniform; systematic
+    # resampling of uniform weights is the identity, so SIR keeps SIS's particles.
+    kw = dict(horizon=5, action_dim=1, num_samples=64, proposal="uniform")
+    sir = smc_sir(resampling="systematic", **kw)
+    sis = smc_sis(**kw)
+    problem = line(constant=True)
+    _, s_sir, i_sir = sir.plan(jax.random.key(5), sir.init(None), problem)
+    _, s_sis, i_sis = sis.plan(jax.random.key(5), sis.init(None), problem)
+    np.testing.assert_array_equal(np.asarray(s_sir.particles), np.asarray(s_sis.particles))
+    np.testing.assert_allclose(np.asarray(i_sir.log_weights), np.asarray(i_sis.log_weights))
+    np.testing.assert_allclose(np.asarray(i_sir.ess_per_depth), np.asarray(i_sis.ess_per_depth))
+
+
+@pytest.mark.parametrize("name", ["smc_sir", "smc_sis"])
+def test_ancestry_is_consistent_with_the_model(name):
+    # Every particle's action sequence, replayed through the model, gives its states
+    # and its trajectory cost: resampling kept each ancestry intact.
+    task, planner, problem = wall_setup(name, num=128, horizon=10, temperature=0.05)
+    parts = smc_particles(
+        jax.random.key(6),
+        problem,
+        proposal=GaussianProposal(0.7),
+        value=ZeroValue(),
+        nominal=jnp.zeros((10, 2), jnp.float32),
+        num_samples=128,
+        temperature=0.05,
+        resampling="multinomial" if name == "smc_sir" else None,
+    )
+    states, costs = problem.rollout(jax.random.key(7), parts.actions)
+    np.testing.assert_allclose(np.asarray(states[:, 0]), np.asarray(parts.states), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(costs[:, 0]), np.asarray(parts.costs), rtol=1e-5, atol=1e-6)
+    if name == "smc_sir":
+        # Resampling duplicated ancestries: fewer distinct first actions than particles.
+        assert len(np.unique(np.asarray(parts.actions[:, 0, 0]))) < 128
+
+
+def test_sir_concentrates_sis_degenerates():
+    # On the wall with a sharp temperature SIS's weights collapse, SIR's stay spread.
+    _, sir, problem = wall_setup("smc_sir", num=256, horizon=20, temperature=0.05, proposal="gaussian")
+    _, sis, _ = wall_setup("smc_sis", num=256, horizon=20, temperature=0.05, proposal="gaussian")
+    _, _, i_sir = jax.jit(sir.plan)(jax.random.key(0), sir.init(None), problem)
+    _, _, i_sis = jax.jit(sis.plan)(jax.random.key(0), sis.init(None), problem)
+    assert float(i_sis.ess) < 0.1 * float(i_sir.ess)
+    assert float(normalized_ess(i_sis.ess_per_depth, 256)) < float(normalized_ess(i_sir.ess_per_depth, 256))
+    # SIS's ESS can only fall with depth (weights are multiplied, never reset) while
+    # the step-wise increments of SIR keep it well above 1.
+    assert float(i_sis.ess_per_depth[-1]) <= float(i_sis.ess_per_depth[0]) + 1e-3
+    assert float(jnp.min(i_sir.ess_per_depth)) > 5.0
+
+
+# --- proposals ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("mean", [0.0, 0.8])
+def test_truncated_gaussian_density_integrates_to_one(mean):
+    proposal = GaussianProposal(0.5, mean)
+    grid = jnp.linspace(-1.0, 1.0, 4001, dtype=jnp.float32)[:, None]
+    density = np.exp(np.asarray(proposal.log_prob(grid, grid, jnp.zeros((1,), jnp.float32)), np.float64))
+    # Trapezoid rule on 4001 points: error far below 1e-4 for this smooth density.
+    np.testing.assert_allclose(np.trapezoid(density, dx=2.0 / 4000), 1.0, atol=1e-4)
+
+
+def test_proposals_sample_in_bounds_with_matching_log_prob():
+    states = jnp.zeros((4000, 3), jnp.float32)
+    nominal = jnp.asarray([0.6, -0.9], jnp.float32)
+    proposals = {
+        "gaussian": GaussianProposal(0.5),
+        "plan": PlanProposal(0.3),
+        "uniform": UniformProposal(),
+        "mixture": MixtureProposal((PlanProposal(0.2), UniformProposal()), (0.7, 0.3)),
+    }
+    for name, proposal in proposals.items():
+        actions, log_prob = proposal.sample(jax.random.key(0), states, nominal)
+        assert actions.shape == (4000, 2) and log_prob.shape == (4000,), name
+        assert np.all(np.abs(np.asarray(actions)) <= 1.0), name
+        np.testing.assert_allclose(
+            np.asarray(log_prob), np.asarray(proposal.log_prob(states, actions, nominal)), atol=1e-5
+        )
+    # The plan proposal is centred on the nominal (inside the box: mean within MC error
+    # of a truncated normal, whose mean is pulled towards 0 near a bound).
+    actions, _ = PlanProposal(0.05).sample(jax.random.key(1), states, jnp.asarray([0.3, -0.2]))
+    np.testing.assert_allclose(np.asarray(actions).mean(0), [0.3, -0.2], atol=0.01)
+    # Mixture density is the weighted sum of the components' densities.
+    mix = proposals["mixture"]
+    a = jnp.asarray([[0.5, -0.8], [-0.5, 0.5]], jnp.float32)
+    s = states[:2]
+    manual = np.log(
+        0.7 * np.exp(np.asarray(PlanProposal(0.2).log_prob(s, a, nominal)))
+        + 0.3 * np.exp(np.asarray(UniformProposal().log_prob(s, a, nominal)))
+    )
+    np.testing.assert_allclose(np.asarray(mix.log_prob(s, a, nominal)), manual, rtol=1e-5)
+
+
+def test_swapping_proposal_parameters_does_not_retrace():
+    # The proposal lives in the planner state: new parameters (a learned policy) reuse
+    # the compiled plan.
+    _, planner, problem = wall_setup("smc_sir", num=32, horizon=4)
+    plan = jax.jit(planner.plan)
+    state = planner.init(None)
+    _, _, info = plan(jax.random.key(0), state, problem)
+    wider = state._replace(proposal=PlanProposal(0.9))
+    _, _, info_wide = plan(jax.random.key(0), wider, problem)
+    assert plan._cache_size() == 1
+    assert not np.array_equal(np.asarray(info.costs), np.asarray(info_wide.costs))
+
+
+# --- contracts ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["smc_sir", "smc_sis"])
+def test_contract(name):
+    task, planner, problem = wall_setup(name, num=48, horizon=6)
+    state = planner.init(jax.random.key(0))
+    plan = jax.jit(planner.plan)
+    controls, new_state, info = plan(jax.random.key(1), state, problem)
+    assert isinstance(info, PlanInfo)
+    assert controls.shape == (6, 2) and controls.dtype == jnp.float32
+    assert info.costs.shape == (48,) and info.log_weights.shape == (48,)
+    assert info.ess_per_depth.shape == (6,)
+    assert np.all(np.abs(np.asarray(controls)) <= 1.0)
+    assert int(info.num_finite) == 48
+    # The returned plan is one of the particles (the drawn one) and the next nominal.
+    assert np.any(np.all(np.isclose(np.asarray(new_state.particles), np.asarray(controls)), axis=(1, 2)))
+    np.testing.assert_array_equal(np.asarray(new_state.controls), np.asarray(controls))
+    again = plan(jax.random.key(1), state, problem)
+    np.testing.assert_array_equal(np.asarray(controls), np.asarray(again[0]))
+    other = plan(jax.random.key(2), state, problem)
+    assert not np.array_equal(np.asarray(info.costs), np.asarray(other[2].costs))
+    with jax.disable_jit():
+        nojit = planner.plan(jax.random.key(1), state, problem)
+    np.testing.assert_allclose(np.asarray(controls), np.asarray(nojit[0]), atol=1e-5)
+    # shift: 0 is the identity; by H only fill ("last") is left.
+    for a, b in zip(jax.tree.leaves(planner.shift(new_state, 0)), jax.tree.leaves(new_state), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    full = planner.shift(new_state, 6)
+    np.testing.assert_array_equal(np.asarray(full.controls), np.broadcast_to(np.asarray(controls[-1]), (6, 2)))
+    # posterior draws particle sequences by weight.
+    draws, log_w = planner.posterior(jax.random.key(3), new_state, 7)
+    assert draws.shape == (7, 6, 2) and log_w.shape == (7,)
+    np.testing.assert_allclose(float(jax.nn.logsumexp(log_w)), 0.0, atol=1e-6)
+
+
+# --- bad input -------------------------------------------------------------------------
+
+
+def test_bad_arguments_raise_naming_the_value():
+    with pytest.raises(ValueError, match="num_samples must be >= 1, got 0"):
+        smc(horizon=3, action_dim=1, num_samples=0)
+    with pytest.raises(ValueError, match="temperature must be > 0, got 0"):
+        smc(horizon=3, action_dim=1, temperature=0.0)
+    with pytest.raises(ValueError, match="temperature must be > 0, got -1"):
+        smc_sir(horizon=3, action_dim=1, temperature=-1.0)
+    with pytest.raises(ValueError, match="noise_std"):
+        smc_sis(horizon=3, action_dim=1, noise_std=0.0)
+    with pytest.raises(ValueError, match="resampling"):
+        smc(horizon=3, action_dim=1, resampling="residual")
+    with pytest.raises(ValueError, match="proposal"):
+        smc(horizon=3, action_dim=1, proposal="sac")
+    with pytest.raises(ValueError, match="nominal"):
+        smc(horizon=3, action_dim=1).init(None, jnp.zeros((2, 1)))
+
+
+def test_non_finite_proposal_density_raises_eagerly_and_is_flagged_under_jit():
+    planner = smc_sir(horizon=3, action_dim=1, num_samples=16, proposal=BadProposal())
+    state = planner.init(None)
+    with pytest.raises(ValueError, match="non-finite log-density"):
+        planner.plan(jax.random.key(0), state, line())
+    controls, _, info = jax.jit(planner.plan)(jax.random.key(0), state, line())
+    assert int(info.num_finite) == 0
+    assert np.all(np.isfinite(np.asarray(controls)))
+    assert np.all(np.isfinite(np.asarray(info.log_weights)))
+
+
+@pytest.mark.parametrize("name", ["smc_sir", "smc_sis"])
+def test_all_minus_inf_weights_are_reported_not_nan(name):
+    planner = PLANNERS[name](horizon=4, action_dim=1, num_samples=16)
+    problem = NaNProblem(jnp.zeros((1,), jnp.float32))
+    controls, state, info = jax.jit(planner.plan)(jax.random.key(0), planner.init(None), problem)
+    assert int(info.num_finite) == 0
+    for leaf in (controls, state.particles, info.log_weights, info.ess, info.ess_per_depth):
+        assert np.all(np.isfinite(np.asarray(leaf)))
+    np.testing.assert_allclose(np.asarray(info.log_weights), -math.log(16), atol=1e-6)
+    assert np.all(np.isinf(np.asarray(info.costs)))
+
+
+# --- closed loop (slow) ----------------------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task_name", ["pointmass_wall", "pointmass_obstacles"])
+def test_closed_loop_reaches_the_goal(task_name):
+    from vimpc import control
+
+    task = make_task(task_name)
+    planner = build_planner(
+        "smc_sir",
+        horizon=task.horizon,
+        action_dim=task.action_dim,
+        defaults=task.planner_defaults("smc_sir"),
+    )
+    result = control.run_episodes(
+        jax.random.key(0), control.make_controller(planner, task), num_episodes=10
+    )
+    assert float(np.mean(np.asarray(result.success))) >= 0.9
