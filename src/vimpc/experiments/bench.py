@@ -49,6 +49,7 @@ CASES: dict[str, str] = {
     "mppi_pointmass_k4096_h64": "vimpc.experiments.bench_cases:mppi_pointmass_k4096_h64",
     "svmpc_planar_nav": "vimpc.experiments.bench_svmpc:svmpc_planar_nav",
     "svmpc_planar_nav_peer_setting": "vimpc.experiments.bench_svmpc:svmpc_planar_nav_peer_setting",
+    "smc_sir_pointmass_wall": "vimpc.experiments.bench_smc:smc_sir_pointmass_wall",
 }
 
 

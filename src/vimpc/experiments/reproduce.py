@@ -20,6 +20,7 @@ REPRODUCTIONS: dict[str, str] = {
     "paets-locomotion": "vimpc.experiments.mbrl_repro:paets_locomotion",
     "svmpc-table6": "vimpc.experiments.svmpc_repro:run_table6",
     "svtrajopt-fig5": "vimpc.experiments.svmpc_repro:run_fig5",
+    "smcp-toy": "vimpc.experiments.smcp_toy:run",
 }
 
 
