@@ -135,6 +135,7 @@ def run_table6(
     seed: int = 0,
     overrides: dict[str, Any] | None = None,
     num_trials: int | None = None,
+    only: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
     """``vimpc reproduce svmpc-table6``: table 6 of Lambert et al. (25 trials).
 
@@ -144,6 +145,7 @@ def run_table6(
         seed: PRNG seed.
         overrides: extra SV-MPC settings (e.g. ``{"kernel": "time_factorised"}``).
         num_trials: override the trial count.
+        only: run just these row labels (the others are left out).
 
     Returns:
         ``{"rows": [...], "figures": [...]}``.
@@ -155,6 +157,8 @@ def run_table6(
     rows = []
     key = jax.random.key(seed)
     for label, name, extra in table6_configs(quick):
+        if only is not None and label not in only:
+            continue
         defaults = dict(task.planner_defaults(name))
         settings = {**(overrides or {}), **extra} if name == "svmpc" else dict(extra)
         planner = build_planner(
@@ -207,7 +211,11 @@ def run_table6(
             flush=True,
         )
     result = {"name": "svmpc-table6", "quick": quick, "rows": rows, "figures": []}
-    _write_json(out_dir / "results.json", result)
+    _write_json(
+        out_dir
+        / ("results.json" if only is None else f"results_{'_'.join(only)}.json"),
+        result,
+    )
     print(_rows_to_console(rows), flush=True)
     return result
 
@@ -331,13 +339,19 @@ def plan_figure(
     seed: int = 0,
     out: pathlib.Path | str = "runs/svmpc_plan.png",
     num_rollouts: int = 8,
+    steps: int = 60,
 ) -> str:
-    """One SV-MPC plan on ``planar_nav`` drawn as fig. 2, one colour per particle.
+    """SV-MPC on ``planar_nav`` drawn as fig. 2, one colour per particle.
+
+    Runs ``steps`` closed-loop steps from the start, then draws ``num_rollouts``
+    sampled rollouts of every particle's policy from the state reached, the
+    particles' mean paths (width by weight) and the path executed so far.
 
     Args:
         seed: PRNG seed.
         out: the PNG path.
         num_rollouts: sampled rollouts drawn per particle.
+        steps: closed-loop steps before the drawn plan (0: the first plan).
 
     Returns:
         The path written.
@@ -351,22 +365,43 @@ def plan_figure(
         action_dim=2,
         defaults=task.planner_defaults("svmpc"),
     )
-    problem = task.problem(task.initial_state(None))
-    key_init, key_plan, key_post, key_roll = jax.random.split(jax.random.key(seed), 4)
-    state = planner.init(key_init)
-    _, state, _ = jax.jit(planner.plan)(key_plan, state, problem)
-    m = state.particles.shape[0]
-    controls, log_w = planner.posterior(key_post, state, m * num_rollouts)
+    key_init, key_loop, key_plan, key_post, key_roll = jax.random.split(
+        jax.random.key(seed), 5
+    )
+
+    def run(key_loop, key_plan):
+        state0 = task.initial_state(None)
+
+        def body(carry, key_t):
+            pstate, state = carry
+            key_p, key_env = jax.random.split(key_t)
+            controls, pstate, _ = planner.plan(key_p, pstate, task.problem(state))
+            pstate = planner.shift(pstate, 1)
+            return (pstate, task.dynamics(key_env, state, controls[0])), state
+
+        carry = (planner.init(key_init), state0)
+        if steps:
+            carry, path = jax.lax.scan(body, carry, jax.random.split(key_loop, steps))
+        else:
+            path = state0[None]
+        pstate, state = carry
+        _, pstate, _ = planner.plan(key_plan, pstate, task.problem(state))
+        return pstate, state, path
+
+    pstate, state, path = jax.jit(run)(key_loop, key_plan)
+    problem = task.problem(state)
+    m = pstate.particles.shape[0]
+    controls, _ = planner.posterior(key_post, pstate, m * num_rollouts)
     positions = jax.jit(lambda k, c: problem.rollout(k, c)[0][:, 0, :, :2])(
         key_roll, controls
     )
-    positions = (
-        np.asarray(positions).reshape(num_rollouts, m, -1, 2).transpose(1, 0, 2, 3)
-    )
+    positions = np.asarray(positions).reshape(num_rollouts, m, -1, 2)
+    executed = np.concatenate([np.asarray(path)[:, :2], np.asarray(state)[None, :2]])
     return plot_particle_rollouts(
         task,
-        positions,
-        np.exp(np.asarray(state.log_weights)),
+        positions.transpose(1, 0, 2, 3),
+        np.exp(np.asarray(pstate.log_weights)),
         out,
-        title=f"SV-MPC plan, {m} particles (fig. 2)",
+        executed=executed,
+        title=f"SV-MPC, {m} particles, step {steps} (fig. 2)",
     )
