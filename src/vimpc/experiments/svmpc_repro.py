@@ -64,7 +64,15 @@ def _rows_to_console(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def closed_loop(key, task, planner, warm_planner, num_trials: int, episode_length: int):
+def closed_loop(
+    key,
+    task,
+    planner,
+    warm_planner,
+    num_trials: int,
+    episode_length: int,
+    action_noise_std: float = 0.0,
+):
     """Vmapped, jitted closed-loop trials with a warm-start planner for the first step.
 
     ``warm_planner`` shares ``planner``'s state structure (the same factory with more
@@ -77,6 +85,8 @@ def closed_loop(key, task, planner, warm_planner, num_trials: int, episode_lengt
         warm_planner: the planner of step 0.
         num_trials: E.
         episode_length: T.
+        action_noise_std: execute ``u ~ N(plan_0, std^2)`` instead of the plan's first
+            control (alg. 1, "sample control"); 0 executes the plan.
 
     Returns:
         ``(states[E, T + 1, nx], costs[E, T])`` as NumPy arrays.
@@ -87,6 +97,10 @@ def closed_loop(key, task, planner, warm_planner, num_trials: int, episode_lengt
         controls, pstate, _ = plan_with.plan(key_plan, pstate, task.problem(state))
         pstate = plan_with.shift(pstate, 1)
         action = controls[0]
+        if action_noise_std:
+            key_env, key_act = jax.random.split(key_env)
+            noise = jax.random.normal(key_act, action.shape, action.dtype)
+            action = jnp.clip(action + action_noise_std * noise, -1.0, 1.0)
         next_state = task.dynamics(key_env, state, action)
         return pstate, next_state, task.cost(state, action, next_state)
 
@@ -136,6 +150,7 @@ def run_table6(
     overrides: dict[str, Any] | None = None,
     num_trials: int | None = None,
     only: tuple[str, ...] | None = None,
+    action_noise_std: float = 0.0,
 ) -> dict[str, Any]:
     """``vimpc reproduce svmpc-table6``: table 6 of Lambert et al. (25 trials).
 
@@ -146,6 +161,7 @@ def run_table6(
         overrides: extra SV-MPC settings (e.g. ``{"kernel": "time_factorised"}``).
         num_trials: override the trial count.
         only: run just these row labels (the others are left out).
+        action_noise_std: sample the executed control around the plan (alg. 1).
 
     Returns:
         ``{"rows": [...], "figures": [...]}``.
@@ -181,7 +197,7 @@ def run_table6(
         start = time.perf_counter()
         # Every row sees the same trial keys (common random numbers).
         states, costs = closed_loop(
-            key, task, planner, warm, trials, task.episode_length
+            key, task, planner, warm, trials, task.episode_length, action_noise_std
         )
         wall = time.perf_counter() - start
         success = np.asarray(jax.vmap(task.success)(jnp.asarray(states)))
