@@ -195,10 +195,19 @@ def _figure(rows, path, title):
 
     return str(
         learning_curves(
-            {row["label"]: row["returns_by_episode"] for row in rows},
+            {
+                row["label"]: [
+                    [first, *returns]
+                    for first, returns in zip(
+                        row["random_return"], row["returns_by_episode"], strict=True
+                    )
+                ]
+                for row in rows
+            },
             path,
             oracle={row["label"]: row["oracle_return"] for row in rows},
             title=title,
+            first_episode=0,
         )
     )
 

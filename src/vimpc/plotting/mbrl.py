@@ -26,6 +26,7 @@ def learning_curves(
     oracle: Mapping[str, float] | None = None,
     title: str = "",
     ylabel: str = "episode return",
+    first_episode: int = 1,
 ) -> Path:
     """Draw returns per episode for several methods and save the figure.
 
@@ -36,6 +37,8 @@ def learning_curves(
         oracle: method label -> oracle return (dashed line in the method's colour).
         title: figure title.
         ylabel: y-axis label.
+        first_episode: the episode number of each run's first value (0 when the
+            random-data episode leads the curve).
 
     Returns:
         The path written.
@@ -50,7 +53,7 @@ def learning_curves(
             continue
         length = min(len(r) for r in runs)
         data = np.asarray([r[:length] for r in runs], np.float64)
-        x = np.arange(1, length + 1)
+        x = np.arange(first_episode, first_episode + length)
         ax.plot(x, data.mean(axis=0), color=color, label=f"{label} ({len(runs)} seeds)")
         if len(runs) > 1:
             ax.fill_between(
@@ -64,7 +67,7 @@ def learning_curves(
                 linewidth=1.0,
                 label=f"{label} oracle",
             )
-    ax.set_xlabel("episode")
+    ax.set_xlabel("episode" + (" (0: random actions)" if first_episode == 0 else ""))
     ax.set_ylabel(ylabel)
     if title:
         ax.set_title(title)
