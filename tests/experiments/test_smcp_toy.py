@@ -1,4 +1,4 @@
-"""The smcp-toy reproduction (Piché et al. 2019, fig. 4.1): route masses and the figure."""
+"""The smcp-toy reproduction (Piché et al. 2019, fig. 4.1): route masses, figure."""
 
 import numpy as np
 import pytest

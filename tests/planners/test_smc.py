@@ -1,4 +1,4 @@
-"""Sequential Monte Carlo planning (Piché et al. 2019): closed forms, limits, contracts."""
+"""SMC planning (Piché et al. 2019): closed forms, limits, contracts, bad input."""
 
 import math
 
@@ -19,13 +19,20 @@ from vimpc.planners.proposals import (
     UniformProposal,
     ZeroValue,
 )
-from vimpc.planners.smc import normalized_ess, resample, smc, smc_particles, smc_sir, smc_sis
+from vimpc.planners.smc import (
+    normalized_ess,
+    resample,
+    smc,
+    smc_particles,
+    smc_sir,
+    smc_sis,
+)
 from vimpc.tasks import make_task
 from vimpc.types import PlanInfo
 
 
 class LineProblem(eqx.Module):
-    """1-D integrator ``s' = s + 0.1 a`` with cost ``(s' - target)^2`` (and no key use)."""
+    """1-D integrator ``s' = s + 0.1 a``, cost ``(s' - target)^2`` (no key use)."""
 
     state: jax.Array
     target: float = eqx.field(static=True, default=0.3)
@@ -64,12 +71,12 @@ def wall_setup(name="smc_sir", num=64, horizon=8, **kw):
         horizon=horizon,
         action_dim=2,
         defaults=task.planner_defaults(name),
-        overrides={"num_samples": num, **kw},
+        overrides={"num_samples": num, "horizon": horizon, **kw},
     )
     return task, planner, task.problem(task.initial_state(jax.random.key(0)))
 
 
-# --- effective sample size ------------------------------------------------------------
+# --- effective sample size -----------------------------------------------------
 
 
 def test_ess_uniform_is_n_and_one_hot_is_one():
@@ -77,9 +84,13 @@ def test_ess_uniform_is_n_and_one_hot_is_one():
     uniform = opt.normalize(jnp.zeros((n,), jnp.float32))
     np.testing.assert_allclose(float(opt.effective_sample_size(uniform)), n, rtol=1e-5)
     one_hot = opt.normalize(jnp.full((n,), -jnp.inf, jnp.float32).at[7].set(0.0))
-    np.testing.assert_allclose(float(opt.effective_sample_size(one_hot)), 1.0, rtol=1e-6)
+    np.testing.assert_allclose(
+        float(opt.effective_sample_size(one_hot)), 1.0, rtol=1e-6
+    )
     # App. A.8: uniform weights at every depth give a normalised ESS of 1.
-    np.testing.assert_allclose(float(normalized_ess(jnp.full((5,), float(n)), n)), 1.0, rtol=1e-6)
+    np.testing.assert_allclose(
+        float(normalized_ess(jnp.full((5,), float(n)), n)), 1.0, rtol=1e-6
+    )
     # Geometric mean of ESS_i / N: (1 * 1/4)^(1/2) = 1/2.
     ess = jnp.asarray([n, n / 4], jnp.float32)
     np.testing.assert_allclose(float(normalized_ess(ess, n)), 0.5, rtol=1e-6)
@@ -88,12 +99,14 @@ def test_ess_uniform_is_n_and_one_hot_is_one():
 def test_planner_ess_is_n_when_weights_stay_uniform():
     # Constant costs, uniform proposal, V = 0: every increment of eq. (3.3) is equal.
     planner = smc_sis(horizon=4, action_dim=1, num_samples=32, proposal="uniform")
-    _, _, info = planner.plan(jax.random.key(0), planner.init(jax.random.key(1)), line(constant=True))
+    _, _, info = planner.plan(
+        jax.random.key(0), planner.init(jax.random.key(1)), line(constant=True)
+    )
     np.testing.assert_allclose(np.asarray(info.ess_per_depth), 32.0, rtol=1e-5)
     np.testing.assert_allclose(np.asarray(info.log_weights), -math.log(32), atol=1e-6)
 
 
-# --- resampling -----------------------------------------------------------------------
+# --- resampling ----------------------------------------------------------------
 
 
 @pytest.mark.parametrize("method", ["multinomial", "systematic"])
@@ -126,14 +139,18 @@ def test_systematic_is_identity_for_uniform_weights():
 def test_resample_ignores_minus_inf_and_survives_all_minus_inf():
     log_w = jnp.full((10,), -jnp.inf, jnp.float32).at[3].set(0.0)
     for method in ("multinomial", "systematic"):
-        assert set(np.asarray(resample(jax.random.key(1), log_w, method)).tolist()) == {3}
-        idx = resample(jax.random.key(1), jnp.full((10,), -jnp.inf, jnp.float32), method)
+        assert set(np.asarray(resample(jax.random.key(1), log_w, method)).tolist()) == {
+            3
+        }
+        idx = resample(
+            jax.random.key(1), jnp.full((10,), -jnp.inf, jnp.float32), method
+        )
         assert np.all((np.asarray(idx) >= 0) & (np.asarray(idx) < 10))
     with pytest.raises(ValueError, match="resampling"):
         resample(jax.random.key(0), log_w, "stratified")
 
 
-# --- closed forms and limits -----------------------------------------------------------
+# --- closed forms and limits ---------------------------------------------------
 
 
 @pytest.mark.parametrize("name", ["smc_sir", "smc_sis"])
@@ -141,7 +158,11 @@ def test_resample_ignores_minus_inf_and_survives_all_minus_inf():
 def test_horizon_one_weights_are_softmax_of_tempered_rewards(name, temperature):
     # H = 1, V = 0, uniform proposal: eq. (3.3) gives w ∝ exp(-cost / temperature).
     planner = PLANNERS[name](
-        horizon=1, action_dim=1, num_samples=256, temperature=temperature, proposal="uniform"
+        horizon=1,
+        action_dim=1,
+        num_samples=256,
+        temperature=temperature,
+        proposal="uniform",
     )
     state = planner.init(jax.random.key(0))
     _, state, info = planner.plan(jax.random.key(1), state, line())
@@ -156,14 +177,23 @@ def test_horizon_one_weights_are_softmax_of_tempered_rewards(name, temperature):
 def test_value_enters_as_in_eq_3_3():
     # H = 1, uniform proposal: w ∝ exp(-cost / T + V(s') - V(s0)); V(s) = 5 s.
     value = FunctionValue(lambda s: 5.0 * s[0])
-    planner = smc_sis(horizon=1, action_dim=1, num_samples=128, proposal="uniform", value=value)
-    _, state, info = planner.plan(jax.random.key(0), planner.init(jax.random.key(1)), line())
+    planner = smc_sis(
+        horizon=1, action_dim=1, num_samples=128, proposal="uniform", value=value
+    )
+    _, state, info = planner.plan(
+        jax.random.key(0), planner.init(jax.random.key(1)), line()
+    )
     actions = np.asarray(state.particles[:, 0, 0], np.float64)
     logits = -((0.1 * actions - 0.3) ** 2) + 5.0 * 0.1 * actions
     expected = logits - np.log(np.sum(np.exp(logits)))
     np.testing.assert_allclose(np.asarray(info.log_weights), expected, atol=2e-5)
     # A constant V changes nothing (the one-sample estimates cancel).
-    const = smc_sis(horizon=3, action_dim=1, num_samples=64, value=FunctionValue(lambda s: 7.0 + 0.0 * s[0]))
+    const = smc_sis(
+        horizon=3,
+        action_dim=1,
+        num_samples=64,
+        value=FunctionValue(lambda s: 7.0 + 0.0 * s[0]),
+    )
     base = smc_sis(horizon=3, action_dim=1, num_samples=64)
     out_c = const.plan(jax.random.key(2), const.init(None), line())
     out_b = base.plan(jax.random.key(2), base.init(None), line())
@@ -185,10 +215,14 @@ def test_sis_weights_are_whole_trajectory_importance_weights():
         resampling=None,
     )
     a = np.asarray(parts.actions[..., 0], np.float64)  # [N, H], within [-1, 1] already
-    raw_ok = np.all(np.abs(a) < 1.0, axis=1)  # clipped samples change the executed action
+    raw_ok = np.all(
+        np.abs(a) < 1.0, axis=1
+    )  # clipped samples change the executed action
     s = np.cumsum(0.1 * a, axis=1)
     cost = np.sum((s - 0.3) ** 2, axis=1)
-    log_q = np.sum(-0.5 * (a / std) ** 2 - math.log(std) - 0.5 * math.log(2 * math.pi), axis=1)
+    log_q = np.sum(
+        -0.5 * (a / std) ** 2 - math.log(std) - 0.5 * math.log(2 * math.pi), axis=1
+    )
     logits = -cost / temperature - log_q
     expected = logits - np.log(np.sum(np.exp(logits - logits.max()))) - logits.max()
     got = np.asarray(parts.log_weights, np.float64)
@@ -208,9 +242,15 @@ def test_sir_and_sis_agree_when_weights_stay_uniform():
     problem = line(constant=True)
     _, s_sir, i_sir = sir.plan(jax.random.key(5), sir.init(None), problem)
     _, s_sis, i_sis = sis.plan(jax.random.key(5), sis.init(None), problem)
-    np.testing.assert_array_equal(np.asarray(s_sir.particles), np.asarray(s_sis.particles))
-    np.testing.assert_allclose(np.asarray(i_sir.log_weights), np.asarray(i_sis.log_weights))
-    np.testing.assert_allclose(np.asarray(i_sir.ess_per_depth), np.asarray(i_sis.ess_per_depth))
+    np.testing.assert_array_equal(
+        np.asarray(s_sir.particles), np.asarray(s_sis.particles)
+    )
+    np.testing.assert_allclose(
+        np.asarray(i_sir.log_weights), np.asarray(i_sis.log_weights)
+    )
+    np.testing.assert_allclose(
+        np.asarray(i_sir.ess_per_depth), np.asarray(i_sis.ess_per_depth)
+    )
 
 
 @pytest.mark.parametrize("name", ["smc_sir", "smc_sis"])
@@ -229,8 +269,12 @@ def test_ancestry_is_consistent_with_the_model(name):
         resampling="multinomial" if name == "smc_sir" else None,
     )
     states, costs = problem.rollout(jax.random.key(7), parts.actions)
-    np.testing.assert_allclose(np.asarray(states[:, 0]), np.asarray(parts.states), atol=1e-6)
-    np.testing.assert_allclose(np.asarray(costs[:, 0]), np.asarray(parts.costs), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(states[:, 0]), np.asarray(parts.states), atol=1e-6
+    )
+    np.testing.assert_allclose(
+        np.asarray(costs[:, 0]), np.asarray(parts.costs), rtol=1e-5, atol=1e-6
+    )
     if name == "smc_sir":
         # Resampling duplicated ancestries: fewer distinct first actions than particles.
         assert len(np.unique(np.asarray(parts.actions[:, 0, 0]))) < 128
@@ -238,26 +282,36 @@ def test_ancestry_is_consistent_with_the_model(name):
 
 def test_sir_concentrates_sis_degenerates():
     # On the wall with a sharp temperature SIS's weights collapse, SIR's stay spread.
-    _, sir, problem = wall_setup("smc_sir", num=256, horizon=20, temperature=0.05, proposal="gaussian")
-    _, sis, _ = wall_setup("smc_sis", num=256, horizon=20, temperature=0.05, proposal="gaussian")
+    _, sir, problem = wall_setup(
+        "smc_sir", num=256, horizon=20, temperature=0.05, proposal="gaussian"
+    )
+    _, sis, _ = wall_setup(
+        "smc_sis", num=256, horizon=20, temperature=0.05, proposal="gaussian"
+    )
     _, _, i_sir = jax.jit(sir.plan)(jax.random.key(0), sir.init(None), problem)
     _, _, i_sis = jax.jit(sis.plan)(jax.random.key(0), sis.init(None), problem)
     assert float(i_sis.ess) < 0.1 * float(i_sir.ess)
-    assert float(normalized_ess(i_sis.ess_per_depth, 256)) < float(normalized_ess(i_sir.ess_per_depth, 256))
+    assert float(normalized_ess(i_sis.ess_per_depth, 256)) < float(
+        normalized_ess(i_sir.ess_per_depth, 256)
+    )
     # SIS's ESS can only fall with depth (weights are multiplied, never reset) while
     # the step-wise increments of SIR keep it well above 1.
     assert float(i_sis.ess_per_depth[-1]) <= float(i_sis.ess_per_depth[0]) + 1e-3
     assert float(jnp.min(i_sir.ess_per_depth)) > 5.0
 
 
-# --- proposals ---------------------------------------------------------------------------
+# --- proposals -----------------------------------------------------------------
 
 
 @pytest.mark.parametrize("mean", [0.0, 0.8])
 def test_truncated_gaussian_density_integrates_to_one(mean):
     proposal = GaussianProposal(0.5, mean)
     grid = jnp.linspace(-1.0, 1.0, 4001, dtype=jnp.float32)[:, None]
-    density = np.exp(np.asarray(proposal.log_prob(grid, grid, jnp.zeros((1,), jnp.float32)), np.float64))
+    density = np.exp(
+        np.asarray(
+            proposal.log_prob(grid, grid, jnp.zeros((1,), jnp.float32)), np.float64
+        )
+    )
     # Trapezoid rule on 4001 points: error far below 1e-4 for this smooth density.
     np.testing.assert_allclose(np.trapezoid(density, dx=2.0 / 4000), 1.0, atol=1e-4)
 
@@ -276,11 +330,15 @@ def test_proposals_sample_in_bounds_with_matching_log_prob():
         assert actions.shape == (4000, 2) and log_prob.shape == (4000,), name
         assert np.all(np.abs(np.asarray(actions)) <= 1.0), name
         np.testing.assert_allclose(
-            np.asarray(log_prob), np.asarray(proposal.log_prob(states, actions, nominal)), atol=1e-5
+            np.asarray(log_prob),
+            np.asarray(proposal.log_prob(states, actions, nominal)),
+            atol=1e-5,
         )
     # The plan proposal is centred on the nominal (inside the box: mean within MC error
     # of a truncated normal, whose mean is pulled towards 0 near a bound).
-    actions, _ = PlanProposal(0.05).sample(jax.random.key(1), states, jnp.asarray([0.3, -0.2]))
+    actions, _ = PlanProposal(0.05).sample(
+        jax.random.key(1), states, jnp.asarray([0.3, -0.2])
+    )
     np.testing.assert_allclose(np.asarray(actions).mean(0), [0.3, -0.2], atol=0.01)
     # Mixture density is the weighted sum of the components' densities.
     mix = proposals["mixture"]
@@ -290,7 +348,9 @@ def test_proposals_sample_in_bounds_with_matching_log_prob():
         0.7 * np.exp(np.asarray(PlanProposal(0.2).log_prob(s, a, nominal)))
         + 0.3 * np.exp(np.asarray(UniformProposal().log_prob(s, a, nominal)))
     )
-    np.testing.assert_allclose(np.asarray(mix.log_prob(s, a, nominal)), manual, rtol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(mix.log_prob(s, a, nominal)), manual, rtol=1e-5
+    )
 
 
 def test_swapping_proposal_parameters_does_not_retrace():
@@ -306,7 +366,7 @@ def test_swapping_proposal_parameters_does_not_retrace():
     assert not np.array_equal(np.asarray(info.costs), np.asarray(info_wide.costs))
 
 
-# --- contracts ---------------------------------------------------------------------------
+# --- contracts -----------------------------------------------------------------
 
 
 @pytest.mark.parametrize("name", ["smc_sir", "smc_sis"])
@@ -322,7 +382,12 @@ def test_contract(name):
     assert np.all(np.abs(np.asarray(controls)) <= 1.0)
     assert int(info.num_finite) == 48
     # The returned plan is one of the particles (the drawn one) and the next nominal.
-    assert np.any(np.all(np.isclose(np.asarray(new_state.particles), np.asarray(controls)), axis=(1, 2)))
+    assert np.any(
+        np.all(
+            np.isclose(np.asarray(new_state.particles), np.asarray(controls)),
+            axis=(1, 2),
+        )
+    )
     np.testing.assert_array_equal(np.asarray(new_state.controls), np.asarray(controls))
     again = plan(jax.random.key(1), state, problem)
     np.testing.assert_array_equal(np.asarray(controls), np.asarray(again[0]))
@@ -332,17 +397,23 @@ def test_contract(name):
         nojit = planner.plan(jax.random.key(1), state, problem)
     np.testing.assert_allclose(np.asarray(controls), np.asarray(nojit[0]), atol=1e-5)
     # shift: 0 is the identity; by H only fill ("last") is left.
-    for a, b in zip(jax.tree.leaves(planner.shift(new_state, 0)), jax.tree.leaves(new_state), strict=True):
+    for a, b in zip(
+        jax.tree.leaves(planner.shift(new_state, 0)),
+        jax.tree.leaves(new_state),
+        strict=True,
+    ):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     full = planner.shift(new_state, 6)
-    np.testing.assert_array_equal(np.asarray(full.controls), np.broadcast_to(np.asarray(controls[-1]), (6, 2)))
+    np.testing.assert_array_equal(
+        np.asarray(full.controls), np.broadcast_to(np.asarray(controls[-1]), (6, 2))
+    )
     # posterior draws particle sequences by weight.
     draws, log_w = planner.posterior(jax.random.key(3), new_state, 7)
     assert draws.shape == (7, 6, 2) and log_w.shape == (7,)
     np.testing.assert_allclose(float(jax.nn.logsumexp(log_w)), 0.0, atol=1e-6)
 
 
-# --- bad input -------------------------------------------------------------------------
+# --- bad input -----------------------------------------------------------------
 
 
 def test_bad_arguments_raise_naming_the_value():
@@ -377,15 +448,23 @@ def test_non_finite_proposal_density_raises_eagerly_and_is_flagged_under_jit():
 def test_all_minus_inf_weights_are_reported_not_nan(name):
     planner = PLANNERS[name](horizon=4, action_dim=1, num_samples=16)
     problem = NaNProblem(jnp.zeros((1,), jnp.float32))
-    controls, state, info = jax.jit(planner.plan)(jax.random.key(0), planner.init(None), problem)
+    controls, state, info = jax.jit(planner.plan)(
+        jax.random.key(0), planner.init(None), problem
+    )
     assert int(info.num_finite) == 0
-    for leaf in (controls, state.particles, info.log_weights, info.ess, info.ess_per_depth):
+    for leaf in (
+        controls,
+        state.particles,
+        info.log_weights,
+        info.ess,
+        info.ess_per_depth,
+    ):
         assert np.all(np.isfinite(np.asarray(leaf)))
     np.testing.assert_allclose(np.asarray(info.log_weights), -math.log(16), atol=1e-6)
     assert np.all(np.isinf(np.asarray(info.costs)))
 
 
-# --- closed loop (slow) ----------------------------------------------------------------
+# --- closed loop (slow) --------------------------------------------------------
 
 
 @pytest.mark.slow

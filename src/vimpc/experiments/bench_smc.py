@@ -1,8 +1,8 @@
 """Benchmark case ``smc_sir_pointmass_wall`` (DESIGN.md section 6).
 
 SMCP-SIR (Piché et al. 2019, https://arxiv.org/abs/1811.00353, alg. 1) on
-``pointmass_wall`` with 1500 particles (sec. 4.1), the task's horizon (30) and the
-task's SMC defaults (temperature, proposal spread, shifted-plan proposal). One timed
+``pointmass_wall`` with 1500 particles (sec. 4.1) and the task's SMC defaults
+(horizon 50, temperature, proposal spread, shifted-plan proposal). One timed
 unit is one MPC step: plan, shift, and the true dynamics applied to the executed
 action, so that consecutive steps plan from new states.
 """
@@ -20,7 +20,7 @@ NUM_PARTICLES = 1500
 
 
 def smc_sir_pointmass_wall(*, repeats: int = 20) -> Case:
-    """SMCP-SIR, 1500 particles, horizon 30, on the wall task."""
+    """SMCP-SIR, 1500 particles, the task's SMC horizon (50), on the wall task."""
     del repeats
     task = make_task("pointmass_wall")
     planner = build_planner(
@@ -50,5 +50,11 @@ def smc_sir_pointmass_wall(*, repeats: int = 20) -> Case:
         return {"final_dist": float(jnp.linalg.norm(prob.state[:2] - goal))}
 
     carry = (planner.init(jax.random.key(0)), problem)
-    extra = {"planner": "smc_sir", "N": NUM_PARTICLES, "H": task.horizon, "nu": 2, "K": 1}
+    extra = {
+        "planner": "smc_sir",
+        "N": NUM_PARTICLES,
+        "H": planner.horizon,
+        "nu": 2,
+        "K": 1,
+    }
     return Case(step, carry, NUM_PARTICLES, extra, quality)

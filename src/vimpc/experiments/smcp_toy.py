@@ -1,4 +1,4 @@
-"""Reproduction ``smcp-toy``: fig. 4.1 of Piché et al. 2019 (SIR, SIS and CEM on the wall).
+"""Reproduction ``smcp-toy``: fig. 4.1 of Piché et al. 2019 (SIR, SIS, CEM on the wall).
 
 Piché, Thomas, Ibrahim, Bengio & Pal, *Probabilistic Planning with Sequential Monte
 Carlo Methods*, ICLR 2019, https://arxiv.org/abs/1811.00353, sec. 4.1.
@@ -55,18 +55,28 @@ def side_masses(task, states: np.ndarray, weights: np.ndarray) -> dict[str, floa
         weights: ``[S]`` non-negative weights.
 
     Returns:
-        ``{"mass_above", "mass_below", "mass_past"}``; ``mass_past`` is the share of
-        paths that end beyond the wall (``mass_above + mass_below``).
+        ``{"mass_above", "mass_below", "mass_past", "mode_mass_above"}``;
+        ``mass_past`` is the share of paths that end beyond the wall (``mass_above +
+        mass_below``), ``mode_mass_above`` the share of route class "above" whether
+        or not the path gets past the wall (the ``mode_mass`` of ``vimpc plan``).
     """
     positions = np.asarray(task.positions(np.asarray(states)), np.float64)
     weights = np.asarray(weights, np.float64)
     total = weights.sum()
-    weights = np.full(weights.shape, 1.0 / weights.size) if total <= 0 else weights / total
+    weights = (
+        np.full(weights.shape, 1.0 / weights.size) if total <= 0 else weights / total
+    )
     labels = np.asarray(routes.route_labels(positions, task.route_points()))
     past = positions[:, -1, 0] > task.wall_x
     above = float(np.sum(weights * (past & (labels == "L"))))
     below = float(np.sum(weights * (past & (labels == "R"))))
-    return {"mass_above": above, "mass_below": below, "mass_past": above + below}
+    return {
+        "mass_above": above,
+        "mass_below": below,
+        "mass_past": above + below,
+        # Route classes alone, past the wall or not: what `vimpc plan` counts.
+        "mode_mass_above": float(np.sum(weights * (labels == "L"))),
+    }
 
 
 def _smc_plan(task, *, resampling, num_particles, horizon, temperature, noise_std):
@@ -135,11 +145,19 @@ def toy(
     task = make_task("pointmass_wall")
     settings = dict(num_particles=num_particles, horizon=horizon, noise_std=noise_std)
     sweeps = {
-        "smc-sir": _smc_plan(task, resampling="multinomial", temperature=temperature, **settings),
-        "smc-sis": _smc_plan(task, resampling=None, temperature=temperature, **settings),
+        "smc-sir": _smc_plan(
+            task, resampling="multinomial", temperature=temperature, **settings
+        ),
+        "smc-sis": _smc_plan(
+            task, resampling=None, temperature=temperature, **settings
+        ),
     }
     cem_run = _cem_plan(task, iterations=cem_iterations, **settings)
-    per_seed: dict[str, list[dict[str, float]]] = {"smc-sir": [], "smc-sis": [], "cem": []}
+    per_seed: dict[str, list[dict[str, float]]] = {
+        "smc-sir": [],
+        "smc-sis": [],
+        "cem": [],
+    }
     paths: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for i in range(seeds):
         key = jax.random.key(seed + i)
@@ -148,7 +166,9 @@ def toy(
             weights = np.exp(np.asarray(parts.log_weights, np.float64))
             record = side_masses(task, np.asarray(parts.states), weights)
             record["ess"] = float(parts.ess_per_depth[-1])
-            record["normalized_ess"] = float(normalized_ess(parts.ess_per_depth, num_particles))
+            record["normalized_ess"] = float(
+                normalized_ess(parts.ess_per_depth, num_particles)
+            )
             per_seed[label].append(record)
             if i == 0:
                 paths[label] = (np.asarray(parts.states), weights)
@@ -171,12 +191,19 @@ def summarize(per_seed: list[dict[str, float]]) -> dict[str, Any]:
         "mass_above": float(above.mean()),
         "mass_below": float(below.mean()),
         "mass_past": float((above + below).mean()),
+        "mode_mass_above_per_seed": [
+            round(float(r.get("mode_mass_above", np.nan)), 3) for r in per_seed
+        ],
         "ess": float(np.mean([r["ess"] for r in per_seed])),
         "seeds": len(per_seed),
-        "seeds_both_routes": int(np.sum((above >= BOTH_ROUTES) & (below >= BOTH_ROUTES))),
+        "seeds_both_routes": int(
+            np.sum((above >= BOTH_ROUTES) & (below >= BOTH_ROUTES))
+        ),
         "seeds_one_side_95": int(np.sum(np.maximum(above, below) >= ONE_SIDE)),
         # Sides with at least 20 % of one plan's mass, median over seeds.
-        "routes": float(np.median((above >= BOTH_ROUTES).astype(int) + (below >= BOTH_ROUTES))),
+        "routes": float(
+            np.median((above >= BOTH_ROUTES).astype(int) + (below >= BOTH_ROUTES))
+        ),
         "mass_above_per_seed": [round(float(a), 3) for a in above],
         "mass_below_per_seed": [round(float(b), 3) for b in below],
     }
@@ -196,7 +223,7 @@ PAPER = {
 
 
 def run(*, quick: bool, out_dir: pathlib.Path, seed: int) -> dict[str, Any]:
-    """``vimpc reproduce smcp-toy``: rows ``smc-sir``, ``smc-sis``, ``cem`` and a figure.
+    """``vimpc reproduce smcp-toy``: rows ``smc-sir``, ``smc-sis``, ``cem``; a figure.
 
     Args:
         quick: 3 seeds instead of 10 (same particles and horizon).
@@ -211,9 +238,25 @@ def run(*, quick: bool, out_dir: pathlib.Path, seed: int) -> dict[str, Any]:
     result = toy(seeds=SEEDS_QUICK if quick else SEEDS_FULL, seed=seed)
     rows = []
     for label in ("smc-sir", "smc-sis", "cem"):
-        rows.append({"label": label, **summarize(result["per_seed"][label]), "paper": PAPER[label]})
+        rows.append(
+            {
+                "label": label,
+                **summarize(result["per_seed"][label]),
+                "paper": PAPER[label],
+            }
+        )
     out_dir = pathlib.Path(out_dir)
-    figure = draw_toy(result["task"], result["paths"], out_dir / "smcp_toy.png")
+    notes = {
+        label: "seed {}: above {:.2f}, below {:.2f}".format(
+            seed,
+            result["per_seed"][label][0]["mass_above"],
+            result["per_seed"][label][0]["mass_below"],
+        )
+        for label in result["paths"]
+    }
+    figure = draw_toy(
+        result["task"], result["paths"], out_dir / "smcp_toy.png", notes=notes
+    )
     return {
         "rows": rows,
         "figures": [str(figure)],

@@ -34,7 +34,7 @@ from collections.abc import Callable, Sequence
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jax.scipy.special import log_ndtr, ndtr
+from jax.scipy.special import ndtr
 
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
 
@@ -149,7 +149,13 @@ class GaussianProposal(Proposal):
     mean: Array
     truncate: bool = eqx.field(static=True, default=True)
 
-    def __init__(self, noise_std: float | Array = 0.5, mean: float | Array = 0.0, *, truncate: bool = True):
+    def __init__(
+        self,
+        noise_std: float | Array = 0.5,
+        mean: float | Array = 0.0,
+        *,
+        truncate: bool = True,
+    ):
         if isinstance(noise_std, int | float) and not noise_std > 0:
             raise ValueError(f"noise_std must be > 0, got {noise_std}")
         self.noise_std = jnp.asarray(noise_std, jnp.float32)
@@ -200,7 +206,9 @@ class PlanProposal(Proposal):
         """Draw ``[N, nu]`` actions around ``nominal``."""
         std = self.noise_std.astype(nominal.dtype)
         mean = jnp.clip(nominal, CONTROL_LOW, CONTROL_HIGH)
-        return _gaussian_sample(key, mean, std, states.shape[0], self.truncate, nominal.dtype)
+        return _gaussian_sample(
+            key, mean, std, states.shape[0], self.truncate, nominal.dtype
+        )
 
     def log_prob(self, states: Array, actions: Array, nominal: Array) -> Array:
         """Log-density ``[N]`` of ``actions``."""
@@ -245,7 +253,11 @@ class MixtureProposal(Proposal):
     components: tuple[Proposal, ...]
     log_mix: Array
 
-    def __init__(self, components: Sequence[Proposal], weights: Sequence[float] | Array | None = None):
+    def __init__(
+        self,
+        components: Sequence[Proposal],
+        weights: Sequence[float] | Array | None = None,
+    ):
         components = tuple(components)
         if not components:
             raise ValueError("MixtureProposal needs at least one component, got none")
@@ -254,12 +266,15 @@ class MixtureProposal(Proposal):
         weights = jnp.asarray(weights, jnp.float32)
         if weights.shape != (len(components),):
             raise ValueError(
-                f"weights must have shape [{len(components)}], got shape {tuple(weights.shape)}"
+                f"weights must have shape [{len(components)}], got shape "
+                f"{tuple(weights.shape)}"
             )
         if not isinstance(weights, jax.core.Tracer) and not bool(
             jnp.all(weights >= 0) & (jnp.sum(weights) > 0)
         ):
-            raise ValueError(f"weights must be >= 0 with a positive sum, got {weights.tolist()}")
+            raise ValueError(
+                f"weights must be >= 0 with a positive sum, got {weights.tolist()}"
+            )
         self.components = components
         with jax.numpy_dtype_promotion("standard"):
             self.log_mix = jnp.log(weights / jnp.sum(weights))
@@ -270,9 +285,14 @@ class MixtureProposal(Proposal):
         num = states.shape[0]
         keys = jax.random.split(key_draw, len(self.components))
         draws = jnp.stack(
-            [c.sample(k, states, nominal)[0] for c, k in zip(self.components, keys, strict=True)]
+            [
+                c.sample(k, states, nominal)[0]
+                for c, k in zip(self.components, keys, strict=True)
+            ]
         )  # [K, N, nu]
-        pick = jax.random.categorical(key_pick, self.log_mix.astype(nominal.dtype), shape=(num,))
+        pick = jax.random.categorical(
+            key_pick, self.log_mix.astype(nominal.dtype), shape=(num,)
+        )
         actions = jnp.take_along_axis(draws, pick[None, :, None], axis=0)[0]
         return actions, self.log_prob(states, actions, nominal)
 

@@ -148,7 +148,9 @@ def normalized_ess(ess_per_depth: Array, num_samples: int) -> Array:
     Returns:
         ``[]`` in ``(0, 1]``.
     """
-    ratio = jnp.clip(ess_per_depth / num_samples, jnp.finfo(ess_per_depth.dtype).tiny, 1.0)
+    ratio = jnp.clip(
+        ess_per_depth / num_samples, jnp.finfo(ess_per_depth.dtype).tiny, 1.0
+    )
     return jnp.exp(jnp.mean(jnp.log(ratio)))
 
 
@@ -156,14 +158,19 @@ def _is_traced(x: Array) -> bool:
     return isinstance(x, jax.core.Tracer)
 
 
-def _check_proposal(key: Key, proposal: Proposal, state: Array, nominal: Array, num: int) -> None:
+def _check_proposal(
+    key: Key, proposal: Proposal, state: Array, nominal: Array, num: int
+) -> None:
     """Raise a ValueError if a concrete proposal gives a non-finite log-density."""
     states = jnp.broadcast_to(state, (num,) + state.shape)
     actions, log_prob = proposal.sample(key, states, nominal)
-    if tuple(actions.shape) != (num,) + nominal.shape or tuple(log_prob.shape) != (num,):
+    if tuple(actions.shape) != (num,) + nominal.shape or tuple(log_prob.shape) != (
+        num,
+    ):
         raise ValueError(
             f"proposal.sample must return actions [N={num}, nu={nominal.shape[0]}] and "
-            f"log_prob [N], got shapes {tuple(actions.shape)} and {tuple(log_prob.shape)}"
+            f"log_prob [N], got shapes {tuple(actions.shape)} and "
+            f"{tuple(log_prob.shape)}"
         )
     if _is_traced(log_prob):
         return  # under jit: non-finite entries are flagged by num_finite instead
@@ -221,12 +228,16 @@ def smc_particles(
         ok = jnp.all(jnp.isfinite(actions), axis=-1)
         # A broken proposal must not turn into NaN controls: its actions become 0
         # and their weights -inf.
-        actions = jnp.where(jnp.isfinite(actions), jnp.clip(actions, CONTROL_LOW, CONTROL_HIGH), 0.0)
+        actions = jnp.where(
+            jnp.isfinite(actions), jnp.clip(actions, CONTROL_LOW, CONTROL_HIGH), 0.0
+        )
         next_states, costs = problem.step(key_step, states, actions)
         costs = costs.astype(dtype)
         if terminal_fn is not None:
             terminal = jax.vmap(terminal_fn)(next_states).astype(dtype)
-            costs = costs + jnp.where(t == horizon - 1, terminal, jnp.zeros_like(terminal))
+            costs = costs + jnp.where(
+                t == horizon - 1, terminal, jnp.zeros_like(terminal)
+            )
         costs = opt.sanitize(costs)
         v_next = value.value(next_states).astype(dtype)
         # Eq. (3.3) with the one-sample estimate log E[exp V(s_t)] ~ V(s_t).
@@ -240,7 +251,9 @@ def smc_particles(
         if resampling is not None:
             # The last depth is resampled by the final draw instead (alg. 1, 10-13).
             is_inner = t < horizon - 1
-            ancestors = jnp.where(is_inner, resample(key_res, log_w, resampling), identity)
+            ancestors = jnp.where(
+                is_inner, resample(key_res, log_w, resampling), identity
+            )
             states_out = next_states[ancestors]
             cum_cost = cum_cost[ancestors]
             v_next = v_next[ancestors]
@@ -248,7 +261,13 @@ def smc_particles(
         else:
             ancestors = identity
             states_out = next_states
-        carry = (states_out, log_w, cum_cost, v_next, jnp.minimum(min_finite, num_finite))
+        carry = (
+            states_out,
+            log_w,
+            cum_cost,
+            v_next,
+            jnp.minimum(min_finite, num_finite),
+        )
         return carry, (actions, next_states, ancestors, ess)
 
     key_steps, key_draw = jax.random.split(key)
@@ -261,8 +280,8 @@ def smc_particles(
         jnp.asarray(num_samples, jnp.int32),
     )
     inputs = (jax.random.split(key_steps, horizon), nominal, jnp.arange(horizon))
-    (_, log_w, cum_cost, _, min_finite), (actions, states, ancestors, ess) = jax.lax.scan(
-        depth, init, inputs
+    (_, log_w, cum_cost, _, min_finite), (actions, states, ancestors, ess) = (
+        jax.lax.scan(depth, init, inputs)
     )
 
     # Trace every final particle back through the recorded ancestors: the records of
@@ -277,7 +296,9 @@ def smc_particles(
         back, identity, (actions, states, previous), reverse=True
     )
     path_actions = jnp.swapaxes(path_actions, 0, 1)  # [N, H, nu]
-    path_states = jnp.concatenate([states0[:, None], jnp.swapaxes(path_states, 0, 1)], axis=1)
+    path_states = jnp.concatenate(
+        [states0[:, None], jnp.swapaxes(path_states, 0, 1)], axis=1
+    )
 
     if resampling is None:
         index = jax.random.categorical(key_draw, log_w)  # alg. 2, line 10
@@ -296,7 +317,9 @@ def smc_particles(
     )
 
 
-def _make_proposal(proposal: str | Proposal, noise_std: float, plan_fraction: float) -> Proposal:
+def _make_proposal(
+    proposal: str | Proposal, noise_std: float, plan_fraction: float
+) -> Proposal:
     if isinstance(proposal, Proposal):
         return proposal
     if proposal == "plan":
@@ -310,7 +333,9 @@ def _make_proposal(proposal: str | Proposal, noise_std: float, plan_fraction: fl
             (PlanProposal(noise_std), GaussianProposal(noise_std)),
             (plan_fraction, 1.0 - plan_fraction),
         )
-    raise ValueError(f"proposal must be one of {PROPOSALS} or a Proposal, got {proposal!r}")
+    raise ValueError(
+        f"proposal must be one of {PROPOSALS} or a Proposal, got {proposal!r}"
+    )
 
 
 def smc(
@@ -370,7 +395,9 @@ def smc(
     proposal_module = _make_proposal(proposal, noise_std, plan_fraction)
     value_module = ZeroValue() if value is None else value
     if not isinstance(value_module, Value):
-        raise ValueError(f"value must be a vimpc Value module, got {type(value).__name__}")
+        raise ValueError(
+            f"value must be a vimpc Value module, got {type(value).__name__}"
+        )
     shape = (horizon, action_dim)
 
     def init(key: Key, nominal: Array | None = None) -> SMCState:
@@ -378,7 +405,10 @@ def smc(
         if nominal is None:
             nominal = jnp.zeros(shape, jnp.float32)
         elif tuple(nominal.shape) != shape:
-            raise ValueError(f"nominal must have shape {list(shape)}, got shape {tuple(nominal.shape)}")
+            raise ValueError(
+                f"nominal must have shape {list(shape)}, got shape "
+                f"{tuple(nominal.shape)}"
+            )
         nominal = jnp.clip(jnp.asarray(nominal), CONTROL_LOW, CONTROL_HIGH)
         return SMCState(
             controls=nominal,
@@ -392,7 +422,11 @@ def smc(
     def plan(key: Key, state: SMCState, problem) -> tuple[Array, SMCState, PlanInfo]:
         key_check, key_sweep = jax.random.split(key)
         _check_proposal(
-            key_check, state.proposal, jnp.asarray(problem.state), state.controls[0], num_samples
+            key_check,
+            state.proposal,
+            jnp.asarray(problem.state),
+            state.controls[0],
+            num_samples,
         )
         parts = smc_particles(
             key_sweep,
@@ -428,9 +462,13 @@ def smc(
     def shift(state: SMCState, num_steps: int) -> SMCState:
         if num_steps == 0:
             return state
-        fill_value = "last" if fill == "last" else jnp.zeros((action_dim,), state.controls.dtype)
+        fill_value = (
+            "last" if fill == "last" else jnp.zeros((action_dim,), state.controls.dtype)
+        )
         controls = roll(state.controls, num_steps, fill_value)
-        particles = jax.vmap(lambda seq: roll(seq, num_steps, fill_value))(state.particles)
+        particles = jax.vmap(lambda seq: roll(seq, num_steps, fill_value))(
+            state.particles
+        )
         return state._replace(controls=controls, particles=particles)
 
     def posterior(key: Key, state: SMCState, num: int) -> tuple[Array, Array]:
@@ -464,7 +502,9 @@ def smc_sir(
 ) -> Planner:
     """SMCP with Sequential Importance Resampling (alg. 1); see :func:`smc`."""
     if resampling is None:
-        raise ValueError("smc_sir needs resampling 'multinomial' or 'systematic', got None")
+        raise ValueError(
+            "smc_sir needs resampling 'multinomial' or 'systematic', got None"
+        )
     return smc(
         horizon=horizon,
         action_dim=action_dim,
@@ -491,7 +531,7 @@ def smc_sis(
     plan_fraction: float = 0.5,
     fill: str = "last",
 ) -> Planner:
-    """SMCP with Sequential Importance Sampling, no resampling (alg. 2); see :func:`smc`."""
+    """SMCP with Sequential Importance Sampling, never resampling (alg. 2); see smc."""
     return smc(
         horizon=horizon,
         action_dim=action_dim,

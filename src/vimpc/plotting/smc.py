@@ -1,4 +1,4 @@
-"""Fig. 4.1 of Piché et al. 2019: planned particle paths of SIR, SIS and CEM on the wall.
+"""Fig. 4.1 of Piché et al. 2019: planned particle paths of SIR, SIS and CEM.
 
 Piché et al., *Probabilistic Planning with Sequential Monte Carlo Methods*, ICLR 2019,
 https://arxiv.org/abs/1811.00353, sec. 4.1. A darker blue marks a path with a larger
@@ -34,7 +34,9 @@ def _scene(ax, task) -> None:
     ax.set_yticks([])
 
 
-def draw_particles(ax, task, states: np.ndarray, weights: np.ndarray, *, title: str = "") -> None:
+def draw_particles(
+    ax, task, states: np.ndarray, weights: np.ndarray, *, title: str = ""
+) -> None:
     """Draw weighted particle paths on the wall scene.
 
     Args:
@@ -52,13 +54,23 @@ def draw_particles(ax, task, states: np.ndarray, weights: np.ndarray, *, title: 
     for i in np.argsort(weights):
         if weights[i] < 1e-4:
             continue
-        ax.plot(paths[i, :, 0], paths[i, :, 1], color=plt.cm.Blues(0.25 + 0.75 * weights[i]),
-                lw=0.7, alpha=float(0.1 + 0.6 * weights[i]), zorder=4)
+        ax.plot(
+            paths[i, :, 0],
+            paths[i, :, 1],
+            color=plt.cm.Blues(0.25 + 0.75 * weights[i]),
+            lw=0.7,
+            alpha=float(0.1 + 0.6 * weights[i]),
+            zorder=4,
+        )
     ax.set_title(title, fontsize=10)
 
 
 def draw_toy(
-    task, paths: Mapping[str, tuple[np.ndarray, np.ndarray]], path: str | os.PathLike
+    task,
+    paths: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    path: str | os.PathLike,
+    *,
+    notes: Mapping[str, str] | None = None,
 ) -> Path:
     """The three panels of fig. 4.1, one per method, saved to ``path``.
 
@@ -67,6 +79,7 @@ def draw_toy(
         paths: ``label -> (states[S, T + 1, nx], weights[S])`` for ``smc-sir``,
             ``smc-sis`` and ``cem``.
         path: the image file to write (atomically).
+        notes: optional ``label -> text`` added under each panel's title.
 
     Returns:
         The path written.
@@ -76,7 +89,9 @@ def draw_toy(
     axes = np.atleast_1d(axes)
     for ax, label in zip(axes, labels, strict=True):
         states, weights = paths[label]
-        draw_particles(ax, task, states, weights, title=TITLES[label])
+        note = (notes or {}).get(label)
+        title = TITLES[label] if note is None else f"{TITLES[label]}\n{note}"
+        draw_particles(ax, task, states, weights, title=title)
     return save(fig, path)
 
 

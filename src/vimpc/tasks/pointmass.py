@@ -66,6 +66,8 @@ class PointmassObstacles(Planar):
         return jnp.array([*self.start, 0.0], jnp.float32)
 
     def _blocked(self, position: Array) -> Array:
+        if not self.obstacles:
+            return jnp.zeros((), bool)
         obstacles = jnp.asarray(self.obstacles, position.dtype)
         dist2 = jnp.sum((position[None] - obstacles[:, :2]) ** 2, axis=-1)
         return jnp.any(dist2 < obstacles[:, 2] ** 2)
@@ -102,7 +104,7 @@ class PointmassObstacles(Planar):
             "init_std": 0.5,
         }
         if planner in ("smc_sir", "smc_sis"):
-            return {"num_samples": 1000, "noise_std": 0.5, "temperature": 1.0}
+            return {"num_samples": 1000, "noise_std": 1.0, "temperature": 0.05}
         if planner.startswith("svmpc"):
             return {"num_particles": 8, "num_samples": 64, "noise_std": 0.5}
         return defaults
@@ -180,7 +182,14 @@ class PointmassWall(Planar):
     def planner_defaults(self, planner: str) -> dict[str, Any]:
         """Per-planner defaults: 1500 particles for SMC as in the paper."""
         if planner in ("smc_sir", "smc_sis"):
-            return {"num_samples": 1500, "noise_std": 0.5, "temperature": 1.0}
+            # SMC's step-wise resampling is myopic: with horizon 30 it often stalls
+            # at the wall, with 50 it sees (and keeps) a route around it (issue 5).
+            return {
+                "num_samples": 1500,
+                "noise_std": 1.0,
+                "temperature": 0.1,
+                "horizon": 50,
+            }
         if planner.startswith("svmpc"):
             return {"num_particles": 8, "num_samples": 64, "noise_std": 0.5}
         return {"num_samples": 500, "num_iterations": 5, "init_std": 0.5}
