@@ -58,7 +58,7 @@ def test_small_toy_runs_and_draws(tmp_path):
         (record,) = result["per_seed"][label]
         assert 0.0 <= record["mass_above"] + record["mass_below"] <= 1.0 + 1e-9
         assert 1.0 - 1e-4 <= record["ess"] <= 64.0 + 1e-3
-        states, weights = result["paths"][label]
+        ((states, weights),) = result["paths"][label]
         assert states.shape == (64, 13, 3) and weights.shape == (64,)
     from vimpc.plotting.smc import draw_toy
 

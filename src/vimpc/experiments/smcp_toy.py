@@ -44,6 +44,7 @@ SEEDS_FULL = 10
 SEEDS_QUICK = 3
 BOTH_ROUTES = 0.2  # each side carries at least this share (issue 5)
 ONE_SIDE = 0.95
+FIGURE_SEEDS = 2  # rows of the figure
 
 
 def side_masses(task, states: np.ndarray, weights: np.ndarray) -> dict[str, float]:
@@ -139,8 +140,8 @@ def toy(
         cem_iterations: CEM updates.
 
     Returns:
-        ``{"task", "per_seed": {label: [dict per seed]}, "paths": {label: (states,
-        weights)}}`` with the paths of the first seed for the figure.
+        ``{"task", "per_seed": {label: [dict per seed]}, "paths": {label: [(states,
+        weights), ...]}}`` with the paths of the first ``FIGURE_SEEDS`` seeds.
     """
     task = make_task("pointmass_wall")
     settings = dict(num_particles=num_particles, horizon=horizon, noise_std=noise_std)
@@ -158,7 +159,7 @@ def toy(
         "smc-sis": [],
         "cem": [],
     }
-    paths: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    paths: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     for i in range(seeds):
         key = jax.random.key(seed + i)
         for label, sweep in sweeps.items():
@@ -170,16 +171,16 @@ def toy(
                 normalized_ess(parts.ess_per_depth, num_particles)
             )
             per_seed[label].append(record)
-            if i == 0:
-                paths[label] = (np.asarray(parts.states), weights)
+            if i < FIGURE_SEEDS:
+                paths.setdefault(label, []).append((np.asarray(parts.states), weights))
         states, log_w, ess, std = cem_run(key)
         weights = np.exp(np.asarray(log_w, np.float64))
         record = side_masses(task, np.asarray(states), weights)
         record["ess"] = float(ess)  # elites of the last update
         record["final_std"] = float(std)
         per_seed["cem"].append(record)
-        if i == 0:
-            paths["cem"] = (np.asarray(states), weights)
+        if i < FIGURE_SEEDS:
+            paths.setdefault("cem", []).append((np.asarray(states), weights))
     return {"task": task, "per_seed": per_seed, "paths": paths}
 
 
@@ -247,11 +248,10 @@ def run(*, quick: bool, out_dir: pathlib.Path, seed: int) -> dict[str, Any]:
         )
     out_dir = pathlib.Path(out_dir)
     notes = {
-        label: "seed {}: above {:.2f}, below {:.2f}".format(
-            seed,
-            result["per_seed"][label][0]["mass_above"],
-            result["per_seed"][label][0]["mass_below"],
-        )
+        label: [
+            f"seed {seed + i}: above {r['mass_above']:.2f}, below {r['mass_below']:.2f}"
+            for i, r in enumerate(result["per_seed"][label][:FIGURE_SEEDS])
+        ]
         for label in result["paths"]
     }
     figure = draw_toy(

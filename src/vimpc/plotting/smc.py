@@ -8,7 +8,7 @@ weight, as in the paper's figure.
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -67,31 +67,33 @@ def draw_particles(
 
 def draw_toy(
     task,
-    paths: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    paths: Mapping[str, Sequence[tuple[np.ndarray, np.ndarray]]],
     path: str | os.PathLike,
     *,
-    notes: Mapping[str, str] | None = None,
+    notes: Mapping[str, Sequence[str]] | None = None,
 ) -> Path:
-    """The three panels of fig. 4.1, one per method, saved to ``path``.
+    """The three panels of fig. 4.1, one column per method, one row per seed.
 
     Args:
         task: the wall task.
-        paths: ``label -> (states[S, T + 1, nx], weights[S])`` for ``smc-sir``,
-            ``smc-sis`` and ``cem``.
+        paths: ``label -> [(states[S, T + 1, nx], weights[S]), ...]`` (one entry per
+            seed) for ``smc-sir``, ``smc-sis`` and ``cem``.
         path: the image file to write (atomically).
-        notes: optional ``label -> text`` added under each panel's title.
+        notes: optional ``label -> [text per seed]`` added under each panel's title.
 
     Returns:
         The path written.
     """
     labels = [label for label in TITLES if label in paths]
-    fig, axes = plt.subplots(1, len(labels), figsize=(4 * len(labels), 4.2))
-    axes = np.atleast_1d(axes)
-    for ax, label in zip(axes, labels, strict=True):
-        states, weights = paths[label]
-        note = (notes or {}).get(label)
-        title = TITLES[label] if note is None else f"{TITLES[label]}\n{note}"
-        draw_particles(ax, task, states, weights, title=title)
+    rows = max(len(paths[label]) for label in labels)
+    fig, axes = plt.subplots(
+        rows, len(labels), figsize=(4 * len(labels), 4.2 * rows), squeeze=False
+    )
+    for col, label in enumerate(labels):
+        for row, (states, weights) in enumerate(paths[label]):
+            texts = (notes or {}).get(label, ())
+            title = TITLES[label] + (f"\n{texts[row]}" if row < len(texts) else "")
+            draw_particles(axes[row, col], task, states, weights, title=title)
     return save(fig, path)
 
 
