@@ -104,7 +104,7 @@ class PointmassObstacles(Planar):
             "init_std": 0.5,
         }
         if planner in ("smc_sir", "smc_sis"):
-            return {"num_samples": 1000, "noise_std": 1.0, "temperature": 0.05}
+            return {"num_samples": 1000, "noise_std": 0.5, "temperature": 0.05}
         if planner.startswith("svmpc"):
             return {"num_particles": 8, "num_samples": 64, "noise_std": 0.5}
         return defaults
