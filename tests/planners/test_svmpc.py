@@ -272,7 +272,7 @@ def test_time_factorised_kernel_and_optax_optimiser_run():
         num_particles=4,
         num_samples=8,
         kernel="time_factorised",
-        optimizer=optax.sgd(0.05, momentum=0.9),
+        optimizer=optax.adam(0.05),
     )
     state = sv.init(jax.random.key(6))
     controls, state, info = jax.jit(sv.plan)(jax.random.key(15), state, _problem())

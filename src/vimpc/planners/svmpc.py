@@ -327,7 +327,9 @@ def svmpc(
         if optimizer is None:
             new = particles + step_size * phi
         else:
-            updates, opt_state = optimizer.update(-phi, opt_state, particles)
+            # optax (e.g. Adam's bias correction) relies on standard promotion.
+            with jax.numpy_dtype_promotion("standard"):
+                updates, opt_state = optimizer.update(-phi, opt_state, particles)
             new = particles + updates
         new = jnp.clip(new, CONTROL_LOW, CONTROL_HIGH)
         log_weights = opt.normalize(log_evidence + log_q)  # eq. (22)

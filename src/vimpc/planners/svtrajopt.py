@@ -191,7 +191,9 @@ def svtrajopt(
             if optimizer is None:
                 delta = step_size * phi
             else:
-                delta, opt_state = optimizer.update(-phi, opt_state, particles)
+                # optax (e.g. Adam's bias correction) relies on standard promotion.
+                with jax.numpy_dtype_promotion("standard"):
+                    delta, opt_state = optimizer.update(-phi, opt_state, particles)
             new = jnp.clip(particles + delta, CONTROL_LOW, CONTROL_HIGH)
             moved = jnp.max(jnp.abs(new - particles))
             return j + 1, new, opt_state, key_next, moved
