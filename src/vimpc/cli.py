@@ -196,7 +196,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
     _check_names(args.task, args.planner)
     plan = open_loop(args.task, args.planner, seed=args.seed, overrides=parse_settings(args.set))
     figure = Path(args.out) if args.out else RUNS / "plan" / f"{args.task}-{args.planner}-s{args.seed}.png"
-    if "modes" in plan:
+    if args.task == "planar_nav" and args.planner.startswith("svmpc"):
+        # Fig. 2 of Lambert et al.: each particle's rollouts in its own colour.
+        from vimpc.experiments.svmpc_repro import plan_figure as svmpc_figure
+
+        figure = Path(svmpc_figure(seed=args.seed, out=figure))
+    elif "modes" in plan:
         plan_figure([plan], figure)
     else:
         figure = None

@@ -18,6 +18,9 @@ SMALL = {
     "num_components": 3,
 }
 NAMES = sorted(PLANNERS)
+# Planners that draw no samples on a deterministic problem (SV-TrajOpt: gradient
+# descent from the prior's particles), so a new key need not change their output.
+DETERMINISTIC = {"svtrajopt"}
 
 
 def make(name, **extra):
@@ -68,10 +71,12 @@ def test_jit_equals_no_jit(setup):
 
 
 def test_same_key_same_result_other_key_other_samples(setup):
-    _, _, _, problem, plan, state, (controls, _, info) = setup
+    name, _, _, problem, plan, state, (controls, _, info) = setup
     again, _, info_again = plan(jax.random.key(2), state, problem)
     np.testing.assert_array_equal(np.asarray(controls), np.asarray(again))
     np.testing.assert_array_equal(np.asarray(info.costs), np.asarray(info_again.costs))
+    if name in DETERMINISTIC:
+        return
     _, _, info_other = plan(jax.random.key(3), state, problem)
     assert not np.array_equal(np.asarray(info.costs), np.asarray(info_other.costs))
 
