@@ -34,10 +34,10 @@ def make(
     """The task and the planner with the task's defaults and ``overrides``."""
     task = make_task(task_name)
     overrides = dict(overrides or {})
-    horizon = int(overrides.pop("horizon", task.horizon))
+    # A user's horizon is an override like any other (it beats a task default).
     planner = build_planner(
         planner_name,
-        horizon=horizon,
+        horizon=task.horizon,
         action_dim=task.action_dim,
         defaults=task.planner_defaults(planner_name),
         overrides=overrides,

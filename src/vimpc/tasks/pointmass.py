@@ -51,7 +51,7 @@ class PointmassObstacles(Planar):
     start: tuple[float, float] = (0.0, 0.0)
     goal: tuple[float, float] = (1.0, 1.0)
     obstacles: tuple[tuple[float, float, float], ...] = (
-        (0.5, 0.5, 0.2),
+        (0.52, 0.48, 0.2),
         (0.2, 0.78, 0.12),
         (0.78, 0.2, 0.12),
     )
@@ -107,6 +107,16 @@ class PointmassObstacles(Planar):
             return {"num_samples": 1000, "noise_std": 0.5, "temperature": 0.05}
         if planner.startswith("svmpc"):
             return {"num_particles": 8, "num_samples": 64, "noise_std": 0.5}
+        if planner == "mppi":
+            # Collisions cost up to 10 per step, so the min-max range of eq. (34) is
+            # set by colliding samples; lambda 0.1 would leave the good ones near
+            # uniform. 0.01 restores the contrast among collision-free samples.
+            defaults["temperature"] = 0.01
+        if planner == "paets":
+            # The mixture keeps its routes when more samples are elite and the
+            # components get fewer EM steps to compete before the per-step reset of
+            # pi (Alg. 2, l. 12); measured over seeds 0-9 (issue 2 closing note).
+            defaults.update(num_samples=1000, elite_fraction=0.3, num_iterations=2)
         return defaults
 
 
