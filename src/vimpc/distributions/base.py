@@ -29,6 +29,7 @@ class Distribution(NamedTuple):
         mean: ``(key, params) -> controls[H, nu]``, the sequence to execute.
         shift: ``(params, num_steps) -> params``.
         component_weights: ``(params) -> [K]``.
+        component_means: ``(params) -> [K, H, nu]``.
         horizon: H.
         action_dim: nu.
         num_components: K (1 for a Gaussian).
@@ -41,6 +42,7 @@ class Distribution(NamedTuple):
     mean: Callable[[Key, Any], Array]
     shift: Callable[[Any, int], Any]
     component_weights: Callable[[Any], Array]
+    component_means: Callable[[Any], Array]
     horizon: int
     action_dim: int
     num_components: int

@@ -134,6 +134,7 @@ def gaussian(
         mean=mean_fn,
         shift=shift,
         component_weights=component_weights,
+        component_means=lambda params: params.mean[None],
         horizon=horizon,
         action_dim=action_dim,
         num_components=1,

@@ -25,7 +25,7 @@ from vimpc.distributions.base import Distribution, check_common
 from vimpc.distributions.gaussian import diag_log_prob, roll
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
 
-SELECTIONS = ("heaviest", "weighted", "sample")
+SELECTIONS = ("heaviest", "weighted", "sample", "best")
 
 
 class MixtureParams(NamedTuple):
@@ -106,7 +106,9 @@ def mixture(
         random_init: draw each component's mean at random (default: when M > 1).
         selection: the sequence to execute: ``"heaviest"`` component's mean (the
             default), the ``"weighted"`` average of the means, or a component drawn
-            by weight (``"sample"``).
+            by weight (``"sample"``); ``"best"`` is handled by the sampling planner
+            (the component whose mean had the lowest cost) and falls back to
+            ``"heaviest"`` here.
         component_sampling: how samples are allotted to components:
             ``"systematic"`` (counts proportional to pi, one random offset; default)
             or ``"categorical"`` (independent draws from pi, as in the paper's text).
@@ -192,6 +194,7 @@ def mixture(
         mean=mean_fn,
         shift=shift,
         component_weights=component_weights,
+        component_means=lambda params: params.means,
         horizon=horizon,
         action_dim=action_dim,
         num_components=num,

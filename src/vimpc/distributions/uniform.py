@@ -60,4 +60,4 @@ def uniform(*, horizon: int, action_dim: int) -> Distribution:
         return jnp.ones((1,), params.mean.dtype)
 
     return Distribution(init, sample, log_prob, update, mean_fn, shift, component_weights,
-                        horizon, action_dim, 1)
+                        lambda params: params.mean[None], horizon, action_dim, 1)

@@ -114,7 +114,9 @@ def vimpc(
         alpha: smoothing of the moment update (PETS uses 0.1).
         update_std: match the variance (Gaussian only; a mixture always does).
         fill: shift fill, ``"last"`` or ``"init"``.
-        selection: mixture action selection (see :func:`vimpc.distributions.mixture`).
+        selection: mixture action selection: ``"heaviest"``, ``"weighted"``,
+            ``"sample"`` (see :func:`vimpc.distributions.mixture`) or ``"best"``, the
+            component whose mean scored best (the means are evaluated as samples).
         likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
 
@@ -159,6 +161,7 @@ def vimpc(
         kappa=kappa if max_ent else 0.0,
         likelihood=likelihood,
         include_nominal=include_nominal,
+        select_best_component=selection == "best",
     )
 
 

@@ -55,6 +55,7 @@ def sampling_planner(
     kappa: float = 0.0,
     likelihood: str = "mean_cost",
     include_nominal: bool = False,
+    select_best_component: bool = False,
 ) -> Planner:
     """A VI-MPC planner from a distribution and an optimality transform.
 
@@ -66,6 +67,11 @@ def sampling_planner(
         kappa: κ >= 0, weight of the normalised entropy bonus (eq. 35-36).
         likelihood: ``"mean_cost"`` (W', default) or ``"mean_likelihood"`` (W).
         include_nominal: replace sample 0 by the current mean (MJPC).
+        select_best_component: evaluate every component's mean as one of the
+            samples and execute the (updated) mean of the component whose mean
+            had the lowest cost in the last iteration. With near-tied routes this
+            keeps a mixture from switching between them from one MPC step to the
+            next, which selecting by weight does after each reset of pi.
 
     Returns:
         The planner.
@@ -76,6 +82,11 @@ def sampling_planner(
         raise ValueError(f"num_iterations must be >= 1, got {num_iterations}")
     if isinstance(kappa, int | float) and kappa < 0:
         raise ValueError(f"kappa must be >= 0, got {kappa}")
+    if select_best_component and distribution.num_components > num_samples:
+        raise ValueError(
+            f"select_best_component needs num_samples >= {distribution.num_components}, "
+            f"got {num_samples}"
+        )
     if likelihood not in opt.LIKELIHOODS:
         raise ValueError(f"likelihood must be one of {opt.LIKELIHOODS}, got {likelihood!r}")
     dist_fns = distribution
@@ -93,6 +104,9 @@ def sampling_planner(
         if include_nominal:
             nominal = jnp.clip(dist_fns.mean(key_mean, params), CONTROL_LOW, CONTROL_HIGH)
             controls = controls.at[0].set(nominal)
+        if select_best_component:
+            means = jnp.clip(dist_fns.component_means(params), CONTROL_LOW, CONTROL_HIGH)
+            controls = controls.at[: means.shape[0]].set(means)
         costs = problem.evaluate(key_eval, controls)
         check_costs(costs, num_samples)
         costs = opt.sanitize(costs)
@@ -133,7 +147,12 @@ def sampling_planner(
         )
         info = jax.tree.map(lambda x: x[-1], infos)
         info = info._replace(ess_per_depth=infos.ess)
-        controls = jnp.clip(dist_fns.mean(key_last, params), CONTROL_LOW, CONTROL_HIGH)
+        if select_best_component:
+            best = jnp.argmin(info.costs[: dist_fns.num_components])
+            controls = dist_fns.component_means(params)[best]
+        else:
+            controls = dist_fns.mean(key_last, params)
+        controls = jnp.clip(controls, CONTROL_LOW, CONTROL_HIGH)
         return controls, SamplingState(dist=params, step=state.step + 1), info
 
     def shift(state: SamplingState, num_steps: int) -> SamplingState:

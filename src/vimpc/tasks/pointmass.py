@@ -116,7 +116,11 @@ class PointmassObstacles(Planar):
             # The mixture keeps its routes when more samples are elite and the
             # components get fewer EM steps to compete before the per-step reset of
             # pi (Alg. 2, l. 12); measured over seeds 0-9 (issue 2 closing note).
-            defaults.update(num_samples=1000, elite_fraction=0.3, num_iterations=2)
+            # Executing the component that scored best (not the heaviest) keeps the
+            # closed loop from switching routes after each reset of pi.
+            defaults.update(
+                num_samples=1000, elite_fraction=0.3, num_iterations=4, selection="best"
+            )
         return defaults
 
 
