@@ -14,7 +14,11 @@ def run(capsys, *argv):
 def test_list(capsys):
     code, out, _ = run(capsys, "list", "--json")
     listing = json.loads(out)
-    assert code == 0 and "paets" in listing["planners"] and "pointmass_obstacles" in listing["tasks"]
+    assert (
+        code == 0
+        and "paets" in listing["planners"]
+        and "pointmass_obstacles" in listing["tasks"]
+    )
 
 
 @pytest.mark.parametrize(
@@ -22,9 +26,34 @@ def test_list(capsys):
     [
         (("run", "--task", "nope", "--planner", "cem"), "valid tasks: "),
         (("run", "--task", "pointmass_wall", "--planner", "nope"), "valid planners: "),
-        (("plan", "--task", "pointmass_wall", "--planner", "cem", "--set", "novalue"), "key=value"),
-        (("run", "--task", "pointmass_wall", "--planner", "cem", "--episodes", "0"), "--episodes"),
-        (("run", "--task", "pointmass_wall", "--planner", "cem", "--set", "init_std=-1"), "init_std"),
+        (
+            (
+                "plan",
+                "--task",
+                "pointmass_wall",
+                "--planner",
+                "cem",
+                "--set",
+                "novalue",
+            ),
+            "key=value",
+        ),
+        (
+            ("run", "--task", "pointmass_wall", "--planner", "cem", "--episodes", "0"),
+            "--episodes",
+        ),
+        (
+            (
+                "run",
+                "--task",
+                "pointmass_wall",
+                "--planner",
+                "cem",
+                "--set",
+                "init_std=-1",
+            ),
+            "init_std",
+        ),
         (("reproduce", "nope"), "unknown reproduction"),
         (("bench", "--only", "nope"), "unknown bench case"),
         (("frobnicate",), "invalid choice"),
@@ -38,8 +67,19 @@ def test_bad_input_exits_2_with_one_line(capsys, argv, needle):
 
 def test_plan_json_fields(capsys, tmp_path):
     code, out, _ = run(
-        capsys, "plan", "--task", "pointmass_wall", "--planner", "cem", "--json",
-        "--set", "num_samples=64", "--set", "num_iterations=2", "--out", str(tmp_path / "p.png"),
+        capsys,
+        "plan",
+        "--task",
+        "pointmass_wall",
+        "--planner",
+        "cem",
+        "--json",
+        "--set",
+        "num_samples=64",
+        "--set",
+        "num_iterations=2",
+        "--out",
+        str(tmp_path / "p.png"),
     )
     payload = json.loads(out)
     assert code == 0 and payload["modes"] == 1
@@ -49,12 +89,37 @@ def test_plan_json_fields(capsys, tmp_path):
 
 def test_run_json_fields(capsys, tmp_path):
     code, out, _ = run(
-        capsys, "run", "--task", "pointmass_wall", "--planner", "mppi", "--episodes", "2",
-        "--json", "--set", "num_samples=32", "--set", "num_iterations=1", "--out", str(tmp_path),
+        capsys,
+        "run",
+        "--task",
+        "pointmass_wall",
+        "--planner",
+        "mppi",
+        "--episodes",
+        "2",
+        "--json",
+        "--set",
+        "num_samples=32",
+        "--set",
+        "num_iterations=1",
+        "--out",
+        str(tmp_path),
     )
     payload = json.loads(out)
-    fields = {"task", "planner", "episodes", "seed", "success_rate", "mean_cost", "cost_ci95",
-              "mean_return", "ms_per_step_median", "compile_s"}
+    fields = {
+        "task",
+        "planner",
+        "episodes",
+        "seed",
+        "success_rate",
+        "mean_cost",
+        "cost_ci95",
+        "mean_return",
+        "ms_per_step_median",
+        "compile_s",
+    }
     assert code == 0 and fields <= set(payload)
     assert json.loads((tmp_path / "summary.json").read_text())["episodes"] == 2
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp files left
+    assert not [
+        p for p in tmp_path.iterdir() if p.name.startswith(".")
+    ]  # no temp files left

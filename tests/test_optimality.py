@@ -105,7 +105,9 @@ def test_mean_likelihood_dominates_mean_cost(key):
         atol=1e-5,
     )
     # The library's transform differs from f only by a constant shift per call.
-    diff = np.asarray(opt.exponential(temperature=lam, normalize=False)(costs) - f(costs))
+    diff = np.asarray(
+        opt.exponential(temperature=lam, normalize=False)(costs) - f(costs)
+    )
     np.testing.assert_allclose(diff, diff.flat[0], atol=1e-4)
 
 
@@ -113,7 +115,9 @@ def test_entropy_bonus_range(key):
     neg_log_q = jax.random.normal(key, (50,)) * 10.0
     kappa = 0.5
     bonus = np.exp(np.asarray(opt.entropy_bonus(neg_log_q, kappa)))
-    assert bonus.min() == pytest.approx(1.0) and bonus.max() == pytest.approx(math.exp(kappa))
+    assert bonus.min() == pytest.approx(1.0) and bonus.max() == pytest.approx(
+        math.exp(kappa)
+    )
     assert np.all((bonus >= 1.0) & (bonus <= math.exp(kappa) + 1e-6))
     # The least probable sample (largest -log q) gets the largest bonus.
     assert int(np.argmax(bonus)) == int(np.argmax(np.asarray(neg_log_q)))

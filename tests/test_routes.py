@@ -24,7 +24,9 @@ def test_swept_angle_of_half_turn():
 
 
 def test_mode_mass_threshold():
-    modes, mass = routes.mode_mass(["L", "R", "L", "L"], np.array([0.5, 0.05, 0.25, 0.2]))
+    modes, mass = routes.mode_mass(
+        ["L", "R", "L", "L"], np.array([0.5, 0.05, 0.25, 0.2])
+    )
     assert mass == pytest.approx({"L": 0.95, "R": 0.05})
     assert modes == 1
     modes, _ = routes.mode_mass(["L", "R"], np.array([0.5, 0.5]))

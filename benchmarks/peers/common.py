@@ -26,7 +26,10 @@ def git_commit() -> str:
     try:
         out = subprocess.run(
             ["git", "-C", here, "rev-parse", "--short", "HEAD"],
-            capture_output=True, text=True, check=True, timeout=10,
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=10,
         )
         return out.stdout.strip()
     except Exception:  # noqa: BLE001 - best effort
@@ -88,7 +91,9 @@ class OtherLoad:
         return False
 
 
-def wait_for_quiet(max_wait_s: float, threshold: float = 0.1, window_s: float = 1.0) -> float:
+def wait_for_quiet(
+    max_wait_s: float, threshold: float = 0.1, window_s: float = 1.0
+) -> float:
     """Waits (up to max_wait_s) until other processes use < threshold of the CPUs for one window.
 
     Returns the seconds waited. Best effort only: it cannot stop others from starting later.

@@ -27,14 +27,20 @@ import math
 import os
 
 import gymnasium as gym
+import mbrl.models
+import mbrl.planning
 import numpy as np
 import omegaconf
 import torch
-
-import mbrl.models
-import mbrl.planning
-
-from common import base_record, emit, wait_for_quiet, peak_gflops, quantile, setup_torch, time_calls
+from common import (
+    base_record,
+    emit,
+    peak_gflops,
+    quantile,
+    setup_torch,
+    time_calls,
+    wait_for_quiet,
+)
 
 OBS_DIM = 18
 ACT_DIM = 6
@@ -55,7 +61,9 @@ CASES = {
 class _SpacesOnly:
     """ModelEnv reads only observation_space and action_space from the real env."""
 
-    observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float32)
+    observation_space = gym.spaces.Box(
+        -np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float32
+    )
     action_space = gym.spaces.Box(-1.0, 1.0, shape=(ACT_DIM,), dtype=np.float32)
 
 
@@ -128,8 +136,15 @@ def make_agent(k: int, p: int, propagation: str, seed: int):
     return agent, ensemble
 
 
-def run_case(name: str, n_warmup: int, n_timed: int, threads: int, seed: int,
-             max_quiet_wait: float, propagation: str) -> dict:
+def run_case(
+    name: str,
+    n_warmup: int,
+    n_timed: int,
+    threads: int,
+    seed: int,
+    max_quiet_wait: float,
+    propagation: str,
+) -> dict:
     k, p, _ = CASES[name]
     agent, ensemble = make_agent(k, p, propagation, seed)
     flop_row = model_flop_per_row_step(ensemble)
@@ -150,7 +165,8 @@ def run_case(name: str, n_warmup: int, n_timed: int, threads: int, seed: int,
         # the callback only keeps a copy of the last iteration's K values: negligible cost
         times, other_frac = time_calls(
             lambda: actions.append(agent.act(obs, optimizer_callback=callback)),
-            n_warmup, n_timed,
+            n_warmup,
+            n_timed,
         )
     action = actions[-1]
     vals = last_values[0]
@@ -188,7 +204,9 @@ def run_case(name: str, n_warmup: int, n_timed: int, threads: int, seed: int,
             # quality (random weights, so only a sanity value): mean predicted return of
             # the last CEM iteration's elites, and that the action is finite and in bounds
             "elite_mean_return": float(elite.mean()),
-            "action_in_bounds": bool(np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)),
+            "action_in_bounds": bool(
+                np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
+            ),
         }
     )
     rec["quiet_wait_s"] = quiet_wait
@@ -202,15 +220,26 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", nargs="*", default=list(CASES), choices=list(CASES))
     ap.add_argument("--warmup", type=int, default=1)
-    ap.add_argument("--timed", type=int, default=None,
-                    help="timed steps per case (default: 3 for k500_p20, 20 for k100_p5)")
+    ap.add_argument(
+        "--timed",
+        type=int,
+        default=None,
+        help="timed steps per case (default: 3 for k500_p20, 20 for k100_p5)",
+    )
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--max-quiet-wait", type=float, default=30.0,
-                    help="seconds to wait per case for other processes to leave the CPUs idle")
-    ap.add_argument("--propagation", default="random_model",
-                    choices=["random_model", "fixed_model", "expectation"],
-                    help="random_model is TS1 (the DESIGN.md case)")
+    ap.add_argument(
+        "--max-quiet-wait",
+        type=float,
+        default=30.0,
+        help="seconds to wait per case for other processes to leave the CPUs idle",
+    )
+    ap.add_argument(
+        "--propagation",
+        default="random_model",
+        choices=["random_model", "fixed_model", "expectation"],
+        help="random_model is TS1 (the DESIGN.md case)",
+    )
     args = ap.parse_args()
     setup_torch(args.threads)
     for name in args.cases:
@@ -224,8 +253,17 @@ def main() -> None:
     recs = []
     for name in args.cases:
         n_timed = args.timed if args.timed is not None else CASES[name][2]
-        recs.append(run_case(name, args.warmup, n_timed, args.threads, args.seed,
-                             args.max_quiet_wait, args.propagation))
+        recs.append(
+            run_case(
+                name,
+                args.warmup,
+                n_timed,
+                args.threads,
+                args.seed,
+                args.max_quiet_wait,
+                args.propagation,
+            )
+        )
     wait_for_quiet(args.max_quiet_wait)
     peak_end = peak_gflops(args.threads)
     peak = max(peak_start, peak_end)
@@ -234,7 +272,9 @@ def main() -> None:
         rec["peak_gflops"] = peak
         rec["peak_gflops_start"] = peak_start
         rec["peak_gflops_end"] = peak_end
-        rec["peak_method"] = "best of torch.mm 2048x2048 float32, same threads, before+after"
+        rec["peak_method"] = (
+            "best of torch.mm 2048x2048 float32, same threads, before+after"
+        )
         rec["flop_bound_ms"] = flop / (peak * 1e9) * 1e3
         rec["flop_bound_fraction"] = rec["flop_bound_ms"] / rec["median_ms"]
         emit(rec)

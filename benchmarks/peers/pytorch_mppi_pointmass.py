@@ -23,9 +23,8 @@ import os
 import time
 
 import torch
+from common import base_record, emit, quantile, setup_torch, time_calls, wait_for_quiet
 from pytorch_mppi import MPPI
-
-from common import base_record, emit, wait_for_quiet, quantile, setup_torch, time_calls
 
 DT = 0.05
 U_MAX = 2.0
@@ -49,11 +48,7 @@ _GOAL = torch.tensor(GOAL, dtype=DTYPE)
 
 def running_cost(x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
     p, v = x[..., :2], x[..., 2:]
-    return (
-        ((p - _GOAL) ** 2).sum(-1)
-        + 0.1 * (v**2).sum(-1)
-        + 0.01 * (u**2).sum(-1)
-    )
+    return ((p - _GOAL) ** 2).sum(-1) + 0.1 * (v**2).sum(-1) + 0.01 * (u**2).sum(-1)
 
 
 def make_mppi(k: int, h: int) -> MPPI:
@@ -92,8 +87,14 @@ def closed_loop(k: int, h: int, steps: int, seed: int) -> dict:
     }
 
 
-def run_case(name: str, n_warmup: int, n_timed: int, threads: int, seed: int,
-             max_quiet_wait: float) -> dict:
+def run_case(
+    name: str,
+    n_warmup: int,
+    n_timed: int,
+    threads: int,
+    seed: int,
+    max_quiet_wait: float,
+) -> dict:
     k, h = CASES[name]
     torch.manual_seed(seed)
     mppi = make_mppi(k, h)
@@ -141,15 +142,27 @@ def main() -> None:
     ap.add_argument("--timed", type=int, default=50)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--max-quiet-wait", type=float, default=30.0,
-                    help="seconds to wait per case for other processes to leave the CPUs idle")
+    ap.add_argument(
+        "--max-quiet-wait",
+        type=float,
+        default=30.0,
+        help="seconds to wait per case for other processes to leave the CPUs idle",
+    )
     args = ap.parse_args()
     if args.timed < 20:
         ap.error("--timed must be >= 20")
     setup_torch(args.threads)
     for name in args.cases:
-        emit(run_case(name, args.warmup, args.timed, args.threads, args.seed,
-                      args.max_quiet_wait))
+        emit(
+            run_case(
+                name,
+                args.warmup,
+                args.timed,
+                args.threads,
+                args.seed,
+                args.max_quiet_wait,
+            )
+        )
 
 
 if __name__ == "__main__":

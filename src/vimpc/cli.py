@@ -107,7 +107,9 @@ def _check_names(task: str | None, planner: str | None) -> None:
     from vimpc.tasks import TASKS
 
     if task is not None and task not in TASKS:
-        raise UsageError(f"unknown task {task!r}; valid tasks: {', '.join(sorted(TASKS))}")
+        raise UsageError(
+            f"unknown task {task!r}; valid tasks: {', '.join(sorted(TASKS))}"
+        )
     if planner is not None and planner not in PLANNERS:
         raise UsageError(
             f"unknown planner {planner!r}; valid planners: {', '.join(sorted(PLANNERS))}"
@@ -150,7 +152,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     settings = parse_settings(args.set)
     _progress(f"running {args.episodes} episodes of {args.planner} on {args.task} ...")
     summary = closed_loop(
-        args.task, args.planner, episodes=args.episodes, seed=args.seed, overrides=settings
+        args.task,
+        args.planner,
+        episodes=args.episodes,
+        seed=args.seed,
+        overrides=settings,
     )
     _done_progress()
     result = summary.pop("result")
@@ -160,7 +166,11 @@ def cmd_run(args: argparse.Namespace) -> int:
             "(the plan was kept unchanged there)",
             file=sys.stderr,
         )
-    out = Path(args.out) if args.out else RUNS / "run" / f"{args.task}-{args.planner}-s{args.seed}"
+    out = (
+        Path(args.out)
+        if args.out
+        else RUNS / "run" / f"{args.task}-{args.planner}-s{args.seed}"
+    )
     write_json_atomic(out / "summary.json", {**summary, "settings": settings})
     if args.json:
         print(json.dumps(summary))
@@ -174,7 +184,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _plan_json(plan: dict[str, Any], args: argparse.Namespace, figure: Path | None) -> dict:
+def _plan_json(
+    plan: dict[str, Any], args: argparse.Namespace, figure: Path | None
+) -> dict:
     return {
         "task": args.task,
         "planner": args.planner,
@@ -194,8 +206,14 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from vimpc.plotting.planar import plan_figure
 
     _check_names(args.task, args.planner)
-    plan = open_loop(args.task, args.planner, seed=args.seed, overrides=parse_settings(args.set))
-    figure = Path(args.out) if args.out else RUNS / "plan" / f"{args.task}-{args.planner}-s{args.seed}.png"
+    plan = open_loop(
+        args.task, args.planner, seed=args.seed, overrides=parse_settings(args.set)
+    )
+    figure = (
+        Path(args.out)
+        if args.out
+        else RUNS / "plan" / f"{args.task}-{args.planner}-s{args.seed}.png"
+    )
     if args.task == "planar_nav" and args.planner.startswith("svmpc"):
         # Fig. 2 of Lambert et al.: each particle's rollouts in its own colour.
         from vimpc.experiments.svmpc_repro import plan_figure as svmpc_figure
@@ -234,9 +252,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     rows, plans, runs = [], [], {}
     for i, name in enumerate(planners):
-        _progress(f"[{i + 1}/{len(planners)}] {name}: open-loop plan and {episodes} episodes")
+        _progress(
+            f"[{i + 1}/{len(planners)}] {name}: open-loop plan and {episodes} episodes"
+        )
         plans.append(open_loop(task_name, name, seed=args.seed))
-        summary = closed_loop(task_name, name, episodes=episodes, seed=args.seed, timing_steps=10)
+        summary = closed_loop(
+            task_name, name, episodes=episodes, seed=args.seed, timing_steps=10
+        )
         runs[name] = summary.pop("result").states
         summary["modes"] = plans[-1].get("modes")
         rows.append(summary)
@@ -295,7 +317,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     names = [args.only] if args.only else sorted(bench.CASES)
     for name in names:
         if name not in bench.CASES:
-            raise UsageError(f"unknown bench case {name!r}; valid: {', '.join(sorted(bench.CASES))}")
+            raise UsageError(
+                f"unknown bench case {name!r}; valid: {', '.join(sorted(bench.CASES))}"
+            )
     if args.repeats < 5:
         raise UsageError(f"--repeats must be >= 5, got {args.repeats}")
     for name in names:
@@ -329,12 +353,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("list", help="tasks, planners, reproductions, bench cases")
     p.add_argument("--json", action="store_true")
 
-    for name, help_text in (("run", "closed-loop episodes"), ("plan", "one open-loop plan")):
+    for name, help_text in (
+        ("run", "closed-loop episodes"),
+        ("plan", "one open-loop plan"),
+    ):
         p = sub.add_parser(name, help=help_text)
         p.add_argument("--task", required=True)
         p.add_argument("--planner", required=True)
         p.add_argument("--seed", type=int, default=0)
-        p.add_argument("--set", action="append", metavar="KEY=VALUE", help="planner setting")
+        p.add_argument(
+            "--set", action="append", metavar="KEY=VALUE", help="planner setting"
+        )
         p.add_argument("--out", default=None)
         p.add_argument("--json", action="store_true")
         if name == "run":
@@ -358,7 +387,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
 
-    sub.add_parser("train", help="model-based RL (see 'vimpc train --help')", add_help=False)
+    sub.add_parser(
+        "train", help="model-based RL (see 'vimpc train --help')", add_help=False
+    )
     return parser
 
 

@@ -116,7 +116,9 @@ class EpisodeResult(NamedTuple):
     info: StepInfo
 
 
-def _episode(controller: Controller, key: Key, model: Any, length: int) -> EpisodeResult:
+def _episode(
+    controller: Controller, key: Key, model: Any, length: int
+) -> EpisodeResult:
     task = controller.task
     key_init, key_reset, key_loop = jax.random.split(key, 3)
     state0 = task.initial_state(key_reset)
@@ -161,7 +163,9 @@ def run_episodes(
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
     task = controller.task
     if not task.is_jax:
-        raise ValueError(f"task {task.name!r} runs on a host simulator; use its host runner")
+        raise ValueError(
+            f"task {task.name!r} runs on a host simulator; use its host runner"
+        )
     length = task.episode_length if episode_length is None else episode_length
     run = eqx.filter_jit(
         jax.vmap(lambda k, m: _episode(controller, k, m, length), in_axes=(0, None))

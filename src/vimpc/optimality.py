@@ -54,7 +54,9 @@ def _finite_range(costs: Array) -> tuple[Array, Array, Array]:
     return finite, c_min, c_max
 
 
-def exponential(*, temperature: float | Array = 1.0, normalize: bool = True) -> Transform:
+def exponential(
+    *, temperature: float | Array = 1.0, normalize: bool = True
+) -> Transform:
     """MPPI: ``f(r) ∝ exp(r / λ)``, optionally with the min-max normalisation (eq. 34).
 
     Args:
@@ -129,7 +131,9 @@ def proportional() -> Transform:
     def transform(costs: Array) -> Array:
         finite, c_min, c_max = _finite_range(costs)
         span = c_max - c_min
-        ratio = jnp.where(span > 0, (c_max - costs) / jnp.where(span > 0, span, 1.0), 1.0)
+        ratio = jnp.where(
+            span > 0, (c_max - costs) / jnp.where(span > 0, span, 1.0), 1.0
+        )
         with jax.numpy_dtype_promotion("standard"):
             log_f = jnp.log(jnp.where(finite, ratio, 0.0))
         return jnp.where(finite, log_f, -jnp.inf)
@@ -183,7 +187,9 @@ def rank_weights(*, num_parents: int | None = None) -> Transform:
     return transform
 
 
-def log_likelihood(costs: Array, transform: Transform, *, likelihood: str = "mean_cost") -> Array:
+def log_likelihood(
+    costs: Array, transform: Transform, *, likelihood: str = "mean_cost"
+) -> Array:
     """Log optimality likelihood of each sequence from its P trajectory costs.
 
     Args:

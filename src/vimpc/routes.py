@@ -14,7 +14,9 @@ from collections.abc import Sequence
 import numpy as np
 
 
-def swept_angles(positions: np.ndarray, points: Sequence[Sequence[float]]) -> np.ndarray:
+def swept_angles(
+    positions: np.ndarray, points: Sequence[Sequence[float]]
+) -> np.ndarray:
     """Total signed angle swept by ``p_t - c`` along each path, for each point.
 
     Args:

@@ -16,7 +16,11 @@ def numpy_weighted_em(log_pi, means, stds, a, w):
     dens = np.zeros((m_count, k_count))
     for m in range(m_count):
         mu, sd = means[m].reshape(-1), stds[m].reshape(-1)
-        log_n = -0.5 * (((flat - mu) / sd) ** 2).sum(1) - np.log(sd).sum() - 0.5 * mu.size * np.log(2 * np.pi)
+        log_n = (
+            -0.5 * (((flat - mu) / sd) ** 2).sum(1)
+            - np.log(sd).sum()
+            - 0.5 * mu.size * np.log(2 * np.pi)
+        )
         dens[m] = np.exp(log_pi[m] + log_n)
     eta = dens / dens.sum(0, keepdims=True)
     n_m = (eta * w[None]).sum(1)
@@ -39,7 +43,9 @@ def test_em_step_matches_numpy(key):
     a = jax.random.normal(k3, (64, H, NU)) * 0.6
     log_w = jax.nn.log_softmax(jax.random.normal(k4, (64,)))
     got = em_step(params, a, log_w)
-    want = numpy_weighted_em(*(np.asarray(x, np.float64) for x in (log_pi, means, stds, a, jnp.exp(log_w))))
+    want = numpy_weighted_em(
+        *(np.asarray(x, np.float64) for x in (log_pi, means, stds, a, jnp.exp(log_w)))
+    )
     # float32 against float64: relative 1e-4 on O(1) quantities.
     for g, w in zip(got, want, strict=True):
         np.testing.assert_allclose(np.asarray(g), w, rtol=1e-3, atol=1e-4)
@@ -50,9 +56,13 @@ def test_dead_component_keeps_parameters(key):
     params = MixtureParams(jnp.array([0.0, -jnp.inf]), means, jnp.full((2, H, NU), 0.1))
     a = jax.random.normal(key, (16, H, NU)) * 0.1
     log_pi, new_means, var = em_step(params, a, jnp.full((16,), -np.log(16.0)))
-    assert float(log_pi[1]) == -np.inf and float(log_pi[0]) == pytest.approx(0.0, abs=1e-6)
+    assert float(log_pi[1]) == -np.inf and float(log_pi[0]) == pytest.approx(
+        0.0, abs=1e-6
+    )
     np.testing.assert_allclose(new_means[1], means[1])
-    assert np.all(np.isfinite(np.asarray(new_means))) and np.all(np.isfinite(np.asarray(var)))
+    assert np.all(np.isfinite(np.asarray(new_means))) and np.all(
+        np.isfinite(np.asarray(var))
+    )
 
 
 def test_one_component_equals_gaussian(key):
@@ -73,7 +83,9 @@ def test_one_component_equals_gaussian(key):
 def test_mixture_shift_resets_sigma_and_pi(key):
     m = mixture(horizon=H, action_dim=NU, num_components=3, init_std=0.5)
     params = m.init(key)
-    moved = MixtureParams(jnp.log(jnp.array([0.7, 0.2, 0.1])), params.means + 0.1, params.stds * 0.1)
+    moved = MixtureParams(
+        jnp.log(jnp.array([0.7, 0.2, 0.1])), params.means + 0.1, params.stds * 0.1
+    )
     shifted = m.shift(moved, 1)
     np.testing.assert_allclose(jnp.exp(shifted.log_pi), np.full(3, 1 / 3), rtol=1e-6)
     np.testing.assert_allclose(shifted.stds, 0.5)
@@ -110,7 +122,9 @@ def test_gaussian_update_moments_and_smoothing(key):
 
 def test_gaussian_shift_fills():
     g = gaussian(horizon=H, action_dim=NU, init_std=0.5, fill="last")
-    p = GaussianParams(jnp.arange(H * NU, dtype=jnp.float32).reshape(H, NU), jnp.full((H, NU), 0.1))
+    p = GaussianParams(
+        jnp.arange(H * NU, dtype=jnp.float32).reshape(H, NU), jnp.full((H, NU), 0.1)
+    )
     s = g.shift(p, 1)
     np.testing.assert_allclose(s.mean[:-1], p.mean[1:])
     np.testing.assert_allclose(s.mean[-1], p.mean[-1])

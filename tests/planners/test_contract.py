@@ -26,7 +26,9 @@ DETERMINISTIC = {"svtrajopt"}
 def make(name, **extra):
     task = make_task("pointmass_obstacles")
     defaults = {**task.planner_defaults(name), **SMALL, **extra}
-    planner = build_planner(name, horizon=H, action_dim=task.action_dim, defaults=defaults)
+    planner = build_planner(
+        name, horizon=H, action_dim=task.action_dim, defaults=defaults
+    )
     problem = task.problem(task.initial_state(jax.random.key(0)))
     return task, planner, problem
 
@@ -86,7 +88,9 @@ def test_second_call_compiles_nothing(setup):
     plan = jax.jit(planner.plan)
     plan(jax.random.key(4), state, problem)
     # A new key, state values and start state must reuse the compiled plan.
-    moved = problem.with_state(problem.state + jnp.asarray([0.05, 0.0, 0.0], jnp.float32))
+    moved = problem.with_state(
+        problem.state + jnp.asarray([0.05, 0.0, 0.0], jnp.float32)
+    )
     _, new_state, _ = plan(jax.random.key(5), state, moved)
     plan(jax.random.key(6), new_state, moved)
     assert plan._cache_size() == 1
@@ -132,7 +136,9 @@ def test_two_iterations_equal_two_chained_plans(name):
     controls2, state2, _ = jax.jit(planner2.plan)(key, state, problem)
     # plan derives iteration keys by chaining: key_{j+1} = split(key_j)[0].
     _, mid, _ = jax.jit(planner1.plan)(key, state, problem)
-    controls1, state1, _ = jax.jit(planner1.plan)(jax.random.split(key)[0], mid, problem)
+    controls1, state1, _ = jax.jit(planner1.plan)(
+        jax.random.split(key)[0], mid, problem
+    )
     # Tolerance: the step counter differs (two plans count two steps), the rest matches.
     np.testing.assert_allclose(controls1, controls2, atol=1e-6)
     tree_allclose(state1.dist, state2.dist, atol=1e-6)

@@ -23,7 +23,10 @@ def quad_cost(x, u, nx):
 
 
 PROBLEM = ModelProblem(
-    model=AnalyticModel(linear), state=jnp.zeros(2, jnp.float32), cost_fn=quad_cost, action_dim=NU
+    model=AnalyticModel(linear),
+    state=jnp.zeros(2, jnp.float32),
+    cost_fn=quad_cost,
+    action_dim=NU,
 )
 
 
@@ -42,7 +45,9 @@ def one_plan(planner, key):
 
 
 def test_mppi_one_sample_gives_that_sample(key):
-    planner = presets.mppi(horizon=H, action_dim=NU, num_samples=1, num_iterations=1, init_std=0.5)
+    planner = presets.mppi(
+        horizon=H, action_dim=NU, num_samples=1, num_iterations=1, init_std=0.5
+    )
     (controls, _, _), state = one_plan(planner, key)
     sample, _ = first_iteration_samples(key, state.dist.mean, 0.5, 1)
     np.testing.assert_allclose(controls, sample[0], atol=1e-6)
@@ -50,12 +55,16 @@ def test_mppi_one_sample_gives_that_sample(key):
 
 def test_mppi_temperature_limits(key):
     n = 64
-    hot = presets.mppi(horizon=H, action_dim=NU, num_samples=n, num_iterations=1, temperature=1e8)
+    hot = presets.mppi(
+        horizon=H, action_dim=NU, num_samples=n, num_iterations=1, temperature=1e8
+    )
     (controls, _, _), state = one_plan(hot, key)
     samples, costs = first_iteration_samples(key, state.dist.mean, 0.5, n)
     # lambda -> inf: the plain sample mean (float32 sums of 64 terms).
     np.testing.assert_allclose(controls, samples.mean(0), atol=1e-5)
-    cold = presets.mppi(horizon=H, action_dim=NU, num_samples=n, num_iterations=1, temperature=1e-8)
+    cold = presets.mppi(
+        horizon=H, action_dim=NU, num_samples=n, num_iterations=1, temperature=1e-8
+    )
     (controls, _, info), _ = one_plan(cold, key)
     # lambda -> 0: the best sample (predictive sampling).
     np.testing.assert_allclose(controls, samples[int(jnp.argmin(costs))], atol=1e-6)
@@ -64,13 +73,22 @@ def test_mppi_temperature_limits(key):
 
 def test_cem_all_elites_gives_sample_moments(key):
     n = 32
-    planner = presets.cem(horizon=H, action_dim=NU, num_samples=n, num_elites=n, alpha=0.0,
-                          num_iterations=1, std_min=0.0)
+    planner = presets.cem(
+        horizon=H,
+        action_dim=NU,
+        num_samples=n,
+        num_elites=n,
+        alpha=0.0,
+        num_iterations=1,
+        std_min=0.0,
+    )
     (controls, new_state, _), state = one_plan(planner, key)
     samples, _ = first_iteration_samples(key, state.dist.mean, 0.5, n)
     np.testing.assert_allclose(controls, samples.mean(0), atol=1e-5)
     np.testing.assert_allclose(new_state.dist.std, samples.std(0), atol=1e-5)
-    frozen = presets.cem(horizon=H, action_dim=NU, num_samples=n, alpha=1.0, num_iterations=1)
+    frozen = presets.cem(
+        horizon=H, action_dim=NU, num_samples=n, alpha=1.0, num_iterations=1
+    )
     (_, frozen_state, _), state = one_plan(frozen, key)
     np.testing.assert_allclose(frozen_state.dist.mean, state.dist.mean)
     np.testing.assert_allclose(frozen_state.dist.std, state.dist.std)
@@ -102,9 +120,17 @@ def test_lqr_oracle(key):
         del x
         return jnp.sum((nx - target) ** 2) + 0.01 * jnp.sum(u**2)
 
-    problem = ModelProblem(model=PROBLEM.model, state=PROBLEM.state, cost_fn=cost, action_dim=NU)
-    planner = presets.mppi(horizon=H, action_dim=NU, num_samples=4000, num_iterations=20,
-                           temperature=0.01, init_std=0.3)
+    problem = ModelProblem(
+        model=PROBLEM.model, state=PROBLEM.state, cost_fn=cost, action_dim=NU
+    )
+    planner = presets.mppi(
+        horizon=H,
+        action_dim=NU,
+        num_samples=4000,
+        num_iterations=20,
+        temperature=0.01,
+        init_std=0.3,
+    )
     state = planner.init(jax.random.key(1))
     controls, _, _ = jax.jit(planner.plan)(key, state, problem)
     # Tolerance: Monte-Carlo error of 4000 samples over 20 iterations.
@@ -117,7 +143,9 @@ def test_nonfinite_costs(key):
         # NaN for every sequence whose first action has a positive x-component.
         return jnp.where(u[0] > 0, jnp.nan, quad_cost(x, u, nx))
 
-    partly = PROBLEM.__class__(model=PROBLEM.model, state=PROBLEM.state, cost_fn=broken_cost, action_dim=NU)
+    partly = PROBLEM.__class__(
+        model=PROBLEM.model, state=PROBLEM.state, cost_fn=broken_cost, action_dim=NU
+    )
     planner = presets.cem(horizon=H, action_dim=NU, num_samples=32, num_iterations=1)
     state = planner.init(jax.random.key(1))
     controls, _, info = jax.jit(planner.plan)(key, state, partly)
@@ -128,7 +156,9 @@ def test_nonfinite_costs(key):
     def all_nan(x, u, nx):
         return jnp.nan * jnp.sum(u)
 
-    broken = PROBLEM.__class__(model=PROBLEM.model, state=PROBLEM.state, cost_fn=all_nan, action_dim=NU)
+    broken = PROBLEM.__class__(
+        model=PROBLEM.model, state=PROBLEM.state, cost_fn=all_nan, action_dim=NU
+    )
     controls, new_state, info = jax.jit(planner.plan)(key, state, broken)
     assert int(info.num_finite) == 0
     np.testing.assert_allclose(new_state.dist.mean, state.dist.mean)  # kept, not NaN
@@ -147,3 +177,24 @@ def test_bad_shapes_and_settings():
         presets.vimpc("PI2", "Gaussian", horizon=H, action_dim=NU)
     with pytest.raises(ValueError, match="num_samples"):
         presets.mppi(horizon=H, action_dim=NU, num_samples=0)
+
+
+def test_best_component_selection_executes_the_best_mean(key):
+    planner = presets.vimpc(
+        "CEM",
+        "GMM(M=3)",
+        False,
+        horizon=H,
+        action_dim=NU,
+        num_samples=30,
+        num_iterations=1,
+        alpha=1.0,
+        selection="best",
+    )
+    state = planner.init(jax.random.key(1))
+    controls, new_state, info = jax.jit(planner.plan)(key, state, PROBLEM)
+    means = jnp.clip(state.dist.means, -1.0, 1.0)
+    # The means were evaluated as samples 0..2 (alpha = 1 keeps them unchanged).
+    want = PROBLEM.evaluate(key, means)[:, 0]
+    np.testing.assert_allclose(info.costs[:3], want, rtol=1e-5)
+    np.testing.assert_allclose(controls, means[int(jnp.argmin(want))], atol=1e-6)

@@ -48,7 +48,14 @@ class Distribution(NamedTuple):
     num_components: int
 
 
-def check_common(horizon: int, action_dim: int, init_std: float, std_min: float, alpha: float, fill: str) -> None:
+def check_common(
+    horizon: int,
+    action_dim: int,
+    init_std: float,
+    std_min: float,
+    alpha: float,
+    fill: str,
+) -> None:
     """Validate the arguments shared by the distribution factories."""
     if horizon < 1:
         raise ValueError(f"horizon must be >= 1, got {horizon}")

@@ -56,7 +56,11 @@ def diag_log_prob(mean: Array, std: Array, controls: Array) -> Array:
     z = (controls - mean[None]) / std[None]
     log_det = jnp.sum(jnp.log(std))
     dim = mean.size
-    return -0.5 * jnp.sum(z**2, axis=(-2, -1)) - log_det - 0.5 * dim * math.log(2 * math.pi)
+    return (
+        -0.5 * jnp.sum(z**2, axis=(-2, -1))
+        - log_det
+        - 0.5 * dim * math.log(2 * math.pi)
+    )
 
 
 def gaussian(
@@ -97,12 +101,16 @@ def gaussian(
 
     def sample(key: Key, params: GaussianParams, noise: Array) -> Array:
         del key
-        return jnp.clip(params.mean[None] + params.std[None] * noise, CONTROL_LOW, CONTROL_HIGH)
+        return jnp.clip(
+            params.mean[None] + params.std[None] * noise, CONTROL_LOW, CONTROL_HIGH
+        )
 
     def log_prob(params: GaussianParams, controls: Array) -> Array:
         return diag_log_prob(params.mean, params.std, controls)
 
-    def update(params: GaussianParams, controls: Array, log_weights: Array) -> GaussianParams:
+    def update(
+        params: GaussianParams, controls: Array, log_weights: Array
+    ) -> GaussianParams:
         w = jnp.exp(log_weights)[:, None, None]
         mean = jnp.sum(w * controls, axis=0)
         var = jnp.sum(w * (controls - mean[None]) ** 2, axis=0)

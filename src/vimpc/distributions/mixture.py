@@ -44,7 +44,9 @@ class MixtureParams(NamedTuple):
 
 def component_log_probs(params: MixtureParams, controls: Array) -> Array:
     """``log pi_m + log N(a_k; mu_m, Sigma_m)``, shape ``[M, N]``."""
-    per = jax.vmap(diag_log_prob, in_axes=(0, 0, None))(params.means, params.stds, controls)
+    per = jax.vmap(diag_log_prob, in_axes=(0, 0, None))(
+        params.means, params.stds, controls
+    )
     return params.log_pi[:, None] + per
 
 
@@ -162,7 +164,9 @@ def mixture(
     def log_prob(params: MixtureParams, controls: Array) -> Array:
         return jax.nn.logsumexp(component_log_probs(params, controls), axis=0)
 
-    def update(params: MixtureParams, controls: Array, log_weights: Array) -> MixtureParams:
+    def update(
+        params: MixtureParams, controls: Array, log_weights: Array
+    ) -> MixtureParams:
         log_pi, means, var = em_step(params, controls, log_weights)
         means = alpha * params.means + (1 - alpha) * means
         var = alpha * params.stds**2 + (1 - alpha) * var

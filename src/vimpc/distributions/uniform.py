@@ -29,7 +29,9 @@ def uniform(*, horizon: int, action_dim: int) -> Distribution:
         The distribution (its ``std`` field is unused and kept at 1).
     """
     if horizon < 1 or action_dim < 1:
-        raise ValueError(f"horizon and action_dim must be >= 1, got {horizon}, {action_dim}")
+        raise ValueError(
+            f"horizon and action_dim must be >= 1, got {horizon}, {action_dim}"
+        )
     shape = (horizon, action_dim)
     log_density = -horizon * action_dim * math.log(2.0)
 
@@ -46,7 +48,9 @@ def uniform(*, horizon: int, action_dim: int) -> Distribution:
         del params
         return jnp.full(controls.shape[:1], log_density, controls.dtype)
 
-    def update(params: GaussianParams, controls: Array, log_weights: Array) -> GaussianParams:
+    def update(
+        params: GaussianParams, controls: Array, log_weights: Array
+    ) -> GaussianParams:
         return GaussianParams(mean=controls[jnp.argmax(log_weights)], std=params.std)
 
     def mean_fn(key: Key, params: GaussianParams) -> Array:
@@ -59,5 +63,16 @@ def uniform(*, horizon: int, action_dim: int) -> Distribution:
     def component_weights(params: GaussianParams) -> Array:
         return jnp.ones((1,), params.mean.dtype)
 
-    return Distribution(init, sample, log_prob, update, mean_fn, shift, component_weights,
-                        lambda params: params.mean[None], horizon, action_dim, 1)
+    return Distribution(
+        init,
+        sample,
+        log_prob,
+        update,
+        mean_fn,
+        shift,
+        component_weights,
+        lambda params: params.mean[None],
+        horizon,
+        action_dim,
+        1,
+    )

@@ -57,7 +57,10 @@ def git_commit() -> str:
     """The current commit, or ``"unknown"`` outside a git checkout."""
     try:
         out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
         )
         return out.stdout.strip() or "unknown"
     except (OSError, subprocess.SubprocessError):
@@ -76,7 +79,9 @@ def run_case(name: str, *, repeats: int = 20, seed: int = 0) -> dict[str, Any]:
         The record.
     """
     if name not in CASES:
-        raise KeyError(f"unknown bench case {name!r}; valid: {', '.join(sorted(CASES))}")
+        raise KeyError(
+            f"unknown bench case {name!r}; valid: {', '.join(sorted(CASES))}"
+        )
     module, func = CASES[name].split(":")
     case: Case = getattr(importlib.import_module(module), func)(repeats=repeats)
     step = jax.jit(case.step_fn)

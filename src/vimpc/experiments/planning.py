@@ -75,10 +75,14 @@ def open_loop(
     problem = task.problem(state0)
     planner_state = planner.init(key_init)
     start = time.perf_counter()
-    plan = eqx.filter_jit(planner.plan).lower(key_plan, planner_state, problem).compile()
+    plan = (
+        eqx.filter_jit(planner.plan).lower(key_plan, planner_state, problem).compile()
+    )
     compile_s = time.perf_counter() - start
     controls, planner_state, info = plan(key_plan, planner_state, problem)
-    samples, log_w = eqx.filter_jit(planner.posterior)(key_post, planner_state, num_posterior)
+    samples, log_w = eqx.filter_jit(planner.posterior)(
+        key_post, planner_state, num_posterior
+    )
     rollout = eqx.filter_jit(problem.rollout)
     plan_states, _ = rollout(key_roll, controls[None])
     sample_states, _ = rollout(key_roll, samples)

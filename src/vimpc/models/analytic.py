@@ -32,7 +32,9 @@ class AnalyticModel(eqx.Module):
         del key, num_rows
         return None
 
-    def step(self, key: Key, rollout_state: None, states: Array, actions: Array) -> Array:
+    def step(
+        self, key: Key, rollout_state: None, states: Array, actions: Array
+    ) -> Array:
         """Next states ``[R, nx]`` of ``states[R, nx]`` under ``actions[R, nu]``."""
         del rollout_state
         keys = jax.random.split(key, states.shape[0])

@@ -10,7 +10,16 @@ import inspect
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from vimpc.planners.presets import cem, cmaes, mppi, paets, pets, prop_cem, random_shooting, vimpc
+from vimpc.planners.presets import (
+    cem,
+    cmaes,
+    mppi,
+    paets,
+    pets,
+    prop_cem,
+    random_shooting,
+    vimpc,
+)
 from vimpc.planners.sampling import SamplingState, sampling_planner
 from vimpc.planners.smc import smc_sir, smc_sis
 from vimpc.planners.svmpc import svmpc, svmpc_plc
@@ -38,7 +47,11 @@ def accepted_kwargs(factory: Callable[..., Any]) -> set[str] | None:
     params = inspect.signature(factory).parameters
     names = {n for n, p in params.items() if p.kind is not p.VAR_KEYWORD}
     if any(p.kind is p.VAR_KEYWORD for p in params.values()):
-        names |= set(inspect.signature(vimpc).parameters) - {"optimality", "distribution", "max_ent"}
+        names |= set(inspect.signature(vimpc).parameters) - {
+            "optimality",
+            "distribution",
+            "max_ent",
+        }
     return names
 
 
@@ -67,7 +80,9 @@ def build_planner(
         ValueError: an override the factory does not accept.
     """
     if name not in PLANNERS:
-        raise KeyError(f"unknown planner {name!r}; valid planners: {', '.join(sorted(PLANNERS))}")
+        raise KeyError(
+            f"unknown planner {name!r}; valid planners: {', '.join(sorted(PLANNERS))}"
+        )
     factory = PLANNERS[name]
     accepted = accepted_kwargs(factory)
     kwargs = {k: v for k, v in (defaults or {}).items() if k in accepted}

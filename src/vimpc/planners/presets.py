@@ -57,7 +57,9 @@ def make_transform(
         return opt.proportional()
     if key in ("CMAES", "CMA_ES"):
         return opt.rank_weights(num_parents=num_parents)
-    raise ValueError(f"unknown optimality {optimality!r}; valid: {', '.join(OPTIMALITIES)}")
+    raise ValueError(
+        f"unknown optimality {optimality!r}; valid: {', '.join(OPTIMALITIES)}"
+    )
 
 
 def _parse_distribution(name: str) -> tuple[str, int]:
@@ -66,7 +68,9 @@ def _parse_distribution(name: str) -> tuple[str, int]:
         return "mixture", int(match.group(1))
     if name.strip().lower() == "gaussian":
         return "gaussian", 1
-    raise ValueError(f"unknown distribution {name!r}; valid: 'Gaussian', 'GMM(M=<int>)'")
+    raise ValueError(
+        f"unknown distribution {name!r}; valid: 'Gaussian', 'GMM(M=<int>)'"
+    )
 
 
 def vimpc(
@@ -167,7 +171,15 @@ def vimpc(
 
 def cem(*, horizon: int, action_dim: int, alpha: float = 0.1, **kwargs) -> Planner:
     """CEM: VIMPC('CEM', 'Gaussian', False); top 10 % elites, smoothing 0.1."""
-    return vimpc("CEM", "Gaussian", False, horizon=horizon, action_dim=action_dim, alpha=alpha, **kwargs)
+    return vimpc(
+        "CEM",
+        "Gaussian",
+        False,
+        horizon=horizon,
+        action_dim=action_dim,
+        alpha=alpha,
+        **kwargs,
+    )
 
 
 def mppi(
@@ -197,17 +209,29 @@ def mppi(
 
 def prop_cem(*, horizon: int, action_dim: int, **kwargs) -> Planner:
     """Prop-CEM: VIMPC('PROP', 'Gaussian', False) (Goschin et al. 2013)."""
-    return vimpc("PROP", "Gaussian", False, horizon=horizon, action_dim=action_dim, **kwargs)
+    return vimpc(
+        "PROP", "Gaussian", False, horizon=horizon, action_dim=action_dim, **kwargs
+    )
 
 
 def cmaes(*, horizon: int, action_dim: int, **kwargs) -> Planner:
     """CMA-ES-style rank weights: VIMPC('CMAES', 'Gaussian', False), diagonal covariance."""
-    return vimpc("CMAES", "Gaussian", False, horizon=horizon, action_dim=action_dim, **kwargs)
+    return vimpc(
+        "CMAES", "Gaussian", False, horizon=horizon, action_dim=action_dim, **kwargs
+    )
 
 
 def pets(*, horizon: int, action_dim: int, alpha: float = 0.1, **kwargs) -> Planner:
     """PETS's CEM: VIMPC('CEM', 'GMM(M=1)', False) (Chua et al. 2018)."""
-    return vimpc("CEM", "GMM(M=1)", False, horizon=horizon, action_dim=action_dim, alpha=alpha, **kwargs)
+    return vimpc(
+        "CEM",
+        "GMM(M=1)",
+        False,
+        horizon=horizon,
+        action_dim=action_dim,
+        alpha=alpha,
+        **kwargs,
+    )
 
 
 def paets(

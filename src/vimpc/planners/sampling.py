@@ -88,31 +88,43 @@ def sampling_planner(
             f"got {num_samples}"
         )
     if likelihood not in opt.LIKELIHOODS:
-        raise ValueError(f"likelihood must be one of {opt.LIKELIHOODS}, got {likelihood!r}")
+        raise ValueError(
+            f"likelihood must be one of {opt.LIKELIHOODS}, got {likelihood!r}"
+        )
     dist_fns = distribution
     shape = (num_samples, dist_fns.horizon, dist_fns.action_dim)
 
     def init(key: Key, nominal: Array | None = None) -> SamplingState:
         if nominal is not None and tuple(nominal.shape) != shape[1:]:
-            raise ValueError(f"nominal must have shape {list(shape[1:])}, got shape {tuple(nominal.shape)}")
-        return SamplingState(dist=dist_fns.init(key, nominal), step=jnp.zeros((), jnp.int32))
+            raise ValueError(
+                f"nominal must have shape {list(shape[1:])}, got shape {tuple(nominal.shape)}"
+            )
+        return SamplingState(
+            dist=dist_fns.init(key, nominal), step=jnp.zeros((), jnp.int32)
+        )
 
     def iteration(key: Key, params, problem) -> tuple[tuple, PlanInfo]:
         key_sample, key_assign, key_eval, key_mean = jax.random.split(key, 4)
         noise = jax.random.normal(key_sample, shape, dist_fns_dtype(params))
         controls = dist_fns.sample(key_assign, params, noise)
         if include_nominal:
-            nominal = jnp.clip(dist_fns.mean(key_mean, params), CONTROL_LOW, CONTROL_HIGH)
+            nominal = jnp.clip(
+                dist_fns.mean(key_mean, params), CONTROL_LOW, CONTROL_HIGH
+            )
             controls = controls.at[0].set(nominal)
         if select_best_component:
-            means = jnp.clip(dist_fns.component_means(params), CONTROL_LOW, CONTROL_HIGH)
+            means = jnp.clip(
+                dist_fns.component_means(params), CONTROL_LOW, CONTROL_HIGH
+            )
             controls = controls.at[: means.shape[0]].set(means)
         costs = problem.evaluate(key_eval, controls)
         check_costs(costs, num_samples)
         costs = opt.sanitize(costs)
         log_lik = opt.log_likelihood(costs, transform, likelihood=likelihood)
         if not (isinstance(kappa, int | float) and kappa == 0):
-            log_lik = log_lik + opt.entropy_bonus(-dist_fns.log_prob(params, controls), kappa)
+            log_lik = log_lik + opt.entropy_bonus(
+                -dist_fns.log_prob(params, controls), kappa
+            )
         log_weights = opt.normalize(log_lik)
         mean_costs = costs.mean(axis=1)
         finite = jnp.isfinite(mean_costs)
@@ -133,7 +145,9 @@ def sampling_planner(
         )
         return params, info
 
-    def plan(key: Key, state: SamplingState, problem) -> tuple[Array, SamplingState, PlanInfo]:
+    def plan(
+        key: Key, state: SamplingState, problem
+    ) -> tuple[Array, SamplingState, PlanInfo]:
         def body(carry, _):
             params, key_chain = carry
             # Iteration j uses split(key_j)[1] and passes key_{j+1} = split(key_j)[0],
@@ -156,11 +170,15 @@ def sampling_planner(
         return controls, SamplingState(dist=params, step=state.step + 1), info
 
     def shift(state: SamplingState, num_steps: int) -> SamplingState:
-        return SamplingState(dist=dist_fns.shift(state.dist, num_steps), step=state.step)
+        return SamplingState(
+            dist=dist_fns.shift(state.dist, num_steps), step=state.step
+        )
 
     def posterior(key: Key, state: SamplingState, num: int) -> tuple[Array, Array]:
         key_sample, key_assign = jax.random.split(key)
-        noise = jax.random.normal(key_sample, (num,) + shape[1:], dist_fns_dtype(state.dist))
+        noise = jax.random.normal(
+            key_sample, (num,) + shape[1:], dist_fns_dtype(state.dist)
+        )
         controls = dist_fns.sample(key_assign, state.dist, noise)
         return controls, jnp.full((num,), -math.log(num), controls.dtype)
 

@@ -16,7 +16,9 @@ def _scene(ax, task) -> None:
     for cx, cy, radius in getattr(task, "obstacles", ()):
         ax.add_patch(plt.Circle((cx, cy), radius, color="0.35", zorder=2))
     if hasattr(task, "wall_x"):
-        ax.plot([task.wall_x, task.wall_x], list(task.wall_y), color="0.2", lw=4, zorder=2)
+        ax.plot(
+            [task.wall_x, task.wall_x], list(task.wall_y), color="0.2", lw=4, zorder=2
+        )
     ax.plot(*task.start, "o", color="k", ms=8, zorder=5)
     ax.plot(*task.goal, "*", color="gold", mec="k", ms=16, zorder=5)
     lo, hi = task.bounds
@@ -41,26 +43,43 @@ def draw_plan(ax, plan: Mapping[str, Any], *, title: str | None = None) -> None:
     weights = np.asarray(plan["sample_weights"])
     wmax = weights.max() if weights.size else 1.0
     for path, w in zip(paths, weights, strict=True):
-        ax.plot(path[:, 0], path[:, 1], color="tab:blue", lw=0.6,
-                alpha=float(0.05 + 0.5 * w / wmax), zorder=3)
+        ax.plot(
+            path[:, 0],
+            path[:, 1],
+            color="tab:blue",
+            lw=0.6,
+            alpha=float(0.05 + 0.5 * w / wmax),
+            zorder=3,
+        )
     if "component_states" in plan:
         comps = task.positions(np.asarray(plan["component_states"]))
         for path, pi in zip(comps, plan["component_weights"], strict=True):
             if pi > 1e-3:
-                ax.plot(path[:, 0], path[:, 1], color="tab:red", lw=0.5 + 8 * float(pi),
-                        alpha=0.9, zorder=4, solid_capstyle="round")
+                ax.plot(
+                    path[:, 0],
+                    path[:, 1],
+                    color="tab:red",
+                    lw=0.5 + 8 * float(pi),
+                    alpha=0.9,
+                    zorder=4,
+                    solid_capstyle="round",
+                )
     else:
         path = task.positions(np.asarray(plan["plan_states"]))
         ax.plot(path[:, 0], path[:, 1], color="tab:red", lw=3, zorder=4)
     if title is None:
-        mass = ", ".join(f"{k}:{v:.2f}" for k, v in list(plan.get("mode_mass", {}).items())[:3])
+        mass = ", ".join(
+            f"{k}:{v:.2f}" for k, v in list(plan.get("mode_mass", {}).items())[:3]
+        )
         title = f"{plan['planner_name']}  modes={plan.get('modes', '?')}\n{mass}"
     ax.set_title(title, fontsize=9)
 
 
 def plan_figure(plans: Sequence[Mapping[str, Any]], path: str | os.PathLike) -> Path:
     """One panel per plan, side by side, saved atomically to ``path``."""
-    fig, axes = plt.subplots(1, len(plans), figsize=(3.6 * len(plans), 3.9), squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(plans), figsize=(3.6 * len(plans), 3.9), squeeze=False
+    )
     for ax, plan in zip(axes[0], plans, strict=True):
         draw_plan(ax, plan)
     return save(fig, path)
@@ -70,7 +89,9 @@ def episodes_figure(
     task, runs: Mapping[str, np.ndarray], path: str | os.PathLike
 ) -> Path:
     """Closed-loop paths, one panel per planner: ``runs[name] = states[E, T + 1, nx]``."""
-    fig, axes = plt.subplots(1, len(runs), figsize=(3.6 * len(runs), 3.9), squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(runs), figsize=(3.6 * len(runs), 3.9), squeeze=False
+    )
     for ax, (name, states) in zip(axes[0], runs.items(), strict=True):
         _scene(ax, task)
         for path in task.positions(np.asarray(states)):

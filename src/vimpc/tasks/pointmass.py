@@ -52,8 +52,8 @@ class PointmassObstacles(Planar):
     goal: tuple[float, float] = (1.0, 1.0)
     obstacles: tuple[tuple[float, float, float], ...] = (
         (0.52, 0.48, 0.2),
-        (0.2, 0.78, 0.12),
-        (0.78, 0.2, 0.12),
+        (0.15, 0.85, 0.1),
+        (0.85, 0.15, 0.1),
     )
     bounds: tuple[float, float] = (-0.2, 1.2)
     max_step: float = 0.05
@@ -119,7 +119,7 @@ class PointmassObstacles(Planar):
             # Executing the component that scored best (not the heaviest) keeps the
             # closed loop from switching routes after each reset of pi.
             defaults.update(
-                num_samples=1000, elite_fraction=0.3, num_iterations=4, selection="best"
+                num_samples=1000, elite_fraction=0.3, num_iterations=2, selection="best"
             )
         return defaults
 
@@ -160,11 +160,17 @@ class PointmassWall(Planar):
         new = jnp.clip(old + _displacement(action, self.max_step), 0.0, 1.0)
         dx = new[0] - old[0]
         crosses = (old[0] - self.wall_x) * (new[0] - self.wall_x) <= 0.0
-        frac = jnp.where(jnp.abs(dx) > 0, (self.wall_x - old[0]) / jnp.where(
-            jnp.abs(dx) > 0, dx, 1.0), 0.0)
+        frac = jnp.where(
+            jnp.abs(dx) > 0,
+            (self.wall_x - old[0]) / jnp.where(jnp.abs(dx) > 0, dx, 1.0),
+            0.0,
+        )
         y_cross = old[1] + frac * (new[1] - old[1])
-        hits = crosses & (jnp.abs(dx) > 0) & (y_cross >= self.wall_y[0]) & (
-            y_cross <= self.wall_y[1]
+        hits = (
+            crosses
+            & (jnp.abs(dx) > 0)
+            & (y_cross >= self.wall_y[0])
+            & (y_cross <= self.wall_y[1])
         )
         position = jnp.where(hits, old, new)
         collided = jnp.maximum(state[2], hits.astype(state.dtype))
