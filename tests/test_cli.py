@@ -123,3 +123,15 @@ def test_run_json_fields(capsys, tmp_path):
     assert not [
         p for p in tmp_path.iterdir() if p.name.startswith(".")
     ]  # no temp files left
+
+
+def test_plotting_writes_figures(tmp_path):
+    import numpy as np
+
+    from vimpc.plotting.planar import episodes_figure
+    from vimpc.tasks import make_task
+
+    task = make_task("pointmass_obstacles")
+    states = np.zeros((2, 5, 3))
+    out = episodes_figure(task, {"a": states, "b": states}, tmp_path / "e.png")
+    assert out.exists() and out.stat().st_size > 0

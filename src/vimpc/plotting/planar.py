@@ -94,7 +94,7 @@ def episodes_figure(
     )
     for ax, (name, states) in zip(axes[0], runs.items(), strict=True):
         _scene(ax, task)
-        for path in task.positions(np.asarray(states)):
-            ax.plot(path[:, 0], path[:, 1], lw=1.2, alpha=0.7, zorder=3)
+        for xy in task.positions(np.asarray(states)):
+            ax.plot(xy[:, 0], xy[:, 1], lw=1.2, alpha=0.7, zorder=3)
         ax.set_title(name, fontsize=9)
     return save(fig, path)
