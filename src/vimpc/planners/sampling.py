@@ -22,6 +22,7 @@ import jax.numpy as jnp
 
 from vimpc import optimality as opt
 from vimpc.distributions.base import Distribution
+from vimpc.planners._info import plan_info
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PlanInfo, Planner
 
 
@@ -132,16 +133,12 @@ def sampling_planner(
         new = dist_fns.update(params, controls, log_weights)
         # No finite cost: keep q as it was instead of matching moments of nothing.
         params = jax.tree.map(lambda a, b: jnp.where(num_finite > 0, a, b), new, params)
-        info = PlanInfo(
-            costs=mean_costs,
-            log_weights=log_weights,
-            ess=opt.effective_sample_size(log_weights),
-            best_cost=jnp.min(mean_costs),
-            mean_cost=jnp.sum(jnp.where(finite, mean_costs, 0.0))
-            / jnp.maximum(num_finite, 1).astype(mean_costs.dtype),
-            num_finite=num_finite,
+        info = plan_info(
+            mean_costs,
+            log_weights,
             component_weights=dist_fns.component_weights(params),
             ess_per_depth=jnp.zeros((1,), mean_costs.dtype),
+            num_finite=num_finite,
         )
         return params, info
 

@@ -44,6 +44,7 @@ import jax.numpy as jnp
 
 from vimpc import optimality as opt
 from vimpc.distributions.gaussian import roll
+from vimpc.planners._info import plan_info
 from vimpc.planners.proposals import (
     GaussianProposal,
     MixtureProposal,
@@ -439,17 +440,13 @@ def smc(
             resampling=resampling,
         )
         controls = parts.actions[parts.index]
-        finite = jnp.isfinite(parts.costs)
-        num_cost = jnp.maximum(finite.sum(), 1).astype(parts.costs.dtype)
-        info = PlanInfo(
-            costs=parts.costs,
-            log_weights=parts.log_weights,
-            ess=parts.ess_per_depth[-1],
-            best_cost=jnp.min(parts.costs),
-            mean_cost=jnp.sum(jnp.where(finite, parts.costs, 0.0)) / num_cost,
-            num_finite=parts.num_finite,
+        info = plan_info(
+            parts.costs,
+            parts.log_weights,
             component_weights=jnp.ones((1,), parts.costs.dtype),
             ess_per_depth=parts.ess_per_depth,
+            ess=parts.ess_per_depth[-1],
+            num_finite=parts.num_finite,
         )
         new_state = state._replace(
             controls=controls,

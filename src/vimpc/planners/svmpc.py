@@ -48,6 +48,7 @@ import jax.numpy as jnp
 from vimpc import kernels
 from vimpc import optimality as opt
 from vimpc.distributions.gaussian import roll
+from vimpc.planners._info import plan_info
 from vimpc.planners.sampling import check_costs
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PlanInfo, Planner
 
@@ -334,16 +335,9 @@ def svmpc(
         new = jnp.clip(new, CONTROL_LOW, CONTROL_HIGH)
         log_weights = opt.normalize(log_evidence + log_q)  # eq. (22)
         sample_log_w = opt.normalize((log_weights[:, None] + within).reshape(-1))
-        finite = jnp.isfinite(mean_costs)
-        num_finite = finite.sum().astype(jnp.int32)
-        info = PlanInfo(
-            costs=mean_costs,
-            log_weights=sample_log_w,
-            ess=opt.effective_sample_size(sample_log_w),
-            best_cost=jnp.min(mean_costs),
-            mean_cost=jnp.sum(jnp.where(finite, mean_costs, 0.0))
-            / jnp.maximum(num_finite, 1).astype(mean_costs.dtype),
-            num_finite=num_finite,
+        info = plan_info(
+            mean_costs,
+            sample_log_w,
             component_weights=jnp.exp(log_weights),
             ess_per_depth=jnp.zeros((num_iterations,), mean_costs.dtype),
         )

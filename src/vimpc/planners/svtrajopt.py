@@ -29,6 +29,7 @@ import numpy as np
 from vimpc import kernels
 from vimpc import optimality as opt
 from vimpc.distributions.gaussian import roll
+from vimpc.planners._info import plan_info
 from vimpc.planners.sampling import check_costs
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PlanInfo, Planner
 
@@ -231,16 +232,9 @@ def svtrajopt(
         log_post = -costs / temperature + jax.vmap(log_prior)(refined)
         log_weights = opt.normalize(log_post)
         index = jnp.argmax(log_weights)
-        finite = jnp.isfinite(costs)
-        num_finite = finite.sum().astype(jnp.int32)
-        info = PlanInfo(
-            costs=costs,
-            log_weights=log_weights,
-            ess=opt.effective_sample_size(log_weights),
-            best_cost=jnp.min(costs),
-            mean_cost=jnp.sum(jnp.where(finite, costs, 0.0))
-            / jnp.maximum(num_finite, 1).astype(costs.dtype),
-            num_finite=num_finite,
+        info = plan_info(
+            costs,
+            log_weights,
             component_weights=jnp.exp(log_weights),
             ess_per_depth=opt.effective_sample_size(log_weights)[None],
         )
