@@ -12,7 +12,8 @@ import numpy as np
 from vimpc.plotting import plt, save
 
 
-def _scene(ax, task) -> None:
+def draw_scene(ax, task) -> None:
+    """Obstacles, wall, start and goal of a planar task, on equal axes without ticks."""
     for cx, cy, radius in getattr(task, "obstacles", ()):
         ax.add_patch(plt.Circle((cx, cy), radius, color="0.35", zorder=2))
     if hasattr(task, "wall_x"):
@@ -38,7 +39,7 @@ def draw_plan(ax, plan: Mapping[str, Any], *, title: str | None = None) -> None:
         title: axes title (default: planner name, modes and mode mass).
     """
     task = plan["task"]
-    _scene(ax, task)
+    draw_scene(ax, task)
     paths = task.positions(np.asarray(plan["sample_states"]))
     weights = np.asarray(plan["sample_weights"])
     wmax = weights.max() if weights.size else 1.0
@@ -93,7 +94,7 @@ def episodes_figure(
         1, len(runs), figsize=(3.6 * len(runs), 3.9), squeeze=False
     )
     for ax, (name, states) in zip(axes[0], runs.items(), strict=True):
-        _scene(ax, task)
+        draw_scene(ax, task)
         for xy in task.positions(np.asarray(states)):
             ax.plot(xy[:, 0], xy[:, 1], lw=1.2, alpha=0.7, zorder=3)
         ax.set_title(name, fontsize=9)

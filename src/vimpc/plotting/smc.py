@@ -14,24 +14,13 @@ from pathlib import Path
 import numpy as np
 
 from vimpc.plotting import plt, save
+from vimpc.plotting.planar import draw_scene
 
 TITLES = {
     "smc-sir": "SMCP-SIR",
     "smc-sis": "SMCP-SIS",
     "cem": "CEM",
 }
-
-
-def _scene(ax, task) -> None:
-    ax.plot([task.wall_x, task.wall_x], list(task.wall_y), color="0.15", lw=4, zorder=3)
-    ax.plot(*task.start, "o", color="k", ms=8, zorder=5)
-    ax.plot(*task.goal, "*", color="gold", mec="k", ms=16, zorder=5)
-    lo, hi = task.bounds
-    ax.set_xlim(lo, hi)
-    ax.set_ylim(lo, hi)
-    ax.set_aspect("equal")
-    ax.set_xticks([])
-    ax.set_yticks([])
 
 
 def draw_particles(
@@ -46,7 +35,7 @@ def draw_particles(
         weights: ``[S]`` non-negative weights (normalised here).
         title: axes title.
     """
-    _scene(ax, task)
+    draw_scene(ax, task)
     paths = np.asarray(task.positions(np.asarray(states)), np.float64)
     weights = np.asarray(weights, np.float64)
     weights = weights / weights.max() if weights.max() > 0 else np.ones_like(weights)
