@@ -67,6 +67,39 @@ def test_crash_stops_all_motion():
         )
 
 
+def test_obstacles_are_the_reference_squares():
+    task = make_task("planar_nav")
+    assert task.obstacle_shape == "square"
+    centres = sorted((cx, cy) for cx, cy, _ in task.obstacles)
+    grid = (-6.0, -2.0, 2.0, 6.0)
+    assert centres == sorted((x, y) for x in grid for y in grid)
+    assert {r for _, _, r in task.obstacles} == {1.05}  # side 2.1
+    # A square's corner collides, the circle of the same half-width would not.
+    corner = jnp.array([-6.0 + 1.0, -6.0 + 1.0])
+    assert bool(task.in_collision(corner))
+    assert not bool(make_task("planar_nav", obstacle_shape="circle").in_collision(corner))
+    # Corridors between squares are 4 - 2.1 = 1.9 wide: their centre lines are free.
+    for c in (-4.0, 0.0, 4.0):
+        line = jnp.stack([jnp.full(200, c), jnp.linspace(-10.5, 10.5, 200)], axis=-1)
+        assert not bool(jnp.any(task.in_collision(line)))
+        assert not bool(jnp.any(task.in_collision(line[:, ::-1])))
+    # Just outside an edge is free, just inside is not.
+    assert not bool(task.in_collision(jnp.array([-6.0 + 1.06, -6.0])))
+    assert bool(task.in_collision(jnp.array([-6.0 + 1.04, -6.0])))
+    with pytest.raises(ValueError, match="obstacle_shape"):
+        make_task("planar_nav", obstacle_shape="hexagon")
+
+
+def test_map_border_is_an_obstacle():
+    task = make_task("planar_nav")
+    for point in ([10.9, 0.0], [0.0, -10.9], [12.0, 12.0]):
+        assert bool(task.in_collision(jnp.array(point)))
+    assert not bool(task.in_collision(jnp.array([10.7, 0.0])))
+    assert not bool(make_task("planar_nav", wall=None).in_collision(jnp.array([12.0, 0])))
+    # Batched positions keep their leading shape.
+    assert task.in_collision(jnp.zeros((3, 5, 2))).shape == (3, 5)
+
+
 def test_costs_are_eq_92_93():
     task = make_task("planar_nav")
     state = jnp.array([1.0, 2.0, 3.0, -1.0])

@@ -14,8 +14,16 @@ from vimpc.plotting import plt, save
 
 def draw_scene(ax, task) -> None:
     """Obstacles, wall, start and goal of a planar task, on equal axes without ticks."""
+    square = getattr(task, "obstacle_shape", "circle") == "square"
     for cx, cy, radius in getattr(task, "obstacles", ()):
-        ax.add_patch(plt.Circle((cx, cy), radius, color="0.35", zorder=2))
+        if square:  # (cx, cy, half-side)
+            patch = plt.Rectangle(
+                (cx - radius, cy - radius), 2 * radius, 2 * radius, color="0.35"
+            )
+        else:
+            patch = plt.Circle((cx, cy), radius, color="0.35")
+        patch.set_zorder(2)
+        ax.add_patch(patch)
     if hasattr(task, "wall_x"):
         ax.plot(
             [task.wall_x, task.wall_x], list(task.wall_y), color="0.2", lw=4, zorder=2

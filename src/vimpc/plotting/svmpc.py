@@ -29,18 +29,20 @@ def _draw_task(ax, task, background=None) -> None:
             cmap="Greys",
             alpha=0.6,
         )
+    square = getattr(task, "obstacle_shape", "circle") == "square"
     for cx, cy, r in task.obstacles:
-        ax.add_patch(
-            plt.Circle(
-                (cx, cy),
-                r,
-                color="0.35",
-                alpha=0.8 if background is None else 0.0,
-                fill=background is None,
-                ec="0.2",
-                lw=0.8,
-            )
-        )
+        style = {
+            "color": "0.35",
+            "alpha": 0.8 if background is None else 0.0,
+            "fill": background is None,
+            "ec": "0.2",
+            "lw": 0.8,
+        }
+        if square:  # (cx, cy, half-side)
+            patch = plt.Rectangle((cx - r, cy - r), 2 * r, 2 * r, **style)
+        else:
+            patch = plt.Circle((cx, cy), r, **style)
+        ax.add_patch(patch)
     ax.plot(*task.start, "o", color="tab:orange", ms=8, zorder=5)
     ax.plot(*task.goal, "x", color="red", ms=10, mew=3, zorder=5)
     ax.set_xlim(lo, hi)

@@ -14,9 +14,14 @@ eq. (92)-(93) in physical units:
 
 Start ``(-9, -9)``, goal ``(9, 9)``, obstacles centred on the grid ``{-6, -2, 2, 6}^2``
 (so the straight line to the goal runs through four of them). The paper gives neither
-the layout nor the obstacle shape; the layout follows the reference code's
-``grid_4x4`` preset (squares of side 2.1 at spacing 4), drawn here as circles of the
-same area (radius 1.2). Success: the final position within 1 of the goal and no crash.
+the layout nor the obstacle shape; both follow the reference code's ``grid_4x4``
+preset: axis-aligned squares of side 2.1 at spacing 4 (so straight corridors 1.9
+wide with square corners), on a 22 x 22 occupancy map whose border cells are
+obstacles too (``wall = 10.8``: ``|x|`` or ``|y| >= 10.8`` is a collision). An
+earlier version drew circles of the same area (radius 1.2); circles leave wide
+diagonal gaps at the corridor crossings, which made the grid far easier for the
+uni-modal baselines (``obstacle_shape="circle"`` keeps that variant). Success: the
+final position within 1 of the goal and no crash.
 """
 
 from __future__ import annotations
@@ -46,6 +51,11 @@ class PlanarNav(Planar):
         w_pos, w_vel, w_ctrl: weights of eq. (92).
         w_pos_terminal, w_vel_terminal: weights of eq. (93).
         collision_cost: cost per step spent in collision (0 in the paper).
+        obstacles: ``(cx, cy, r)``: a square of half-side ``r`` (or a circle of
+            radius ``r`` with ``obstacle_shape="circle"``).
+        obstacle_shape: ``"square"`` (the reference map) or ``"circle"``.
+        wall: positions with ``|x|`` or ``|y| >= wall`` collide (the map border);
+            ``None`` for an open plane.
     """
 
     name = "planar_nav"
@@ -56,8 +66,10 @@ class PlanarNav(Planar):
     start: tuple[float, float] = (-9.0, -9.0)
     goal: tuple[float, float] = (9.0, 9.0)
     obstacles: tuple[tuple[float, float, float], ...] = tuple(
-        (x, y, 1.2) for y in _GRID for x in _GRID
+        (x, y, 1.05) for y in _GRID for x in _GRID
     )
+    obstacle_shape: str = "square"
+    wall: float | None = 10.8
     bounds: tuple[float, float] = (-11.0, 11.0)
     dt: float = 0.015
     max_accel: float = 50.0
@@ -70,6 +82,13 @@ class PlanarNav(Planar):
     w_vel_terminal: float = 0.1
     collision_cost: float = 0.0
 
+    def __post_init__(self):
+        if self.obstacle_shape not in ("square", "circle"):
+            raise ValueError(
+                f"obstacle_shape must be 'square' or 'circle', "
+                f"got {self.obstacle_shape!r}"
+            )
+
     def initial_state(self, key: Key) -> Array:
         """At rest at ``start``."""
         del key
@@ -80,8 +99,14 @@ class PlanarNav(Planar):
         obstacles = jnp.asarray(self.obstacles, position.dtype)
         obstacles = obstacles.reshape((1,) * (position.ndim - 1) + obstacles.shape)
         diff = position[..., None, :] - obstacles[..., :2]
-        dist2 = jnp.sum(diff**2, axis=-1)
-        return jnp.any(dist2 < obstacles[..., 2] ** 2, axis=-1)
+        if self.obstacle_shape == "square":
+            inside = jnp.all(jnp.abs(diff) <= obstacles[..., 2:3], axis=-1)
+        else:
+            inside = jnp.sum(diff**2, axis=-1) < obstacles[..., 2] ** 2
+        hit = jnp.any(inside, axis=-1)
+        if self.wall is not None:
+            hit = hit | jnp.any(jnp.abs(position) >= self.wall, axis=-1)
+        return hit
 
     def _step(self, state: Array, accel: Array) -> Array:
         position, velocity = state[:2], state[2:]
