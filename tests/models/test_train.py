@@ -117,3 +117,62 @@ def test_empty_data_and_bad_shapes_raise():
         tr.fit(key, model, opt, np.zeros((5, 3)), np.zeros((5, 1)), np.zeros((5, 3)))
     with pytest.raises(ValueError, match="batch_size"):
         tr.TrainConfig(batch_size=0)
+
+
+def test_normalized_targets_fit_large_scale_changes():
+    # The linear system with one state dimension in units 100x larger: from the PETS
+    # initialisation a short fit on the raw changes barely moves (the Gaussian NLL is
+    # swamped by the large residuals), one on standardised changes fits both.
+    _, _, s, a, ns = linear_data(600)
+    scale = np.array([1.0, 100.0], np.float32)
+    s, ns = s * scale, ns * scale
+    _, _, st, at, nst = linear_data(200, seed=1, noise=0.0)
+    st, nst = st * scale, nst * scale
+    key = jax.random.key(0)
+    errs = {}
+    for flag in (False, True):
+        model = ensemble(
+            key=key, state_dim=2, action_dim=1, num_members=2, hidden=(32, 32)
+        )
+        cfg = tr.TrainConfig(max_epochs=30, patience=30, normalize_targets=flag)
+        opt = tr.init_optimizer(cfg, model)
+        model, _, info = tr.fit(
+            key, model, opt, s, a, ns, config=cfg, compile_fn=eqx.filter_jit
+        )
+        pred = model.with_propagation("expectation").step(
+            key, None, jnp.asarray(st), jnp.asarray(at)
+        )
+        # Error relative to the spread of the true change, per dimension.
+        rel = np.mean((np.asarray(pred) - nst) ** 2, 0) / np.var(nst - st, 0)
+        errs[flag] = rel
+        if flag:
+            out = model.output_normalizer
+            delta = ns - s
+            np.testing.assert_allclose(out.std, delta.std(0), rtol=0.2)
+    assert np.all(errs[True] < 0.05), errs
+    assert np.all(errs[True] < errs[False]), errs
+
+
+def test_output_normalizer_maps_members_to_state_units():
+    from vimpc.models.normalizer import Normalizer
+
+    model = ensemble(
+        key=jax.random.key(1), state_dim=2, action_dim=1, num_members=2, hidden=(8,)
+    )
+    mu, sigma = jnp.asarray([1.0, -2.0]), jnp.asarray([0.5, 10.0])
+    scaled = eqx.tree_at(lambda m: m.output_normalizer, model, Normalizer(mu, sigma))
+    x = jnp.asarray(np.random.default_rng(0).normal(size=(2, 5, 3)), jnp.float32)
+    mean0, logvar0 = model.predict_members(x)
+    mean1, logvar1 = scaled.predict_members(x)
+    m0, lv0 = np.asarray(mean0), np.asarray(logvar0)
+    np.testing.assert_allclose(
+        mean1, m0 * np.asarray(sigma) + np.asarray(mu), rtol=1e-5, atol=1e-5
+    )
+    np.testing.assert_allclose(logvar1, lv0 + 2 * np.log(np.asarray(sigma)), rtol=1e-5)
+    # The NLL in state units is the standardised NLL plus sum(log sigma).
+    y = jnp.asarray(np.random.default_rng(1).normal(size=(5, 2)), jnp.float32)
+    nll_state = tr.gaussian_nll(mean1[0], logvar1[0], y * sigma[None] + mu[None])
+    nll_std = tr.gaussian_nll(mean0[0], logvar0[0], y)
+    np.testing.assert_allclose(
+        float(nll_state), float(nll_std + jnp.log(sigma).sum()), rtol=1e-5
+    )

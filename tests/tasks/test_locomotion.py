@@ -79,3 +79,47 @@ def test_oracle_model_matches_env(key):
     # Same simulator, same start (the dropped root x does not enter the dynamics).
     np.testing.assert_allclose(np.asarray(out)[0], expected, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(np.asarray(out)[1], expected, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("name", ["halfcheetah", "ant"])
+def test_batched_simulator_matches_env_row_by_row(name, key):
+    # mujoco.rollout over many different rows (several threads) gives, row by row,
+    # the next state of the host env started from that row's state.
+    from vimpc.models.mujoco import simulate_batch
+
+    task = make_task(name)
+    env = task.make_env()
+    rng = np.random.default_rng(0)
+    states, actions, expected = [], [], []
+    state = env.reset(key)
+    for _ in range(6):
+        action = rng.uniform(-1, 1, task.action_dim).astype(np.float32)
+        nxt = env.step(key, action)
+        states.append(state)
+        actions.append(action)
+        expected.append(nxt)
+        state = nxt
+    for threads in (1, 3):
+        out = simulate_batch(
+            task.env_id,
+            task.action_scale,
+            task.qpos_drop,
+            np.stack(states),
+            np.stack(actions),
+            num_threads=threads,
+        )
+        assert out.shape == (6, task.state_dim) and out.dtype == np.float32
+        np.testing.assert_allclose(out, np.stack(expected), rtol=1e-4, atol=1e-4)
+
+
+def test_batched_simulator_bad_shapes():
+    from vimpc.models.mujoco import simulate_batch
+
+    task = make_task("hopper")
+    with pytest.raises(ValueError, match=r"states must have shape \[R, 11\]"):
+        simulate_batch(task.env_id, 5.0, 1, np.zeros((2, 12)), np.zeros((2, 3)))
+    with pytest.raises(ValueError, match=r"actions must have shape \[2, 3\]"):
+        simulate_batch(task.env_id, 5.0, 1, np.zeros((2, 11)), np.zeros((2, 4)))
+    assert simulate_batch(
+        task.env_id, 5.0, 1, np.zeros((0, 11)), np.zeros((0, 3))
+    ).shape == (0, 11)

@@ -12,6 +12,10 @@ log-variance is soft-bounded by a learned maximum and minimum (PETS app. A.1):
 
     logvar = max - softplus(max - raw);  logvar = min + softplus(logvar - min).
 
+The members work in the units of the output normaliser (``delta = mu + sigma z``:
+identity unless the fit standardises the targets, ``TrainConfig.normalize_targets``);
+:meth:`ProbabilisticEnsemble.predict_members` returns state units.
+
 Propagation (PETS sec. 5) over a batch of ``R`` rows (sequence-major, ``row = n * P +
 p``):
 
@@ -117,6 +121,9 @@ class ProbabilisticEnsemble(eqx.Module):
     Attributes:
         members: a :class:`Member` whose leaves are stacked over ``[E, ...]``.
         normalizer: input normaliser over ``feature_dim + action_dim`` features.
+        output_normalizer: scale of the state change ``[nx]`` (the members predict
+            ``(delta - mean) / std``; identity when the targets are not
+            standardised).
         state_dim: static nx.
         action_dim: static nu.
         num_members: static E.
@@ -128,6 +135,7 @@ class ProbabilisticEnsemble(eqx.Module):
 
     members: Member
     normalizer: Normalizer
+    output_normalizer: Normalizer
     state_dim: int = eqx.field(static=True)
     action_dim: int = eqx.field(static=True)
     num_members: int = eqx.field(static=True)
@@ -175,8 +183,15 @@ class ProbabilisticEnsemble(eqx.Module):
     # -- predictions ------------------------------------------------------------
 
     def predict_members(self, x: Array) -> tuple[Array, Array]:
-        """Per-member mean and log-variance ``[E, B, nx]`` of inputs ``x[E, B, in]``."""
-        return eqx.filter_vmap(lambda m, xi: m(xi))(self.members, x)
+        """Per-member mean and log-variance ``[E, B, nx]`` of inputs ``x[E, B, in]``.
+
+        In state units: the members' standardised outputs are mapped back through
+        :attr:`output_normalizer` (``mean * std + mu``, ``logvar + 2 log std``).
+        """
+        mean, logvar = eqx.filter_vmap(lambda m, xi: m(xi))(self.members, x)
+        out = self.output_normalizer
+        log_scale = 2.0 * jnp.log(out.std).reshape((1,) * (logvar.ndim - 1) + (-1,))
+        return out.denormalize(mean), logvar + log_scale
 
     def predict_all(self, states: Array, actions: Array) -> tuple[Array, Array]:
         """Every member on every row: delta mean and log-variance ``[E, R, nx]``."""
@@ -258,6 +273,7 @@ class ProbabilisticEnsemble(eqx.Module):
         return ProbabilisticEnsemble(
             members=self.members,
             normalizer=self.normalizer,
+            output_normalizer=self.output_normalizer,
             state_dim=self.state_dim,
             action_dim=self.action_dim,
             num_members=self.num_members,
@@ -293,7 +309,7 @@ def ensemble(
         feature_fn: per-state feature map (default identity).
 
     Returns:
-        The ensemble, with an identity normaliser until it is fitted.
+        The ensemble, with identity normalisers until it is fitted.
     """
     if state_dim < 1 or action_dim < 1:
         raise ValueError(
@@ -317,6 +333,7 @@ def ensemble(
     return ProbabilisticEnsemble(
         members=members,
         normalizer=Normalizer.identity(in_dim),
+        output_normalizer=Normalizer.identity(state_dim),
         state_dim=state_dim,
         action_dim=action_dim,
         num_members=num_members,

@@ -10,12 +10,14 @@ torque range widened from [-1, 1] to [-5, 5]. This module is the only place outs
   leading root coordinates that the dynamics do not depend on are dropped), and a
   normalised action ``u`` in [-1, 1] applies the torque ``action_scale * u``;
 * :class:`MujocoModel`: the same simulator as a batched :class:`vimpc.types.Model`
-  (oracle planner), through ``jax.pure_callback``, one row at a time on the host.
+  (oracle planner), through ``jax.pure_callback``: each planning step's rows are
+  simulated in one call of ``mujoco.rollout`` (native, multithreaded).
 """
 
 from __future__ import annotations
 
 import functools
+import os
 
 import equinox as eqx
 import jax
@@ -79,39 +81,84 @@ class MujocoEnv:
         return self.state()
 
 
+@functools.lru_cache(maxsize=8)
+def _rollout_workspace(env_id: str, num_threads: int):
+    # One MjData per thread for mujoco.rollout, and a reset state as the template of
+    # the full-physics state vectors (time, qpos, qvel, act, ...).
+    import mujoco
+
+    model = _load(env_id).model
+    datas = [mujoco.MjData(model) for _ in range(num_threads)]
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    template = np.empty(mujoco.mj_stateSize(model, spec), np.float64)
+    mujoco.mj_getState(model, mujoco.MjData(model), template, spec)
+    qpos_at = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_TIME)
+    return datas, template, qpos_at
+
+
+def _num_threads() -> int:
+    return max(1, min(8, os.cpu_count() or 1))
+
+
 def simulate_batch(
     env_id: str,
     action_scale: float,
     qpos_drop: int,
     states: np.ndarray,
     actions: np.ndarray,
+    *,
+    num_threads: int | None = None,
 ) -> np.ndarray:
-    """Next states ``[R, nx]`` of ``states[R, nx]`` under ``actions[R, nu]`` (host)."""
-    import mujoco
+    """Next states ``[R, nx]`` of ``states[R, nx]`` under ``actions[R, nu]`` (host).
+
+    All rows are simulated in one call of ``mujoco.rollout`` (MuJoCo's native,
+    multithreaded batch simulator), ``frame_skip`` physics steps each with the
+    control held, from ``qpos = (0, ..., state[:nq - drop])`` (the dropped root
+    coordinates set to 0) and ``qvel = state[nq - drop:]``.
+
+    Raises:
+        ValueError: states or actions of the wrong shape.
+    """
+    from mujoco import rollout
 
     env = _load(env_id)
     model = env.model
     _widen(model, action_scale)
-    data = mujoco.MjData(model)
-    nq, nv = model.nq, model.nv
+    nq, nv, nu = model.nq, model.nv, model.nu
     kept = nq - qpos_drop
     states = np.asarray(states, np.float64)
     if states.ndim != 2 or states.shape[1] != kept + nv:
         raise ValueError(
             f"states must have shape [R, {kept + nv}] for {env_id}, got {states.shape}"
         )
-    ctrl = action_scale * np.clip(np.asarray(actions, np.float64), -1.0, 1.0)
-    out = np.empty_like(states)
-    for row in range(states.shape[0]):
-        data.qpos[:qpos_drop] = 0.0
-        data.qpos[qpos_drop:] = states[row, :kept]
-        data.qvel[:] = states[row, kept:]
-        data.ctrl[:] = ctrl[row]
-        for _ in range(env.frame_skip):
-            mujoco.mj_step(model, data)
-        out[row, :kept] = data.qpos[qpos_drop:]
-        out[row, kept:] = data.qvel
-    return out.astype(np.float32)
+    actions = np.asarray(actions, np.float64)
+    if actions.shape != (states.shape[0], nu):
+        raise ValueError(
+            f"actions must have shape [{states.shape[0]}, {nu}] for {env_id}, got "
+            f"{actions.shape}"
+        )
+    num = states.shape[0]
+    if num == 0:
+        return np.zeros((0, kept + nv), np.float32)
+    threads = _num_threads() if num_threads is None else max(1, int(num_threads))
+    datas, template, qpos_at = _rollout_workspace(env_id, threads)
+    initial = np.tile(template, (num, 1))
+    initial[:, qpos_at : qpos_at + qpos_drop] = 0.0
+    initial[:, qpos_at + qpos_drop : qpos_at + nq] = states[:, :kept]
+    initial[:, qpos_at + nq : qpos_at + nq + nv] = states[:, kept:]
+    ctrl = action_scale * np.clip(actions, -1.0, 1.0)
+    control = np.repeat(ctrl[:, None, :], env.frame_skip, axis=1)
+    out, _ = rollout.rollout(
+        model, datas[: min(threads, num)], initial, control, nstep=env.frame_skip
+    )
+    final = out[:, -1]
+    return np.concatenate(
+        [
+            final[:, qpos_at + qpos_drop : qpos_at + nq],
+            final[:, qpos_at + nq : qpos_at + nq + nv],
+        ],
+        axis=1,
+    ).astype(np.float32)
 
 
 class MujocoModel(eqx.Module):

@@ -55,6 +55,11 @@ class TrainConfig:
         weight_decay: L2 coefficients per layer (the last one repeats).
         bound_weight: weight of the log-variance bound regulariser.
         bootstrap: train each member on its own bootstrap (else the same data).
+        normalize_targets: standardise the state changes (per dimension, on the
+            training split) and let the members predict them in those units; PETS
+            does not (False), but with large, unevenly scaled changes (MuJoCo joint
+            velocities under widened torques) a few hundred steps from the PETS
+            initialisation do not fit them otherwise.
     """
 
     learning_rate: float = 1e-3
@@ -67,6 +72,7 @@ class TrainConfig:
     weight_decay: tuple[float, ...] = PETS_WEIGHT_DECAY
     bound_weight: float = 0.01
     bootstrap: bool = True
+    normalize_targets: bool = False
 
     def __post_init__(self):
         if self.batch_size < 1:
@@ -165,10 +171,16 @@ def train_step(
     return eqx.apply_updates(members, updates), opt_state, losses
 
 
-def holdout_sse(members: Member, x: Array, y: Array, mask: Array) -> Array:
-    """Per-member sum of squared mean errors ``[E]`` on ``x[C, in]`` (masked rows)."""
+def holdout_sse(
+    members: Member, output: Normalizer, x: Array, y: Array, mask: Array
+) -> Array:
+    """Per-member sum of squared mean errors ``[E]`` on ``x[C, in]`` (masked rows).
+
+    ``y`` are state changes in state units; the members' outputs are mapped back
+    through the output normaliser ``output`` first.
+    """
     mean, _ = eqx.filter_vmap(lambda m: m(x))(members)
-    err = ((mean - y[None]) ** 2).sum(axis=-1)
+    err = ((output.denormalize(mean) - y[None]) ** 2).sum(axis=-1)
     return (err * mask[None]).sum(axis=-1)
 
 
@@ -278,9 +290,23 @@ def fit(
     normalizer = Normalizer(
         jnp.asarray(mean, jnp.float32), jnp.asarray(std, jnp.float32)
     )
-    model = eqx.tree_at(lambda m: m.normalizer, model, normalizer)
+    if config.normalize_targets:
+        y_mean = targets[train_idx].mean(axis=0, dtype=np.float64)
+        y_std = targets[train_idx].std(axis=0, dtype=np.float64)
+        y_std = np.where(y_std < STD_FLOOR, 1.0, y_std)
+    else:
+        y_mean = np.zeros(targets.shape[1])
+        y_std = np.ones(targets.shape[1])
+    output = Normalizer(
+        jnp.asarray(y_mean, jnp.float32), jnp.asarray(y_std, jnp.float32)
+    )
+    model = eqx.tree_at(
+        lambda m: (m.normalizer, m.output_normalizer), model, (normalizer, output)
+    )
     x_all = ((inputs - mean) / std).astype(np.float32)
-    y_all = targets.astype(np.float32)
+    # The members learn standardised changes; the hold-out is scored in state units.
+    y_all = ((targets - y_mean) / y_std).astype(np.float32)
+    y_raw = targets.astype(np.float32)
 
     num_members = model.num_members
     num_train = train_idx.size
@@ -307,7 +333,7 @@ def fit(
             )
             idx = np.concatenate([idx, np.full(pad, idx[0])])
             total += np.asarray(
-                sse_fn(members, x_all[idx], y_all[idx], mask), np.float64
+                sse_fn(members, output, x_all[idx], y_raw[idx], mask), np.float64
             )
         return total / max(num_holdout, 1) / model.state_dim
 

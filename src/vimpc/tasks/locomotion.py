@@ -99,7 +99,7 @@ class Locomotion(Task):
         )
 
     def oracle_model(self):
-        """The MuJoCo simulator as a batched model (slow: host, one row at a time)."""
+        """The MuJoCo simulator as a batched model (host, ``mujoco.rollout``)."""
         from vimpc.models.mujoco import MujocoModel
 
         return MujocoModel(self.env_id, self.action_scale, self.qpos_drop)
