@@ -90,12 +90,12 @@ def test_obstacles_are_the_reference_squares():
         make_task("planar_nav", obstacle_shape="hexagon")
 
 
-def test_map_border_is_an_obstacle():
-    task = make_task("planar_nav")
+def test_optional_map_border_is_an_obstacle():
+    task = make_task("planar_nav", wall=10.8)
     for point in ([10.9, 0.0], [0.0, -10.9], [12.0, 12.0]):
         assert bool(task.in_collision(jnp.array(point)))
     assert not bool(task.in_collision(jnp.array([10.7, 0.0])))
-    assert not bool(make_task("planar_nav", wall=None).in_collision(jnp.array([12.0, 0])))
+    assert not bool(make_task("planar_nav").in_collision(jnp.array([12.0, 0])))
     # Batched positions keep their leading shape.
     assert task.in_collision(jnp.zeros((3, 5, 2))).shape == (3, 5)
 

@@ -8,8 +8,9 @@ https://arxiv.org/abs/2011.07641.
   samples) at the settings of table 3 (horizon 64, 30 warm-start iterations at the
   first step, 1 iteration per step, sigma^2 = 100, epsilon = 10, alpha = 1e-3, CEM
   elites 10 %). Rows carry the success rate and the mean episode cost of the
-  successful trials beside the paper's numbers. Each planner is compiled once and its
-  trials are vmapped.
+  successful trials beside the paper's numbers, and the least possible episode cost
+  (:func:`episode_cost_lower_bound`), which is above the paper's costs. Each planner
+  is compiled once and its trials are vmapped.
 * ``svtrajopt-fig5``: SV-TrajOpt on ``motion_planning_2d`` from prior samples; the
   particles after 0, 10 and 100 SVGD iterations and after SGD refinement, the number
   of distinct routes and whether the best particle is collision-free.
@@ -43,6 +44,40 @@ PAPER_TABLE6 = {
     "mppi": {"success_rate": 0.64, "mean_cost": None},
     "cem": {"success_rate": 0.64, "mean_cost": 25.4e3},
 }
+
+
+def episode_cost_lower_bound(task) -> float:
+    """Least possible episode cost of eq. (92) on ``planar_nav``, obstacles ignored.
+
+    The deterministic, unconstrained, obstacle-free finite-horizon LQR value from
+    the start at rest: ``sum_{t < T} c(x_t, u_t)`` over ``T = episode_length`` steps
+    of the double integrator, each axis apart (the costs are separable), by the
+    backward Riccati recursion with zero terminal weight. Obstacles, the control box
+    and a crash can only raise the cost; the dynamics noise raises its expectation.
+    So any controller's mean episode cost is at least this (29.0e3 for table 2 and
+    eq. 92, above the paper's 20.7e3 for SV-MPC: the paper's cost column cannot be
+    the sum of eq. 92 over the 300 executed steps).
+
+    Args:
+        task: a :class:`vimpc.tasks.planar_nav.PlanarNav`.
+
+    Returns:
+        The bound, in the units of ``task.cost``.
+    """
+    dt = task.dt
+    a = np.array([[1.0, dt], [0.0, 1.0]])
+    b = np.array([[0.0], [dt]])
+    q = np.diag([task.w_pos, task.w_vel])
+    r = np.array([[task.w_ctrl]])  # on the physical acceleration
+    value = np.zeros((2, 2))
+    for _ in range(task.episode_length):
+        gain = np.linalg.solve(r + b.T @ value @ b, b.T @ value @ a)
+        value = q + a.T @ value @ (a - b @ gain)
+    total = 0.0
+    for start, goal in zip(task.start, task.goal, strict=True):
+        x0 = np.array([start - goal, 0.0])
+        total += float(x0 @ value @ x0)
+    return total
 
 
 def _rows_to_console(rows: list[dict[str, Any]]) -> str:
@@ -170,7 +205,9 @@ def run_table6(
     out_dir.mkdir(parents=True, exist_ok=True)
     task = make_task("planar_nav")
     trials = num_trials or (4 if quick else 25)
+    bound = episode_cost_lower_bound(task)
     rows = []
+    total_start = time.perf_counter()
     key = jax.random.key(seed)
     for label, name, extra in table6_configs(quick):
         if only is not None and label not in only:
@@ -213,6 +250,7 @@ def run_table6(
             "crash_rate": float(crashed.mean()),
             "mean_cost_all": float(episode_cost.mean()),
             "median_final_dist": float(np.median(final_dist)),
+            "cost_lower_bound": bound,
             "trials": int(trials),
             "wall_s": wall,
             "settings": {
@@ -226,13 +264,26 @@ def run_table6(
             f"cost(succ) {row['mean_cost']} ({wall:.0f} s)",
             flush=True,
         )
-    result = {"name": "svmpc-table6", "quick": quick, "rows": rows, "figures": []}
+    total_wall = time.perf_counter() - total_start
+    result = {
+        "name": "svmpc-table6",
+        "quick": quick,
+        "rows": rows,
+        "figures": [],
+        "cost_lower_bound": bound,
+        "wall_s": total_wall,
+    }
     _write_json(
         out_dir
         / ("results.json" if only is None else f"results_{'_'.join(only)}.json"),
         result,
     )
     print(_rows_to_console(rows), flush=True)
+    print(
+        f"least possible episode cost of eq. 92 (obstacle-free LQR): {bound:.0f}; "
+        f"total {total_wall:.0f} s",
+        flush=True,
+    )
     return result
 
 

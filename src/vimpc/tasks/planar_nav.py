@@ -16,9 +16,9 @@ Start ``(-9, -9)``, goal ``(9, 9)``, obstacles centred on the grid ``{-6, -2, 2,
 (so the straight line to the goal runs through four of them). The paper gives neither
 the layout nor the obstacle shape; both follow the reference code's ``grid_4x4``
 preset: axis-aligned squares of side 2.1 at spacing 4 (so straight corridors 1.9
-wide with square corners), on a 22 x 22 occupancy map whose border cells are
-obstacles too (``wall = 10.8``: ``|x|`` or ``|y| >= 10.8`` is a collision). An
-earlier version drew circles of the same area (radius 1.2); circles leave wide
+wide with square corners) in an open plane. (A later derivative of that code, DuSt-MPC,
+also makes the border cells of its 22 x 22 map obstacles; ``wall=10.8`` gives that
+variant, in which overshooting the goal by 1.8 is a crash.) An earlier version drew circles of the same area (radius 1.2); circles leave wide
 diagonal gaps at the corridor crossings, which made the grid far easier for the
 uni-modal baselines (``obstacle_shape="circle"`` keeps that variant). Success: the
 final position within 1 of the goal and no crash.
@@ -69,7 +69,7 @@ class PlanarNav(Planar):
         (x, y, 1.05) for y in _GRID for x in _GRID
     )
     obstacle_shape: str = "square"
-    wall: float | None = 10.8
+    wall: float | None = None
     bounds: tuple[float, float] = (-11.0, 11.0)
     dt: float = 0.015
     max_accel: float = 50.0
@@ -96,14 +96,16 @@ class PlanarNav(Planar):
 
     def in_collision(self, position: Array) -> Array:
         """Whether ``position[..., 2]`` lies inside an obstacle (bool ``[...]``)."""
-        obstacles = jnp.asarray(self.obstacles, position.dtype)
-        obstacles = obstacles.reshape((1,) * (position.ndim - 1) + obstacles.shape)
-        diff = position[..., None, :] - obstacles[..., :2]
-        if self.obstacle_shape == "square":
-            inside = jnp.all(jnp.abs(diff) <= obstacles[..., 2:3], axis=-1)
-        else:
-            inside = jnp.sum(diff**2, axis=-1) < obstacles[..., 2] ** 2
-        hit = jnp.any(inside, axis=-1)
+        hit = jnp.zeros(position.shape[:-1], bool)
+        if self.obstacles:
+            obstacles = jnp.asarray(self.obstacles, position.dtype)
+            obstacles = obstacles.reshape((1,) * (position.ndim - 1) + obstacles.shape)
+            diff = position[..., None, :] - obstacles[..., :2]
+            if self.obstacle_shape == "square":
+                inside = jnp.all(jnp.abs(diff) <= obstacles[..., 2:3], axis=-1)
+            else:
+                inside = jnp.sum(diff**2, axis=-1) < obstacles[..., 2] ** 2
+            hit = jnp.any(inside, axis=-1)
         if self.wall is not None:
             hit = hit | jnp.any(jnp.abs(position) >= self.wall, axis=-1)
         return hit
@@ -161,11 +163,17 @@ class PlanarNav(Planar):
         the EU temperature ``1 / alpha`` acts on raw costs. The SV-MPC step is the
         one deviation: table 3's epsilon = 10 (``step_size = 10 / 50^2``, i.e.
         epsilon / sigma^2 = 0.1) with the 1 / m of eq. (15) moves 32 particles by
-        about 1 % of their likelihood step per MPC step here, and that planner
-        reaches the goal in none of 4 trials, so the default is epsilon = sigma^2
-        (the MPPI limit of app. F) with the kernel-sum normalisation of
-        :func:`vimpc.kernels.svgd_direction`. ``{"step_size": 0.004,
-        "kernel_normalisation": "mean"}`` gives the literal setting.
+        about 1 % of their likelihood step per MPC step here. On the square map
+        (8 trials, seed 0) that planner crashes in 8 of 8 trials; epsilon = 10 with
+        the kernel-sum normalisation reaches the goal in 2 of 8 (too slow to
+        steer, 5 crashes), Adam with learning rate epsilon in 0 of 8 (it
+        overshoots). So the default is epsilon = sigma^2 (the MPPI limit of app. F)
+        with the kernel-sum normalisation of :func:`vimpc.kernels.svgd_direction`
+        (8 of 8). ``{"step_size": 0.004, "kernel_normalisation": "mean"}`` gives
+        the literal setting (row ``svmpc-32-eq15`` of ``svmpc-table6``). MPPI and
+        CEM run table 3 as given (32 samples, fixed sigma, one iteration per step,
+        30 at the first); CEM's elite fraction is not in table 3 (which names it
+        only for PLC, unused here) and is 10 %.
         """
         sigma = 10.0 / self.max_accel
         if planner.startswith("svmpc"):
