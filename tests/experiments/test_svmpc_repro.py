@@ -75,3 +75,25 @@ def test_table6_rows_use_table3_sample_counts():
         assert defaults["num_samples"] == 32 and defaults["num_iterations"] == 1
         np.testing.assert_allclose((defaults["init_std"] * task.max_accel) ** 2, 100.0)
     assert task.horizon == 64
+
+
+def test_first_arrival_needs_the_goal_at_rest_before_a_crash():
+    from vimpc.experiments.svmpc_repro import first_arrival
+
+    task = make_task("planar_nav")
+    goal = np.asarray(task.goal)
+    steps = 6
+    states = np.zeros((4, steps, 4), np.float32)
+    states[..., :2] = [-9.0, -9.0]  # far from the goal, free
+    # 0: at the goal at rest from step 3 on.
+    states[0, 3:, :2] = goal
+    # 1: passes the goal at speed 5: never "at rest".
+    states[1, 3:, :2] = goal
+    states[1, 3:, 2] = 5.0
+    # 2: crashes at step 1 (inside the square at (-6, -6)), "at the goal" later.
+    states[2, 1:3, :2] = [-6.0, -6.0]
+    states[2, 3:, :2] = goal
+    # 3: within 1 of the goal counting the velocity: 0.6^2 + 0.6^2 + 0.5^2 < 1.
+    states[3, 2:, :2] = goal + 0.6
+    states[3, 2:, 2] = 0.5
+    np.testing.assert_array_equal(first_arrival(task, states), [3, -1, -1, 2])

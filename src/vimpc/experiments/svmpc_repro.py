@@ -80,10 +80,27 @@ def episode_cost_lower_bound(task) -> float:
     return total
 
 
+def first_arrival(task, states: np.ndarray, tolerance: float = 1.0) -> np.ndarray:
+    """Step at which each episode ``states[E, T + 1, nx]`` first reaches the goal.
+
+    The reference code's stopping test: the whole state within ``tolerance`` of the
+    goal at rest, ``||(p - g, v)|| <= tolerance``, before any crash (a crashed robot
+    never moves again, so a later arrival is impossible). ``-1`` where never.
+    """
+    states = np.asarray(states)
+    goal = np.asarray(task.goal)
+    error = np.concatenate([states[..., :2] - goal, states[..., 2:4]], axis=-1)
+    near = np.linalg.norm(error, axis=-1) <= tolerance
+    hit = np.asarray(jax.vmap(jax.vmap(task.in_collision))(jnp.asarray(states[..., :2])))
+    first_hit = np.where(hit.any(axis=1), hit.argmax(axis=1), states.shape[1])
+    first_near = np.where(near.any(axis=1), near.argmax(axis=1), states.shape[1])
+    return np.where(first_near < first_hit, first_near, -1)
+
+
 def _rows_to_console(rows: list[dict[str, Any]]) -> str:
     lines = [
         f"{'row':<14} {'success':>8} {'paper':>6} {'cost(succ)':>11} "
-        f"{'paper':>8} {'crash':>6}"
+        f"{'paper':>8} {'crash':>6} {'reach':>6} {'cost(reach)':>11}"
     ]
     for row in rows:
         paper = row["paper"]
@@ -94,7 +111,8 @@ def _rows_to_console(rows: list[dict[str, Any]]) -> str:
             f"{paper['success_rate']:>6.2f} "
             f"{(f'{cost:.0f}' if cost is not None else '-'):>11} "
             f"{(f'{pcost:.0f}' if pcost is not None else '-'):>8} "
-            f"{row['crash_rate']:>6.2f}"
+            f"{row['crash_rate']:>6.2f} {row['reach_rate']:>6.2f} "
+            f"{_num(row['mean_cost_to_goal']):>11}"
         )
     return "\n".join(lines)
 
@@ -240,6 +258,11 @@ def run_table6(
         success = np.asarray(jax.vmap(task.success)(jnp.asarray(states)))
         crashed = np.asarray(jax.vmap(task.crashed)(jnp.asarray(states)))
         episode_cost = costs.sum(axis=1)
+        arrival = first_arrival(task, states)
+        reached = arrival >= 0
+        cost_to_goal = np.array(
+            [costs[i, :a].sum() for i, a in enumerate(arrival) if a >= 0]
+        )
         final_dist = np.linalg.norm(
             states[:, -1, :2] - np.asarray(task.goal)[None], axis=1
         )
@@ -250,6 +273,11 @@ def run_table6(
             "crash_rate": float(crashed.mean()),
             "mean_cost_all": float(episode_cost.mean()),
             "median_final_dist": float(np.median(final_dist)),
+            # The reference code ends an episode at the goal: reached before any
+            # crash, and the cost up to then (a second reading of table 6).
+            "reach_rate": float(reached.mean()),
+            "mean_cost_to_goal": float(cost_to_goal.mean()) if reached.any() else None,
+            "mean_steps_to_goal": float(arrival[reached].mean()) if reached.any() else None,
             "cost_lower_bound": bound,
             "trials": int(trials),
             "wall_s": wall,
@@ -285,6 +313,10 @@ def run_table6(
         flush=True,
     )
     return result
+
+
+def _num(value: float | None) -> str:
+    return "-" if value is None else f"{value:.0f}"
 
 
 def _jsonable(value: Any) -> bool:
