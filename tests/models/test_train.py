@@ -176,3 +176,42 @@ def test_output_normalizer_maps_members_to_state_units():
     np.testing.assert_allclose(
         float(nll_state), float(nll_std + jnp.log(sigma).sum()), rtol=1e-5
     )
+
+
+def test_fixed_split_only_grows_with_the_data():
+    small_hold, small_train = tr.fixed_split(300, 0.1, 5000)
+    hold, train = tr.fixed_split(1000, 0.1, 5000)
+    # A partition; about the requested share of every run of transitions.
+    assert np.array_equal(np.sort(np.concatenate([hold, train])), np.arange(1000))
+    for lo in range(0, 1000, 100):
+        share = np.mean((hold >= lo) & (hold < lo + 100)) * hold.size / 100
+        assert 0.05 <= share <= 0.15, share
+    # What was held out stays held out, what was trained on stays training data.
+    assert set(small_hold) <= set(hold) and set(small_train) <= set(train)
+    capped, rest = tr.fixed_split(1000, 0.1, 20)
+    assert capped.size == 20 and np.array_equal(capped, hold[:20])
+    assert tr.fixed_split(1, 0.9, 10)[0].size == 0
+
+
+def test_fixed_holdout_fit_uses_the_fixed_split():
+    _, _, s, a, ns = linear_data(300)
+    key = jax.random.key(3)
+    model = ensemble(key=key, state_dim=2, action_dim=1, num_members=2, hidden=(8,))
+    cfg = tr.TrainConfig(max_epochs=3, fixed_holdout=True)
+    m, _, info = tr.fit(
+        key,
+        model,
+        tr.init_optimizer(cfg, model),
+        s,
+        a,
+        ns,
+        config=cfg,
+        compile_fn=eqx.filter_jit,
+    )
+    hold, _ = tr.fixed_split(300, cfg.holdout_fraction, cfg.max_holdout)
+    assert info.num_holdout == hold.size and info.num_train == 300 - hold.size
+    inputs, targets = tr.transitions(m, s, a, ns)
+    x = m.normalizer.normalize(jnp.asarray(inputs[hold]))
+    mean, _ = m.predict_members(jnp.broadcast_to(x[None], (2,) + x.shape))
+    mse = np.mean((np.asarray(mean) - targets[hold][None]) ** 2, axis=(1, 2))
+    np.testing.assert_allclose(mse, info.holdout_mse, rtol=1e-4)

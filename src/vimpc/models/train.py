@@ -60,6 +60,12 @@ class TrainConfig:
             does not (False), but with large, unevenly scaled changes (MuJoCo joint
             velocities under widened torques) a few hundred steps from the PETS
             initialisation do not fit them otherwise.
+        fixed_holdout: hold out the same transitions in every fit (transition ``i``
+            iff ``frac((i + 1) * golden) < holdout_fraction``: about that share of
+            every episode) instead of a fresh random split per fit. With a fresh
+            split, a refit's hold-out is mostly data the previous fit trained on, so
+            the starting parameters score best and a small data set never updates
+            the model (early stopping at ``patience`` every time).
     """
 
     learning_rate: float = 1e-3
@@ -73,6 +79,7 @@ class TrainConfig:
     bound_weight: float = 0.01
     bootstrap: bool = True
     normalize_targets: bool = False
+    fixed_holdout: bool = False
 
     def __post_init__(self):
         if self.batch_size < 1:
@@ -238,6 +245,29 @@ def _batched_features(feature_fn: Callable) -> Callable:
     return jax.jit(jax.vmap(feature_fn))
 
 
+_GOLDEN = 0.6180339887498949
+
+
+def fixed_split(
+    num: int, fraction: float, max_holdout: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """A split of ``num`` transitions that only grows with the data.
+
+    Transition ``i`` is held out iff ``frac((i + 1) * golden) < fraction`` (an
+    equidistributed sequence: about that share of any run of transitions), up to the
+    first ``max_holdout`` such; no hold-out if it would leave no training data.
+
+    Returns:
+        ``(holdout_idx, train_idx)`` sorted int64 index arrays.
+    """
+    index = np.arange(num)
+    held = np.mod((index + 1) * _GOLDEN, 1.0) < fraction
+    held &= np.cumsum(held) <= max_holdout
+    if held.all():
+        held[:] = False
+    return index[held], index[~held]
+
+
 def _rng(key: Key) -> np.random.Generator:
     return np.random.default_rng(np.asarray(jax.random.key_data(key)).astype(np.uint32))
 
@@ -283,6 +313,11 @@ def fit(
     if num - num_holdout < 1:
         num_holdout = 0
     holdout_idx, train_idx = order[:num_holdout], order[num_holdout:]
+    if config.fixed_holdout:
+        holdout_idx, train_idx = fixed_split(
+            num, config.holdout_fraction, config.max_holdout
+        )
+        num_holdout = holdout_idx.size
     # Moments on the host (NumPy): eager JAX ops would compile anew for every size.
     mean = inputs[train_idx].mean(axis=0, dtype=np.float64)
     std = inputs[train_idx].std(axis=0, dtype=np.float64)
