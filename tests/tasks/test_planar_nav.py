@@ -77,7 +77,9 @@ def test_obstacles_are_the_reference_squares():
     # A square's corner collides, the circle of the same half-width would not.
     corner = jnp.array([-6.0 + 1.0, -6.0 + 1.0])
     assert bool(task.in_collision(corner))
-    assert not bool(make_task("planar_nav", obstacle_shape="circle").in_collision(corner))
+    assert not bool(
+        make_task("planar_nav", obstacle_shape="circle").in_collision(corner)
+    )
     # Corridors between squares are 4 - 2.1 = 1.9 wide: their centre lines are free.
     for c in (-4.0, 0.0, 4.0):
         line = jnp.stack([jnp.full(200, c), jnp.linspace(-10.5, 10.5, 200)], axis=-1)

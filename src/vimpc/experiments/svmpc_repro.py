@@ -91,7 +91,7 @@ def first_arrival(task, states: np.ndarray, tolerance: float = 1.0) -> np.ndarra
     goal = np.asarray(task.goal)
     error = np.concatenate([states[..., :2] - goal, states[..., 2:4]], axis=-1)
     near = np.linalg.norm(error, axis=-1) <= tolerance
-    hit = np.asarray(jax.vmap(jax.vmap(task.in_collision))(jnp.asarray(states[..., :2])))
+    hit = np.asarray(task.in_collision(jnp.asarray(states[..., :2])))
     first_hit = np.where(hit.any(axis=1), hit.argmax(axis=1), states.shape[1])
     first_near = np.where(near.any(axis=1), near.argmax(axis=1), states.shape[1])
     return np.where(first_near < first_hit, first_near, -1)
@@ -277,7 +277,9 @@ def run_table6(
             # crash, and the cost up to then (a second reading of table 6).
             "reach_rate": float(reached.mean()),
             "mean_cost_to_goal": float(cost_to_goal.mean()) if reached.any() else None,
-            "mean_steps_to_goal": float(arrival[reached].mean()) if reached.any() else None,
+            "mean_steps_to_goal": float(arrival[reached].mean())
+            if reached.any()
+            else None,
             "cost_lower_bound": bound,
             "trials": int(trials),
             "wall_s": wall,
