@@ -73,3 +73,4 @@ def test_full_reproduction_targets(tmp_path):
     assert set(rows) == {"smc-sir", "smc-sis", "cem"}
     assert rows["cem"]["seeds_one_side_95"] == rows["cem"]["seeds"]
     assert rows["smc-sis"]["ess"] < 0.1 * rows["smc-sir"]["ess"]
+    assert rows["smc-sir"]["seeds_both_routes"] >= 8  # issue 5

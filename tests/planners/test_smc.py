@@ -253,6 +253,47 @@ def test_sir_and_sis_agree_when_weights_stay_uniform():
     )
 
 
+def _sweep(key, problem, **kw):
+    return smc_particles(
+        key,
+        problem,
+        proposal=GaussianProposal(0.5),
+        value=ZeroValue(),
+        nominal=jnp.zeros((6, 1), jnp.float32),
+        num_samples=128,
+        temperature=0.05,
+        **kw,
+    )
+
+
+def test_adaptive_resampling_limits():
+    # ESS < 1e-9 N never happens: adaptive SIR is SIS (same particles, weights, ESS);
+    # ESS < N always holds for non-uniform weights: it is SIR of alg. 1.
+    key, problem = jax.random.key(11), line()
+    never = _sweep(key, problem, resampling="systematic", ess_threshold=1e-9)
+    sis = _sweep(key, problem, resampling=None)
+    for got, want in zip(never[:5], sis[:5], strict=True):
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-6)
+    always = _sweep(key, problem, resampling="multinomial", ess_threshold=1.0)
+    sir = _sweep(key, problem, resampling="multinomial")
+    assert np.all(np.asarray(sir.ess_per_depth) < 128)
+    for got, want in zip(always, sir, strict=True):
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+
+
+def test_adaptive_resampling_keeps_weights_between_resamplings():
+    # With a middle threshold some depths resample and some do not; the final weights
+    # are then not uniform-reset and the ancestry still replays through the model.
+    task, planner, problem = wall_setup(
+        "smc_sir", num=128, horizon=10, temperature=0.05, ess_threshold=0.5
+    )
+    _, state, info = planner.plan(jax.random.key(2), planner.init(None), problem)
+    ess = np.asarray(info.ess_per_depth)
+    assert np.any(ess < 0.5 * 128) and np.all(np.isfinite(ess))
+    states, costs = problem.rollout(jax.random.key(0), state.particles)
+    assert np.all(np.isfinite(np.asarray(costs)))
+
+
 @pytest.mark.parametrize("name", ["smc_sir", "smc_sis"])
 def test_ancestry_is_consistent_with_the_model(name):
     # Every particle's action sequence, replayed through the model, gives its states
@@ -431,6 +472,11 @@ def test_bad_arguments_raise_naming_the_value():
         smc(horizon=3, action_dim=1, proposal="sac")
     with pytest.raises(ValueError, match="nominal"):
         smc(horizon=3, action_dim=1).init(None, jnp.zeros((2, 1)))
+    for bad in (0.0, -0.5, 1.5):
+        with pytest.raises(
+            ValueError, match=f"ess_threshold must be in \\(0, 1\\] or None, got {bad}"
+        ):
+            smc_sir(horizon=3, action_dim=1, ess_threshold=bad)
 
 
 def test_non_finite_proposal_density_raises_eagerly_and_is_flagged_under_jit():

@@ -62,3 +62,30 @@ def test_unknown_task_lists_valid_names():
     with pytest.raises(KeyError, match="pointmass_wall"):
         make_task("nope")
     assert {"pointmass_obstacles", "pointmass_wall"} <= set(TASKS)
+
+
+def test_wall_goal_absorbs_and_its_reward_stays_finite():
+    task = make_task("pointmass_wall")
+    near = jnp.array([0.97, 0.5, 0.0])  # 0.03 from the goal: within goal_tolerance
+    arrived = task.dynamics(None, near, jnp.asarray([1.0, 0.0]))
+    np.testing.assert_array_equal(np.asarray(arrived[:2]), np.asarray(task.goal))
+    # Arriving earns the full relative-closeness reward r = 1 ...
+    assert float(task.cost(near, jnp.zeros(2), arrived)) == pytest.approx(-1.0)
+    # ... and the goal holds the point whatever the action, with r = 0 (not 0/0).
+    for action in ([1.0, 1.0], [-1.0, 0.3], [0.0, 0.0]):
+        stay = task.dynamics(None, arrived, jnp.asarray(action))
+        np.testing.assert_array_equal(np.asarray(stay), np.asarray(arrived))
+        assert float(task.cost(arrived, jnp.zeros(2), stay)) == 0.0
+    # Outside the tolerance the point moves as before.
+    far = jnp.array([0.8, 0.5, 0.0])
+    moved = task.dynamics(None, far, jnp.asarray([1.0, 0.0]))
+    assert float(moved[0]) == pytest.approx(0.85)
+
+
+def test_wall_goal_tolerance_zero_is_the_plain_reward():
+    task = make_task("pointmass_wall", goal_tolerance=0.0)
+    near = jnp.array([0.97, 0.5, 0.0])
+    moved = task.dynamics(None, near, jnp.asarray([-1.0, 0.0]))
+    assert float(moved[0]) == pytest.approx(0.92)
+    r = 1 - (0.08**2) / (0.03**2)
+    assert float(task.cost(near, jnp.zeros(2), moved)) == pytest.approx(-r, rel=1e-4)

@@ -15,8 +15,23 @@ count for neither side, so ``mass_above + mass_below <= 1``.
 
 The paper gives no numbers, only the figure: SIR keeps both routes, SIS explores
 poorly, CEM finds one route and forgets the other. The paper gives neither the
-horizon nor the temperature nor the proposal's spread; the values below are ours
-(chosen so that SIR's particles get past the wall within the horizon).
+horizon nor the temperature nor the proposal's spread nor the resampling scheme; the
+values below are ours, and the result depends on them (measured for issue 5, route
+masses over 10 seeds each):
+
+* With V = 0, SIR is greedy: every resampling copies the particles that have made the
+  most progress so far, so the genealogy of the final particles coalesces onto the
+  front-runners within a few depths (a travelling-wave effect), and a strong selection
+  (a low temperature) leaves them all on one side: T = 0.1, H = 50 kept both routes
+  in 0/10 seeds; T = 0.3 in 1/10 (multinomial) to 4/10 (systematic).
+* A weak selection (T = 0.35) makes slow progress, so it needs a long horizon to get
+  past the wall: H = 120 gets 92 % of the mass past it.
+* Systematic resampling adds less noise to the genealogy than multinomial: at
+  T = 0.35, H = 120 both routes are kept in 9/10, 8/10 and 9/10 seeds (seeds 0-9,
+  10-19, 20-29) against 5/10 with multinomial.
+* The goal absorbs (``PointmassWall.goal_tolerance``): without it the reward, 0/0 at
+  the goal, makes the particles hovering nearest to it dominate after arrival and the
+  genealogy collapses there (1/10 seeds instead of 5/10, multinomial).
 """
 
 from __future__ import annotations
@@ -36,9 +51,10 @@ from vimpc.planners.smc import normalized_ess, smc_particles
 from vimpc.tasks import make_task
 
 NUM_PARTICLES = 1500  # sec. 4.1
-HORIZON = 50
-TEMPERATURE = 0.1
+HORIZON = 120
+TEMPERATURE = 0.35
 NOISE_STD = 1.0
+RESAMPLING = "systematic"
 CEM_ITERATIONS = 50  # fig. 4.1 (c): "we needed to update the parameters 50 times"
 SEEDS_FULL = 10
 SEEDS_QUICK = 3
@@ -127,6 +143,7 @@ def toy(
     temperature: float = TEMPERATURE,
     noise_std: float = NOISE_STD,
     cem_iterations: int = CEM_ITERATIONS,
+    resampling: str = RESAMPLING,
 ) -> dict[str, Any]:
     """Plan once per seed with SIR, SIS and CEM and measure the route masses.
 
@@ -138,6 +155,7 @@ def toy(
         temperature: SMC's reward temperature.
         noise_std: spread of the isotropic proposal and of CEM's initial Gaussian.
         cem_iterations: CEM updates.
+        resampling: SIR's resampling scheme, ``"systematic"`` or ``"multinomial"``.
 
     Returns:
         ``{"task", "per_seed": {label: [dict per seed]}, "paths": {label: [(states,
@@ -147,7 +165,7 @@ def toy(
     settings = dict(num_particles=num_particles, horizon=horizon, noise_std=noise_std)
     sweeps = {
         "smc-sir": _smc_plan(
-            task, resampling="multinomial", temperature=temperature, **settings
+            task, resampling=resampling, temperature=temperature, **settings
         ),
         "smc-sis": _smc_plan(
             task, resampling=None, temperature=temperature, **settings
@@ -266,6 +284,8 @@ def run(*, quick: bool, out_dir: pathlib.Path, seed: int) -> dict[str, Any]:
             "temperature": TEMPERATURE,
             "noise_std": NOISE_STD,
             "cem_iterations": CEM_ITERATIONS,
+            "resampling": RESAMPLING,
+            "goal_tolerance": result["task"].goal_tolerance,
             "proposal": "isotropic Gaussian (truncated to [-1, 1]), V = 0",
         },
     }

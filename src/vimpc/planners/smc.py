@@ -195,6 +195,7 @@ def smc_particles(
     num_samples: int,
     temperature: float | Array = 1.0,
     resampling: str | None = "multinomial",
+    ess_threshold: float | None = None,
 ) -> SMCParticles:
     """One SMC planning sweep from ``problem.state`` (alg. 1 and 2, one MPC step).
 
@@ -209,6 +210,9 @@ def smc_particles(
         num_samples: N particles.
         temperature: > 0, divides the reward.
         resampling: ``"multinomial"``, ``"systematic"`` (SIR) or ``None`` (SIS).
+        ess_threshold: ``None`` resamples after every depth (alg. 1); a value in
+            ``(0, 1]`` resamples only at the depths where ``ESS < ess_threshold * N``
+            (adaptive resampling, Liu & Chen 1995), keeping the weights in between.
 
     Returns:
         The particles, their weights and the drawn index.
@@ -252,6 +256,8 @@ def smc_particles(
         if resampling is not None:
             # The last depth is resampled by the final draw instead (alg. 1, 10-13).
             is_inner = t < horizon - 1
+            if ess_threshold is not None:
+                is_inner = is_inner & (ess < ess_threshold * num_samples)
             ancestors = jnp.where(
                 is_inner, resample(key_res, log_w, resampling), identity
             )
@@ -351,6 +357,7 @@ def smc(
     value: Value | None = None,
     plan_fraction: float = 0.5,
     fill: str = "last",
+    ess_threshold: float | None = None,
 ) -> Planner:
     """An SMC planner: SIR (alg. 1) or SIS (alg. 2) of Piché et al. 2019.
 
@@ -369,6 +376,9 @@ def smc(
         value: ``V(s)``; default :class:`~vimpc.planners.proposals.ZeroValue`.
         plan_fraction: in ``[0, 1]``, the previous plan's share in ``"mixture"``.
         fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"`` (0).
+        ess_threshold: ``None`` (alg. 1) resamples after every depth; a value in
+            ``(0, 1]`` resamples only when ``ESS < ess_threshold * N`` (adaptive
+            resampling; ignored by SIS).
 
     Returns:
         The planner. ``plan`` returns the drawn particle's action sequence.
@@ -393,6 +403,10 @@ def smc(
         raise ValueError(f"plan_fraction must be in [0, 1], got {plan_fraction}")
     if fill not in FILLS:
         raise ValueError(f"fill must be one of {FILLS}, got {fill!r}")
+    if ess_threshold is not None and not 0.0 < ess_threshold <= 1.0:
+        raise ValueError(
+            f"ess_threshold must be in (0, 1] or None, got {ess_threshold}"
+        )
     proposal_module = _make_proposal(proposal, noise_std, plan_fraction)
     value_module = ZeroValue() if value is None else value
     if not isinstance(value_module, Value):
@@ -438,6 +452,7 @@ def smc(
             num_samples=num_samples,
             temperature=temperature,
             resampling=resampling,
+            ess_threshold=ess_threshold,
         )
         controls = parts.actions[parts.index]
         info = plan_info(
@@ -496,6 +511,7 @@ def smc_sir(
     value: Value | None = None,
     plan_fraction: float = 0.5,
     fill: str = "last",
+    ess_threshold: float | None = None,
 ) -> Planner:
     """SMCP with Sequential Importance Resampling (alg. 1); see :func:`smc`."""
     if resampling is None:
@@ -513,6 +529,7 @@ def smc_sir(
         value=value,
         plan_fraction=plan_fraction,
         fill=fill,
+        ess_threshold=ess_threshold,
     )
 
 

@@ -133,6 +133,13 @@ class PointmassWall(Planar):
         wall_x: the wall's abscissa.
         wall_y: ``(y_lo, y_hi)``, the wall's extent; the gaps above and below are open.
         goal_radius: success if the final position is this close to the goal.
+        goal_tolerance: a move that ends this close to the goal reaches it: the
+            point snaps onto the goal and stays there (reaching the goal ends the
+            task). The paper's reward is 0/0 at the goal and, near it, rewards the
+            final distance as ``(d_0 / d_T)^(2 / temperature)``: without an
+            absorbing goal the planning target is dominated by the few particles
+            that hover closest to it, and SIR's genealogy collapses onto one route
+            in the steps after arrival (measured, issue 5). ``0`` disables it.
     """
 
     name = "pointmass_wall"
@@ -147,6 +154,7 @@ class PointmassWall(Planar):
     wall_x: float = 0.5
     wall_y: tuple[float, float] = (0.2, 0.8)
     goal_radius: float = 0.1
+    goal_tolerance: float = 0.05
 
     def initial_state(self, key: Key) -> Array:
         """Start at ``start``, no collision."""
@@ -154,7 +162,7 @@ class PointmassWall(Planar):
         return jnp.array([*self.start, 0.0], jnp.float32)
 
     def dynamics(self, key: Key, state: Array, action: Array) -> Array:
-        """Move inside the square; a move crossing the wall is blocked."""
+        """Move inside the square; a move crossing the wall is blocked; the goal absorbs."""
         del key
         old = state[:2]
         new = jnp.clip(old + _displacement(action, self.max_step), 0.0, 1.0)
@@ -173,17 +181,27 @@ class PointmassWall(Planar):
             & (y_cross <= self.wall_y[1])
         )
         position = jnp.where(hits, old, new)
+        goal = jnp.asarray(self.goal, state.dtype)
+        arrived = jnp.sum((position - goal) ** 2) <= self.goal_tolerance**2
+        at_goal = jnp.all(old == goal)
+        position = jnp.where(arrived | at_goal, goal, position)
         collided = jnp.maximum(state[2], hits.astype(state.dtype))
         return jnp.concatenate([position, collided[None]])
 
     def cost(self, state: Array, action: Array, next_state: Array) -> Array:
-        """``-r`` with ``r = 1 - ||s' - g||^2 / ||s - g||^2`` (Piché et al., sec. 4.1)."""
+        """``-r`` with ``r = 1 - ||s' - g||^2 / ||s - g||^2`` (Piché et al., sec. 4.1).
+
+        At the goal (0/0) the reward is 0: the absorbed point no longer moves. With
+        ``goal_tolerance = 0`` a floor of 1e-4 on ``||s - g||^2`` keeps it finite.
+        """
         del action
         goal = jnp.asarray(self.goal, state.dtype)
         before = jnp.sum((state[:2] - goal) ** 2)
         after = jnp.sum((next_state[:2] - goal) ** 2)
-        # At the goal itself the ratio is 0/0; a small floor keeps it finite.
-        return after / jnp.maximum(before, 1e-4) - 1.0
+        ratio = jnp.where(
+            before > 0.0, after / jnp.maximum(before, 1e-4), jnp.ones_like(before)
+        )
+        return ratio - 1.0
 
     def success(self, states: Array) -> Array:
         """Final position within ``goal_radius`` of the goal and no wall contact."""
@@ -203,12 +221,17 @@ class PointmassWall(Planar):
         """Per-planner defaults: 1500 particles for SMC as in the paper."""
         if planner in ("smc_sir", "smc_sis"):
             # SMC's step-wise resampling is myopic: with horizon 30 it often stalls
-            # at the wall, with 50 it sees (and keeps) a route around it (issue 5).
+            # at the wall, with 50 it sees (and keeps) a route around it. Closed
+            # loop, half the particles explore around 0 ("mixture"): around the
+            # shifted plan alone, 17/20 episodes reached the goal, with the mixture
+            # and systematic resampling 19/20 and 19/20 (seeds 0, 1; issue 5).
             return {
                 "num_samples": 1500,
                 "noise_std": 1.0,
                 "temperature": 0.1,
                 "horizon": 50,
+                "proposal": "mixture",
+                "resampling": "systematic",
             }
         if planner.startswith("svmpc"):
             return {"num_particles": 8, "num_samples": 64, "noise_std": 0.5}
