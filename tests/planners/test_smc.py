@@ -397,7 +397,7 @@ def test_proposals_sample_in_bounds_with_matching_log_prob():
 def test_swapping_proposal_parameters_does_not_retrace():
     # The proposal lives in the planner state: new parameters (a learned policy) reuse
     # the compiled plan.
-    _, planner, problem = wall_setup("smc_sir", num=32, horizon=4)
+    _, planner, problem = wall_setup("smc_sir", num=32, horizon=4, proposal="plan")
     plan = jax.jit(planner.plan)
     state = planner.init(None)
     _, _, info = plan(jax.random.key(0), state, problem)
