@@ -57,18 +57,31 @@ LOCOMOTION_FULL = (
     "planner.num_samples=500",
     "planner.num_iterations=5",
     "task.episode_length=1000",
+    # Without these the members never leave their initialisation on halfcheetah
+    # with torques in [-5, 5] (hold-out MSE equal to predicting no change).
+    "train.normalize_targets=true",
+    "train.fixed_holdout=true",
 )
-#: The CPU smoke budget of ``--quick`` (halfcheetah only).
+#: The CPU budget of ``--quick`` (halfcheetah only, about 20 min on 2 cores): gym's
+#: torque range [-1, 1] (``action_scale=1``; the paper's [-5, 5] makes the dynamics
+#: too chaotic for a model fitted on ~3000 transitions to plan with, and the planner
+#: exploits its errors: returns stay below the random policy's), five random
+#: episodes, fixed-epoch fits on standardised state changes (PETS's own schedule: no
+#: hold-out), 64 samples x 3 iterations, P = 2, H = 10, members 3 x 200.
 LOCOMOTION_QUICK = (
-    "episodes=4",
-    "num_particles=4",
+    "episodes=10",
+    "random_episodes=5",
+    "num_particles=2",
     "num_members=5",
-    "hidden=200,200,200,200",
-    "planner.num_samples=100",
+    "hidden=200,200,200",
+    "planner.num_samples=64",
     "planner.num_iterations=3",
-    "planner.horizon=15",
-    "task.episode_length=100",
-    "train.max_epochs=20",
+    "planner.horizon=10",
+    "task.episode_length=200",
+    "task.action_scale=1.0",
+    "train.max_epochs=40",
+    "train.holdout_fraction=0",
+    "train.normalize_targets=true",
 )
 
 
@@ -239,7 +252,12 @@ def pets_cartpole(*, quick: bool, out_dir: Path, seed: int = 0) -> dict[str, Any
 
 
 def paets_locomotion(*, quick: bool, out_dir: Path, seed: int = 0) -> dict[str, Any]:
-    """Fig. 4: PaETS vs PETS vs MPPI on the MuJoCo tasks (``--quick``: halfcheetah)."""
+    """Fig. 4: PaETS vs PETS vs MPPI on the MuJoCo tasks (``--quick``: halfcheetah).
+
+    Every run is followed by one oracle episode of the same length: the same planner
+    (P = 1) planning with MuJoCo itself (``mujoco.rollout``, see
+    :class:`vimpc.models.mujoco.MujocoModel`).
+    """
     out_dir = Path(out_dir)
     tasks = ("halfcheetah",) if quick else tuple(LOCOMOTION_TABLE4)
     seeds = [seed] if quick else [seed + i for i in range(8)]
@@ -259,7 +277,6 @@ def paets_locomotion(*, quick: bool, out_dir: Path, seed: int = 0) -> dict[str, 
                     seed=s,
                     settings=settings,
                     out_dir=root / task / f"{planner}-seed{s}",
-                    oracle=False,
                 )
                 for s in seeds
             ]

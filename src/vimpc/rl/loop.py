@@ -251,7 +251,10 @@ def train(
                 kind="mpc",
                 fit_epochs=int(info.epochs),
                 fit_loss=float(info.train_loss[-1]),
-                holdout_mse=float(np.nanmean(info.holdout_mse)),
+                # NaN without a hold-out split (holdout_fraction = 0).
+                holdout_mse=float(np.nanmean(info.holdout_mse))
+                if np.isfinite(info.holdout_mse).any()
+                else float("nan"),
                 fit_s=time.perf_counter() - fit_start,
             )
             episode = run_episode(
