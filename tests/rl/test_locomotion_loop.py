@@ -90,3 +90,24 @@ def test_locomotion_settings_build(planner):
         + mbrl_repro.planner_settings(planner, "halfcheetah")[1:],
     )
     assert setup(quick).task.episode_length == 200
+
+
+def test_cached_result_written_before_new_train_settings_is_reused(tmp_path):
+    # A result.json whose config predates settings added at their defaults is still
+    # the same run: run_one returns it without training.
+    import json
+
+    settings = ("episodes=1", "task.episode_length=4")
+    config = apply_overrides(LoopConfig(task="cartpole_swingup"), settings).to_dict()
+    for name in ("normalize_targets", "fixed_holdout"):
+        config["train"].pop(name)
+    cached = {"config": config, "returns": [1.0], "marker": "cached"}
+    (tmp_path / "result.json").write_text(json.dumps(cached))
+    out = mbrl_repro.run_one(
+        task="cartpole_swingup",
+        planner="pets",
+        seed=0,
+        settings=settings,
+        out_dir=tmp_path,
+    )
+    assert out["marker"] == "cached"

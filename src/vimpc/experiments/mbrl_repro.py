@@ -96,6 +96,13 @@ def planner_settings(planner: str, task: str) -> tuple[str, ...]:
     return tuple(out)
 
 
+def _resolved(config: dict[str, Any]) -> dict[str, Any] | None:
+    try:
+        return LoopConfig.from_dict(config).to_dict()
+    except (TypeError, ValueError):
+        return None
+
+
 def run_one(
     *,
     task: str,
@@ -116,7 +123,9 @@ def run_one(
     config = apply_overrides(LoopConfig(task=task, planner=planner), settings)
     if result_file.is_file():
         cached = json.loads(result_file.read_text())
-        if cached.get("config") == config.to_dict():
+        # Through from_dict, so that settings added since (at their defaults) match.
+        stored = cached.get("config")
+        if stored is not None and _resolved(stored) == config.to_dict():
             return cached
 
     def show(event):
