@@ -87,6 +87,23 @@ def test_plan_json_fields(capsys, tmp_path):
     assert (tmp_path / "p.png").exists()
 
 
+def test_plan_out_folder_and_bad_figure_format(capsys, tmp_path):
+    # --out without a suffix is a folder for the default file name; an unknown
+    # format is one error line naming it, and nothing half-written is left.
+    argv = ["plan", "--task", "pointmass_wall", "--planner", "cem", "--json"]
+    argv += ["--set", "num_samples=32", "--set", "num_iterations=1"]
+    code, out, _ = run(capsys, *argv, "--out", str(tmp_path / "figs"))
+    assert code == 0
+    assert json.loads(out)["figure"] == str(
+        tmp_path / "figs" / "pointmass_wall-cem-s0.png"
+    )
+    assert (tmp_path / "figs" / "pointmass_wall-cem-s0.png").exists()
+    code, _, err = run(capsys, *argv, "--out", str(tmp_path / "bad" / "p.xyz"))
+    lines = [line for line in err.splitlines() if line.startswith("vimpc: error")]
+    assert code == 2 and len(lines) == 1 and "xyz" in lines[0]
+    assert list((tmp_path / "bad").iterdir()) == []
+
+
 def test_run_json_fields(capsys, tmp_path):
     code, out, _ = run(
         capsys,

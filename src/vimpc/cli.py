@@ -209,11 +209,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
     plan = open_loop(
         args.task, args.planner, seed=args.seed, overrides=parse_settings(args.set)
     )
-    figure = (
-        Path(args.out)
-        if args.out
-        else RUNS / "plan" / f"{args.task}-{args.planner}-s{args.seed}.png"
-    )
+    name = f"{args.task}-{args.planner}-s{args.seed}.png"
+    # --out is the figure's path, or a folder (no suffix) to put it in.
+    figure = RUNS / "plan" / name if not args.out else Path(args.out)
+    if not figure.suffix:
+        figure = figure / name
     if args.task == "planar_nav" and args.planner.startswith("svmpc"):
         # Fig. 2 of Lambert et al.: each particle's rollouts in its own colour.
         from vimpc.experiments.svmpc_repro import plan_figure as svmpc_figure

@@ -24,13 +24,15 @@ def save(fig, path: str | os.PathLike) -> Path:
         The path written.
     """
     path = Path(path)
+    if not path.suffix:
+        raise ValueError(f"figure path {str(path)!r} has no suffix (.png, .pdf, .svg)")
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(
         dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix
     )
     os.close(fd)
     try:
-        fig.savefig(tmp, dpi=120, bbox_inches="tight")
+        fig.savefig(tmp, dpi=120, bbox_inches="tight", format=path.suffix[1:])
         os.replace(tmp, path)
     finally:
         plt.close(fig)
