@@ -59,8 +59,13 @@ def test_lower_bound_grows_with_the_episode_and_ignores_obstacles():
 
 def test_table6_rows_use_table3_sample_counts():
     task = make_task("planar_nav")
-    rows = {label: (name, extra) for label, name, extra in table6_configs(False)}
+    configs = table6_configs(False)
+    rows = {label: (name, extra) for label, name, extra in configs}
+    assert len(rows) == len(configs) and set(rows) <= set(PAPER_TABLE6)
     assert {"svmpc-32", "svmpc-12", "svmpc-6", "mppi", "cem"} <= set(rows)
+    # The baselines run their task defaults untouched (table 3).
+    assert rows["mppi"] == ("mppi", {}) and rows["cem"] == ("cem", {})
+    assert rows["svmpc-32-tf"][1]["kernel"] == "time_factorised"
     for m in (32, 12, 6):
         name, extra = rows[f"svmpc-{m}"]
         assert name == "svmpc" and extra["num_particles"] == m

@@ -6,11 +6,16 @@ https://arxiv.org/abs/2011.07641.
 * ``svmpc-table6``: 25 closed-loop trials of ``planar_nav`` (300 steps) for SV-MPC
   with 32, 12 and 6 particles (8 samples each), MPPI (32 samples) and CEM (32
   samples) at the settings of table 3 (horizon 64, 30 warm-start iterations at the
-  first step, 1 iteration per step, sigma^2 = 100, epsilon = 10, alpha = 1e-3, CEM
-  elites 10 %). Rows carry the success rate and the mean episode cost of the
-  successful trials beside the paper's numbers, and the least possible episode cost
-  (:func:`episode_cost_lower_bound`), which is above the paper's costs. Each planner
-  is compiled once and its trials are vmapped.
+  first step, 1 iteration per step, sigma^2 = 100, alpha = 1e-3, CEM elites 10 %).
+  SV-MPC steps by epsilon = sigma^2 with the kernel-sum normalisation, the one
+  documented deviation (:meth:`vimpc.tasks.planar_nav.PlanarNav.planner_defaults`);
+  two more SV-MPC 32 rows: ``svmpc-32-eq15`` (table 3's epsilon = 10 with eq. 15's
+  1 / m, taken literally) and ``svmpc-32-tf`` (the time-factorised kernel of eq.
+  21). Rows carry the success rate and the mean episode cost of the successful
+  trials beside the paper's numbers, the rate of reaching the goal at rest before
+  any crash and the cost up to then (the reference code's stopping test), and the
+  least possible episode cost (:func:`episode_cost_lower_bound`), which is above
+  the paper's costs. Each planner is compiled once and its trials are vmapped.
 * ``svtrajopt-fig5``: SV-TrajOpt on ``motion_planning_2d`` from prior samples; the
   particles after 0, 10 and 100 SVGD iterations and after SGD refinement, the number
   of distinct routes and whether the best particle is collision-free.
@@ -41,6 +46,7 @@ PAPER_TABLE6 = {
     "svmpc-12": {"success_rate": 0.96, "mean_cost": 21.8e3},
     "svmpc-6": {"success_rate": 0.84, "mean_cost": 25.6e3},
     "svmpc-32-eq15": {"success_rate": 0.96, "mean_cost": 20.7e3},
+    "svmpc-32-tf": {"success_rate": 0.96, "mean_cost": 20.7e3},
     "mppi": {"success_rate": 0.64, "mean_cost": None},
     "cem": {"success_rate": 0.64, "mean_cost": 25.4e3},
 }
@@ -190,6 +196,11 @@ def table6_configs(quick: bool) -> list[tuple[str, str, dict[str, Any]]]:
         "kernel_normalisation": "mean",
     }
     rows += [("svmpc-32-eq15", "svmpc", literal)]
+    # The time-factorised kernel of eq. (21); the paper does not say which kernel
+    # table 6 used, so the default rows keep the RBF kernel.
+    rows += [
+        ("svmpc-32-tf", "svmpc", {"num_particles": 32, "kernel": "time_factorised"})
+    ]
     rows += [("mppi", "mppi", {}), ("cem", "cem", {})]
     del quick  # the quick run keeps every row and cuts the trials
     return rows
