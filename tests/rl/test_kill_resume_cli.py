@@ -16,11 +16,12 @@ SETTINGS = [
     "hidden=16",
     "num_members=2",
     "num_particles=2",
-    "planner.num_samples=16",
+    "planner.num_samples=64",
     "planner.num_iterations=2",
-    "planner.horizon=5",
+    "planner.horizon=10",
     "train.max_epochs=2",
-    "task.episode_length=40",
+    # Long enough (seconds) that the kill below lands inside the next episode.
+    "task.episode_length=600",
 ]
 
 
@@ -61,12 +62,12 @@ def test_sigkill_mid_episode_then_resume(tmp_path):
     )
     try:
         deadline = time.time() + 600
-        # Wait for the second checkpointed episode, then kill while the next one runs.
+        # Wait for the second checkpointed episode, then kill at once, while the
+        # next one is being fitted or run.
         while time.time() < deadline:
             if (cut / "metrics.jsonl").exists() and len(rows(cut)) >= 2:
                 break
-            time.sleep(0.2)
-        time.sleep(0.5)
+            time.sleep(0.05)
         os.kill(proc.pid, signal.SIGKILL)
     finally:
         proc.wait()
