@@ -42,7 +42,9 @@ def make_task(name: str, **overrides) -> Task:
         KeyError: for an unknown name; the message lists the valid ones.
     """
     if name not in TASKS:
-        raise KeyError(f"unknown task {name!r}; valid tasks: {', '.join(sorted(TASKS))}")
+        raise KeyError(
+            f"unknown task {name!r}; valid tasks: {', '.join(sorted(TASKS))}"
+        )
     return TASKS[name](**overrides)
 
 
