@@ -181,10 +181,11 @@ class PointmassWall(Planar):
             & (y_cross <= self.wall_y[1])
         )
         position = jnp.where(hits, old, new)
-        goal = jnp.asarray(self.goal, state.dtype)
-        arrived = jnp.sum((position - goal) ** 2) <= self.goal_tolerance**2
-        at_goal = jnp.all(old == goal)
-        position = jnp.where(arrived | at_goal, goal, position)
+        if self.goal_tolerance > 0:
+            goal = jnp.asarray(self.goal, state.dtype)
+            arrived = jnp.sum((position - goal) ** 2) <= self.goal_tolerance**2
+            at_goal = jnp.all(old == goal)
+            position = jnp.where(arrived | at_goal, goal, position)
         collided = jnp.maximum(state[2], hits.astype(state.dtype))
         return jnp.concatenate([position, collided[None]])
 
