@@ -22,8 +22,9 @@ masses over 10 seeds each):
 * With V = 0, SIR is greedy: every resampling copies the particles that have made the
   most progress so far, so the genealogy of the final particles coalesces onto the
   front-runners within a few depths (a travelling-wave effect), and a strong selection
-  (a low temperature) leaves them all on one side: T = 0.1, H = 50 kept both routes
-  in 0/10 seeds; T = 0.3 in 1/10 (multinomial) to 4/10 (systematic).
+  (a low temperature) leaves them all on one side: T = 0.1, H = 50 (multinomial, no
+  absorbing goal) kept both routes in 0/10 seeds; at H = 120, T = 0.3 in 1/10
+  (multinomial, seeds 0-9) and 4/10 (systematic, seeds 10-19).
 * A weak selection (T = 0.35) makes slow progress, so it needs a long horizon to get
   past the wall: H = 120 gets 92 % of the mass past it.
 * Systematic resampling adds less noise to the genealogy than multinomial: at
