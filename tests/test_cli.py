@@ -1,4 +1,5 @@
 import json
+import math
 
 import pytest
 
@@ -65,26 +66,42 @@ def test_bad_input_exits_2_with_one_line(capsys, argv, needle):
     assert code == 2 and len(lines) == 1 and needle in lines[0]
 
 
-def test_plan_json_fields(capsys, tmp_path):
+def test_plan_json_mode_mass_of_a_multimodal_planner(capsys, tmp_path):
+    # SV-MPC's particles on the three-obstacle toy: the route masses are a
+    # distribution over three-letter routes (one letter per obstacle), and the
+    # modes are the routes with at least 10 % of it.
     code, out, _ = run(
         capsys,
         "plan",
         "--task",
-        "pointmass_wall",
+        "pointmass_obstacles",
         "--planner",
-        "cem",
+        "svmpc",
         "--json",
-        "--set",
-        "num_samples=64",
         "--set",
         "num_iterations=2",
         "--out",
         str(tmp_path / "p.png"),
     )
     payload = json.loads(out)
-    assert code == 0 and payload["modes"] == 1
-    assert set(payload["mode_mass"]) <= {"above", "below"}
-    assert (tmp_path / "p.png").exists()
+    assert code == 0
+    assert (payload["task"], payload["planner"], payload["seed"]) == (
+        "pointmass_obstacles",
+        "svmpc",
+        0,
+    )
+    mass = payload["mode_mass"]
+    assert mass and all(len(k) == 3 and set(k) <= {"L", "R"} for k in mass)
+    assert all(v >= 0.0 for v in mass.values())
+    assert sum(mass.values()) == pytest.approx(1.0, abs=1e-6)
+    assert list(mass.values()) == sorted(mass.values(), reverse=True)
+    assert payload["modes"] == sum(v >= 0.1 for v in mass.values())
+    # The particles keep more than one route around the obstacles.
+    assert payload["modes"] >= 2
+    assert math.isfinite(payload["best_cost"]) and payload["ess"] >= 1.0 - 1e-6
+    assert payload["compile_s"] > 0
+    assert payload["figure"] == str(tmp_path / "p.png")
+    assert (tmp_path / "p.png").stat().st_size > 0
 
 
 def test_plan_out_folder_and_bad_figure_format(capsys, tmp_path):
@@ -94,9 +111,11 @@ def test_plan_out_folder_and_bad_figure_format(capsys, tmp_path):
     argv += ["--set", "num_samples=32", "--set", "num_iterations=1"]
     code, out, _ = run(capsys, *argv, "--out", str(tmp_path / "figs"))
     assert code == 0
-    assert json.loads(out)["figure"] == str(
-        tmp_path / "figs" / "pointmass_wall-cem-s0.png"
-    )
+    payload = json.loads(out)
+    assert payload["figure"] == str(tmp_path / "figs" / "pointmass_wall-cem-s0.png")
+    # A Gaussian's plan is one route, named by the task.
+    ((route, mass),) = payload["mode_mass"].items()
+    assert route in ("above", "below") and mass == 1.0 and payload["modes"] == 1
     assert (tmp_path / "figs" / "pointmass_wall-cem-s0.png").exists()
     code, _, err = run(capsys, *argv, "--out", str(tmp_path / "bad" / "p.xyz"))
     lines = [line for line in err.splitlines() if line.startswith("vimpc: error")]
@@ -105,7 +124,7 @@ def test_plan_out_folder_and_bad_figure_format(capsys, tmp_path):
 
 
 def test_run_json_fields(capsys, tmp_path):
-    code, out, _ = run(
+    code, out, err = run(
         capsys,
         "run",
         "--task",
@@ -113,7 +132,9 @@ def test_run_json_fields(capsys, tmp_path):
         "--planner",
         "mppi",
         "--episodes",
-        "2",
+        "3",
+        "--seed",
+        "4",
         "--json",
         "--set",
         "num_samples=32",
@@ -122,21 +143,42 @@ def test_run_json_fields(capsys, tmp_path):
         "--out",
         str(tmp_path),
     )
+    assert code == 0
     payload = json.loads(out)
-    fields = {
-        "task",
-        "planner",
-        "episodes",
-        "seed",
-        "success_rate",
-        "mean_cost",
-        "cost_ci95",
-        "mean_return",
-        "ms_per_step_median",
-        "compile_s",
+    types = {
+        "task": str,
+        "planner": str,
+        "episodes": int,
+        "seed": int,
+        "success_rate": float,
+        "mean_cost": float,
+        "cost_ci95": float,
+        "mean_return": float,
+        "ms_per_step_median": float,
+        "compile_s": float,
+        "steps_without_finite_cost": int,
     }
-    assert code == 0 and fields <= set(payload)
-    assert json.loads((tmp_path / "summary.json").read_text())["episodes"] == 2
+    assert set(types) <= set(payload)
+    for name, kind in types.items():
+        assert type(payload[name]) is kind, name
+    assert (payload["task"], payload["planner"]) == ("pointmass_wall", "mppi")
+    assert (payload["episodes"], payload["seed"]) == (3, 4)
+    # Three episodes: the success rate is a count of them.
+    assert 0.0 <= payload["success_rate"] <= 1.0
+    assert payload["success_rate"] * 3 == pytest.approx(
+        round(payload["success_rate"] * 3)
+    )
+    mean, ci = payload["mean_cost"], payload["cost_ci95"]
+    assert math.isfinite(mean) and math.isfinite(ci) and ci >= 0.0
+    # pointmass_wall's cost per step is ratio - 1 with ratio >= 0: at least -1 per
+    # step over the 50 steps of an episode.
+    assert mean >= -50.0
+    assert payload["mean_return"] == -mean
+    assert payload["ms_per_step_median"] > 0 and payload["compile_s"] > 0
+    assert payload["steps_without_finite_cost"] == 0 and "warning" not in err
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert {k: summary[k] for k in payload} == payload
+    assert summary["settings"] == {"num_samples": 32, "num_iterations": 1}
     assert not [
         p for p in tmp_path.iterdir() if p.name.startswith(".")
     ]  # no temp files left

@@ -5,11 +5,14 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from vimpc.experiments.svmpc_repro import (
     PAPER_TABLE6,
     episode_cost_lower_bound,
+    feasible_routes,
     table6_configs,
+    trial_stats,
 )
 from vimpc.tasks import make_task
 
@@ -102,3 +105,124 @@ def test_first_arrival_needs_the_goal_at_rest_before_a_crash():
     states[3, 2:, :2] = goal + 0.6
     states[3, 2:, 2] = 0.5
     np.testing.assert_array_equal(first_arrival(task, states), [3, -1, -1, 2])
+
+
+def _batch_lqr_value(task, num_steps):
+    """Least ``sum_{t < T} c`` of the noiseless double integrator, by least squares.
+
+    Written apart from the library's Riccati recursion: per axis, stack the
+    trajectory as ``p = p0 + P u`` and ``v = V u`` (linear in the controls from rest)
+    and minimise ``w_pos |p|^2 + w_vel |v|^2 + w_ctrl |u|^2`` over ``u`` in closed form.
+    """
+    dt, steps = task.dt, num_steps
+    # x_t for t < T: v_t = dt * sum_{s < t} u_s, p_t = p0 + dt * sum_{s < t} v_s.
+    vel = np.zeros((steps, steps))
+    pos = np.zeros((steps, steps))
+    for t in range(steps):
+        vel[t, :t] = dt
+        for s in range(t):
+            pos[t, :s] += dt * dt
+    total = 0.0
+    for start, goal in zip(task.start, task.goal, strict=True):
+        p0 = np.full(steps, start - goal)
+        hess = (
+            task.w_pos * pos.T @ pos
+            + task.w_vel * vel.T @ vel
+            + task.w_ctrl * np.eye(steps)
+        )
+        grad = task.w_pos * pos.T @ p0
+        u = np.linalg.solve(hess, -grad)
+        p, v = p0 + pos @ u, vel @ u
+        total += task.w_pos * p @ p + task.w_vel * v @ v + task.w_ctrl * u @ u
+    return float(total)
+
+
+@pytest.mark.parametrize("num_steps", [1, 2, 3, 10, 60])
+def test_lower_bound_equals_a_batch_least_squares_optimum(num_steps):
+    task = dataclasses.replace(make_task("planar_nav"), episode_length=num_steps)
+    bound = episode_cost_lower_bound(task)
+    # Float64 on both sides; the batch solve loses a few digits to conditioning.
+    assert bound == pytest.approx(_batch_lqr_value(task, num_steps), rel=1e-8)
+    if num_steps <= 2:
+        # No control can move the position before step 2: w_pos * |p0 - g|^2 per
+        # step, with p0 - g = (-18, -18).
+        assert bound == pytest.approx(num_steps * 0.5 * 2 * 18.0**2, rel=1e-12)
+
+
+def test_trial_stats_on_a_hand_made_table():
+    # Four trials of five steps: 0 succeeds and arrives at step 2, 1 crashes,
+    # 2 succeeds and starts at the goal (arrival 0), 3 arrives at step 4 and then
+    # drifts off (no success).
+    costs = np.arange(20.0).reshape(4, 5)
+    stats = trial_stats(
+        success=np.array([True, False, True, False]),
+        crashed=np.array([False, True, False, False]),
+        costs=costs,
+        arrival=np.array([2, -1, 0, 4]),
+        final_dist=np.array([0.1, 5.0, 0.2, 3.0]),
+    )
+    sums = costs.sum(axis=1)  # 10, 35, 60, 85
+    expected = {
+        "success_rate": 0.5,
+        "mean_cost": (sums[0] + sums[2]) / 2,
+        "crash_rate": 0.25,
+        "mean_cost_all": sums.mean(),
+        "median_final_dist": (0.2 + 3.0) / 2,
+        "reach_rate": 0.75,
+        # Costs of the steps before the arrival: 0 + 1, nothing, 15 + 16 + 17 + 18.
+        "mean_cost_to_goal": (1.0 + 0.0 + 66.0) / 3,
+        "mean_steps_to_goal": (2 + 0 + 4) / 3,
+    }
+    assert stats == pytest.approx(expected, rel=1e-12)
+
+
+def test_trial_stats_without_successes_or_arrivals_gives_none():
+    stats = trial_stats(
+        success=np.zeros(3, bool),
+        crashed=np.ones(3, bool),
+        costs=np.ones((3, 4)),
+        arrival=np.full(3, -1),
+        final_dist=np.array([1.0, 2.0, 9.0]),
+    )
+    assert stats["success_rate"] == 0.0 and stats["mean_cost"] is None
+    assert stats["reach_rate"] == 0.0 and stats["mean_cost_to_goal"] is None
+    assert stats["mean_steps_to_goal"] is None
+    assert stats["crash_rate"] == 1.0 and stats["mean_cost_all"] == 4.0
+    assert stats["median_final_dist"] == 2.0
+
+
+def _bend(side, end=(4.0, 0.0), n=80):
+    """A path from (-4, 0) to ``end`` bulging above (+1) or below (-1) the origin."""
+    t = np.linspace(0.0, 1.0, n)
+    start = np.array([-4.0, 0.0])
+    line = start + t[:, None] * (np.asarray(end) - start)
+    return line + np.stack([0 * t, side * 2.0 * np.sin(np.pi * t)], axis=1)
+
+
+def test_fig5_counts_the_routes_of_feasible_paths():
+    points, goal = [(0.0, 0.0)], (4.0, 0.0)
+    ok = np.zeros(4, bool)
+    # Two above and two below: two routes.
+    paths = np.stack([_bend(+1), _bend(+1), _bend(-1), _bend(-1)])
+    assert feasible_routes(paths, points, goal, ok) == ["L", "R"]
+    # All on one side: one route.
+    same = np.stack([_bend(+1)] * 4)
+    assert feasible_routes(same, points, goal, ok) == ["L"]
+    # The paths below collide, or stop 2 short of the goal: they do not count.
+    collide = np.array([False, False, True, True])
+    assert feasible_routes(paths, points, goal, collide) == ["L"]
+    short = np.stack([_bend(+1), _bend(+1), _bend(-1, (2.0, 0.0)), _bend(-1, (2.0, 0))])
+    assert feasible_routes(short, points, goal, ok) == ["L"]
+    # ... unless the tolerance admits them.
+    assert feasible_routes(short, points, goal, ok, tolerance=2.5) == ["L", "R"]
+    assert feasible_routes(paths, points, goal, np.ones(4, bool)) == []
+
+
+def test_fig5_routes_on_the_task_name_both_route_points():
+    # motion_planning_2d's route points are (0, 0.6) and (0, -0.6): above both,
+    # between them, below both are three routes.
+    task = make_task("motion_planning_2d")
+    assert task.route_points() == ((0.0, 0.6), (0.0, -0.6))
+    paths = np.stack([_bend(+1), _bend(0), _bend(-1), _bend(0)])
+    routes = feasible_routes(paths, task.route_points(), task.goal, np.zeros(4, bool))
+    assert routes == ["LL", "RL", "RR"]

@@ -108,20 +108,29 @@ def test_pets_equals_gmm1_and_one_component_mixture_equals_gaussian(key):
 
 
 def test_lqr_oracle(key):
-    # A linear-quadratic problem: x' = x + 0.1 u, cost sum ||x' - 1||^2 + 0.01 ||u||^2.
-    # The optimum (a least-squares problem in U) is computed in closed form.
-    a = np.tril(np.ones((H, H))) * 0.1  # x_t = A u for one axis
+    # A linear-quadratic tracking problem: p' = p + 0.1 u on each axis, cost
+    # sum_t ||p_t - r_t||^2 + 0.01 ||u_t||^2 with the ramp r_t = 0.06 t, so that the
+    # optimum needs a control of about 0.6 at every step (the time index rides in the
+    # state). The optimum, a least-squares problem in U, is computed in closed form.
+    a = np.tril(np.ones((H, H))) * 0.1  # p_t = A u for one axis
+    ramp = 0.06 * np.arange(1, H + 1)
     hess = a.T @ a + 0.01 * np.eye(H)
-    target = 0.1
-    u_star = np.linalg.solve(hess, a.T @ np.full(H, target))
+    u_star = np.linalg.solve(hess, a.T @ ramp)
     u_star = np.stack([u_star, u_star], axis=1)
+
+    def dynamics(key, x, u):
+        del key
+        return jnp.concatenate([x[:2] + 0.1 * u, x[2:] + 1.0])
 
     def cost(x, u, nx):
         del x
-        return jnp.sum((nx - target) ** 2) + 0.01 * jnp.sum(u**2)
+        return jnp.sum((nx[:2] - 0.06 * nx[2]) ** 2) + 0.01 * jnp.sum(u**2)
 
     problem = ModelProblem(
-        model=PROBLEM.model, state=PROBLEM.state, cost_fn=cost, action_dim=NU
+        model=AnalyticModel(dynamics),
+        state=jnp.zeros(3, jnp.float32),
+        cost_fn=cost,
+        action_dim=NU,
     )
     planner = presets.mppi(
         horizon=H,
@@ -133,8 +142,12 @@ def test_lqr_oracle(key):
     )
     state = planner.init(jax.random.key(1))
     controls, _, _ = jax.jit(planner.plan)(key, state, problem)
-    # Tolerance: Monte-Carlo error of 4000 samples over 20 iterations.
     assert np.all(np.abs(u_star) <= 1.0)
+    # Every step of the optimum is far from 0 (and from the start mean), so a planner
+    # that leaves any step at its initial value fails the tolerance below.
+    assert np.all(np.abs(u_star) > 0.35)
+    # Tolerance: Monte-Carlo error of 4000 samples over 20 iterations (measured
+    # max error 0.022-0.046 over keys 0-5); 0.08 is under a quarter of the smallest |u*|.
     np.testing.assert_allclose(controls, u_star, atol=0.08)
 
 

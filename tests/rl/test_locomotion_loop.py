@@ -94,14 +94,21 @@ def test_locomotion_settings_build(planner):
 
 def test_cached_result_written_before_new_train_settings_is_reused(tmp_path):
     # A result.json whose config predates settings added at their defaults is still
-    # the same run: run_one returns it without training.
+    # the same run: run_one returns it without training (the same code wrote it).
     import json
+
+    from vimpc.experiments.provenance import code_version
 
     settings = ("episodes=1", "task.episode_length=4")
     config = apply_overrides(LoopConfig(task="cartpole_swingup"), settings).to_dict()
     for name in ("normalize_targets", "fixed_holdout"):
         config["train"].pop(name)
-    cached = {"config": config, "returns": [1.0], "marker": "cached"}
+    cached = {
+        "config": config,
+        "returns": [1.0],
+        "marker": "cached",
+        "code_version": code_version(),
+    }
     (tmp_path / "result.json").write_text(json.dumps(cached))
     out = mbrl_repro.run_one(
         task="cartpole_swingup",

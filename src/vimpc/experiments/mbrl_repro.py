@@ -26,8 +26,11 @@ from typing import Any
 import jax
 import numpy as np
 
+from vimpc.experiments.bench import git_commit
+from vimpc.experiments.provenance import code_version
+from vimpc.rl.checkpoint import CHECKPOINT, atomic_write_text
 from vimpc.rl.config import LoopConfig, apply_overrides
-from vimpc.rl.loop import oracle_episodes, train
+from vimpc.rl.loop import CONFIG_FILE, oracle_episodes, train
 
 PLANNERS = ("pets", "paets", "mppi")
 
@@ -96,6 +99,15 @@ def planner_settings(planner: str, task: str) -> tuple[str, ...]:
     return tuple(out)
 
 
+def _run_code_version(out_dir: Path) -> str | None:
+    """The code version stored in a run directory's ``config.json`` (None if none)."""
+    try:
+        meta = json.loads((out_dir / CONFIG_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    return meta.get("code_version") if isinstance(meta, dict) else None
+
+
 def _resolved(config: dict[str, Any]) -> dict[str, Any] | None:
     try:
         return LoopConfig.from_dict(config).to_dict()
@@ -115,17 +127,28 @@ def run_one(
 ) -> dict[str, Any]:
     """One MBRL run (and its oracle episode), cached as ``result.json`` in ``out_dir``.
 
+    The cached result is returned when its config and its ``code_version``
+    (:func:`vimpc.experiments.provenance.code_version`) match the current ones; a
+    checkpoint is resumed only if ``config.json`` names the current code version,
+    and otherwise the run starts afresh.
+
     Returns:
-        ``{"planner", "seed", "returns", "random_return", "oracle_return", ...}``.
+        ``{"planner", "seed", "returns", "random_return", "oracle_return",
+        "code_version", ...}``.
     """
     out_dir = Path(out_dir)
     result_file = out_dir / "result.json"
     config = apply_overrides(LoopConfig(task=task, planner=planner), settings)
+    version = code_version()
     if result_file.is_file():
         cached = json.loads(result_file.read_text())
         # Through from_dict, so that settings added since (at their defaults) match.
         stored = cached.get("config")
-        if stored is not None and _resolved(stored) == config.to_dict():
+        if (
+            stored is not None
+            and _resolved(stored) == config.to_dict()
+            and cached.get("code_version") == version
+        ):
             return cached
 
     def show(event):
@@ -137,14 +160,18 @@ def run_one(
             )
 
     key = jax.random.key(seed)
-    resume = (out_dir / "checkpoint.pkl").is_file()
+    checkpoint = out_dir / CHECKPOINT
+    resume = checkpoint.is_file() and _run_code_version(out_dir) == version
+    if checkpoint.is_file() and not resume:
+        # Episodes of other code must not be continued (nor survive a kill).
+        checkpoint.unlink()
     _, metrics = train(
         key,
         config,
         out_dir=out_dir,
         resume=resume,
         progress_fn=show,
-        extra_config={"seed": seed},
+        extra_config={"seed": seed, "commit": git_commit(), "code_version": version},
     )
     kinds = metrics["kind"]
     returns = metrics["return"][kinds == "mpc"].tolist()
@@ -165,8 +192,8 @@ def run_one(
         if returns
         else None,
         "config": config.to_dict(),
+        "code_version": version,
     }
-    from vimpc.rl.checkpoint import atomic_write_text
 
     atomic_write_text(result_file, json.dumps(result, indent=2) + "\n")
     return result
@@ -175,7 +202,22 @@ def run_one(
 def summarize(
     results: list[dict[str, Any]], label: str, threshold: float = 0.9
 ) -> dict[str, Any]:
-    """One reproduction row from the runs of one planner (several seeds)."""
+    """One reproduction row from the runs of one planner (several seeds).
+
+    ``episodes_to_90pct_oracle`` is, per seed, the first MPC episode (1-based) whose
+    return is at least ``oracle - (1 - threshold) * |oracle|``, with ``oracle`` the
+    mean oracle return over seeds (``threshold * oracle`` when it is positive, and
+    still below the oracle when it is negative); None where no episode gets there.
+
+    Args:
+        results: :func:`run_one` results of one planner, one per seed.
+        label: the row's label.
+        threshold: the fraction of the oracle's return to reach.
+
+    Returns:
+        The row (``returns_by_episode``, ``oracle_return``, ``mean_return`` of the
+        last episodes, ``episodes_to_90pct_oracle``, ...).
+    """
     returns = [r["returns"] for r in results]
     oracles = [r["oracle_return"] for r in results if r["oracle_return"] is not None]
     oracle = float(np.mean(oracles)) if oracles else None
@@ -203,9 +245,11 @@ def summarize(
         else None,
     }
     if oracle is not None:
+        # For a negative oracle, threshold * oracle would lie above the oracle.
+        target = oracle - (1.0 - threshold) * abs(oracle)
         reached = []
         for r in returns:
-            hits = [i + 1 for i, v in enumerate(r) if v >= threshold * oracle]
+            hits = [i + 1 for i, v in enumerate(r) if v >= target]
             reached.append(hits[0] if hits else None)
         row["episodes_to_90pct_oracle"] = reached
         row["all_seeds_reach_90pct"] = all(x is not None for x in reached)

@@ -119,6 +119,22 @@ def open_loop(
     return out
 
 
+def cost_summary(episode_costs: np.ndarray) -> tuple[float, float]:
+    """Mean episode cost and the half-width of its normal 95 % interval.
+
+    Args:
+        episode_costs: ``[E]`` total cost of each episode.
+
+    Returns:
+        ``(mean, 1.96 * std / sqrt(E))`` with the sample std (``ddof=1``); the
+        half-width is 0 for a single episode.
+    """
+    costs = np.asarray(episode_costs, np.float64).reshape(-1)
+    num = costs.shape[0]
+    ci = 1.96 * costs.std(ddof=1) / math.sqrt(num) if num > 1 else 0.0
+    return float(costs.mean()), float(ci)
+
+
 def closed_loop(
     task_name: str,
     planner_name: str,
@@ -148,16 +164,16 @@ def closed_loop(
     result = control.run_episodes(key_run, controller, num_episodes=episodes)
     costs = np.asarray(result.costs, np.float64).sum(axis=1)
     nonfinite_steps = int(np.sum(np.asarray(result.info.num_finite) == 0))
-    ci = 1.96 * costs.std(ddof=1) / math.sqrt(episodes) if episodes > 1 else 0.0
+    mean_cost, ci = cost_summary(costs)
     return {
         "task": task_name,
         "planner": planner_name,
         "episodes": episodes,
         "seed": seed,
         "success_rate": float(np.mean(np.asarray(result.success))),
-        "mean_cost": float(costs.mean()),
-        "cost_ci95": float(ci),
-        "mean_return": float(-costs.mean()),
+        "mean_cost": mean_cost,
+        "cost_ci95": ci,
+        "mean_return": -mean_cost,
         "ms_per_step_median": float(np.median(timing.ms_per_step)),
         "compile_s": float(timing.compile_s),
         "steps_without_finite_cost": nonfinite_steps,

@@ -37,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vimpc.planners import build_planner
+from vimpc.routes import route_labels
 from vimpc.tasks import make_task
 
 # Table 6 (success rate in %, cost of the successful trials in 1e3); MPPI's cost is
@@ -101,6 +102,52 @@ def first_arrival(task, states: np.ndarray, tolerance: float = 1.0) -> np.ndarra
     first_hit = np.where(hit.any(axis=1), hit.argmax(axis=1), states.shape[1])
     first_near = np.where(near.any(axis=1), near.argmax(axis=1), states.shape[1])
     return np.where(first_near < first_hit, first_near, -1)
+
+
+def trial_stats(
+    *,
+    success: np.ndarray,
+    crashed: np.ndarray,
+    costs: np.ndarray,
+    arrival: np.ndarray,
+    final_dist: np.ndarray,
+) -> dict[str, float | None]:
+    """The statistics of one table-6 row from ``E`` closed-loop trials.
+
+    Args:
+        success: ``[E]`` bool, the task's success of each trial.
+        crashed: ``[E]`` bool, whether the trial ever entered an obstacle.
+        costs: ``[E, T]`` per-step costs.
+        arrival: ``[E]`` :func:`first_arrival` steps (``-1``: never).
+        final_dist: ``[E]`` final distance to the goal.
+
+    Returns:
+        ``success_rate``, ``mean_cost`` (of the successful trials, None if none),
+        ``crash_rate``, ``mean_cost_all``, ``median_final_dist``, ``reach_rate``,
+        ``mean_cost_to_goal`` (the costs of the steps before the arrival) and
+        ``mean_steps_to_goal`` (both None if no trial arrives).
+    """
+    success = np.asarray(success, bool)
+    crashed = np.asarray(crashed, bool)
+    costs = np.asarray(costs, np.float64)
+    arrival = np.asarray(arrival)
+    episode_cost = costs.sum(axis=1)
+    reached = arrival >= 0
+    cost_to_goal = np.array(
+        [costs[i, :a].sum() for i, a in enumerate(arrival) if a >= 0]
+    )
+    return {
+        "success_rate": float(success.mean()),
+        "mean_cost": float(episode_cost[success].mean()) if success.any() else None,
+        "crash_rate": float(crashed.mean()),
+        "mean_cost_all": float(episode_cost.mean()),
+        "median_final_dist": float(np.median(final_dist)),
+        # The reference code ends an episode at the goal: reached before any
+        # crash, and the cost up to then (a second reading of table 6).
+        "reach_rate": float(reached.mean()),
+        "mean_cost_to_goal": float(cost_to_goal.mean()) if reached.any() else None,
+        "mean_steps_to_goal": float(arrival[reached].mean()) if reached.any() else None,
+    }
 
 
 def _rows_to_console(rows: list[dict[str, Any]]) -> str:
@@ -266,31 +313,18 @@ def run_table6(
             key, task, planner, warm, trials, task.episode_length, action_noise_std
         )
         wall = time.perf_counter() - start
-        success = np.asarray(jax.vmap(task.success)(jnp.asarray(states)))
-        crashed = np.asarray(jax.vmap(task.crashed)(jnp.asarray(states)))
-        episode_cost = costs.sum(axis=1)
-        arrival = first_arrival(task, states)
-        reached = arrival >= 0
-        cost_to_goal = np.array(
-            [costs[i, :a].sum() for i, a in enumerate(arrival) if a >= 0]
-        )
         final_dist = np.linalg.norm(
             states[:, -1, :2] - np.asarray(task.goal)[None], axis=1
         )
         row = {
             "label": label,
-            "success_rate": float(success.mean()),
-            "mean_cost": float(episode_cost[success].mean()) if success.any() else None,
-            "crash_rate": float(crashed.mean()),
-            "mean_cost_all": float(episode_cost.mean()),
-            "median_final_dist": float(np.median(final_dist)),
-            # The reference code ends an episode at the goal: reached before any
-            # crash, and the cost up to then (a second reading of table 6).
-            "reach_rate": float(reached.mean()),
-            "mean_cost_to_goal": float(cost_to_goal.mean()) if reached.any() else None,
-            "mean_steps_to_goal": float(arrival[reached].mean())
-            if reached.any()
-            else None,
+            **trial_stats(
+                success=np.asarray(jax.vmap(task.success)(jnp.asarray(states))),
+                crashed=np.asarray(jax.vmap(task.crashed)(jnp.asarray(states))),
+                costs=costs,
+                arrival=first_arrival(task, states),
+                final_dist=final_dist,
+            ),
             "cost_lower_bound": bound,
             "trials": int(trials),
             "wall_s": wall,
@@ -342,18 +376,34 @@ def _write_json(path: pathlib.Path, payload: dict[str, Any]) -> None:
     tmp.replace(path)
 
 
-def route_labels(positions: np.ndarray, points) -> list[str]:
-    """Route of each path ``positions[S, T, 2]``: the side of each route point passed.
+def feasible_routes(
+    positions: np.ndarray,
+    points,
+    goal,
+    collide: np.ndarray,
+    *,
+    tolerance: float = 1.0,
+) -> list[str]:
+    """The distinct routes (:func:`vimpc.routes.route_labels`) of the feasible paths.
 
-    The sign of the angle swept by ``p_t - c`` per point ``c`` (its winding), one
-    letter per point.
+    A path ``positions[s]`` is feasible if it never collides and ends within
+    ``tolerance`` of ``goal``; fig. 5 counts the routes these paths take.
+
+    Args:
+        positions: ``[S, T, 2]`` paths.
+        points: ``[C, 2]`` route points.
+        goal: ``[2]`` goal position.
+        collide: ``[S]`` bool, whether each path ever enters an obstacle.
+        tolerance: the largest final distance to the goal.
+
+    Returns:
+        The sorted distinct labels of the feasible paths.
     """
     positions = np.asarray(positions, np.float64)
-    centres = np.asarray(points, np.float64).reshape(-1, 2)
-    rel = positions[:, None] - centres[None, :, None]
-    angle = np.unwrap(np.arctan2(rel[..., 1], rel[..., 0]), axis=-1)
-    swept = angle[..., -1] - angle[..., 0]
-    return ["".join("L" if a < 0 else "R" for a in row) for row in swept]
+    labels = route_labels(positions, points)
+    final = np.linalg.norm(positions[:, -1] - np.asarray(goal)[None], axis=1)
+    feasible = ~np.asarray(collide, bool) & (final < tolerance)
+    return sorted({lab for lab, ok in zip(labels, feasible, strict=True) if ok})
 
 
 def run_fig5(
@@ -407,14 +457,12 @@ def run_fig5(
         ),
     ]
     refined = snapshots[-1][1]
-    labels = route_labels(refined, task.route_points())
     best = int(np.argmax(np.asarray(info.log_weights)))
     collide = np.asarray(
         jax.vmap(lambda s: jnp.any(task.in_collision(s)))(jnp.asarray(refined))
     )
     final = np.linalg.norm(refined[:, -1] - np.asarray(task.goal)[None], axis=1)
-    feasible = (~collide) & (final < 1.0)
-    routes = sorted({lab for lab, ok in zip(labels, feasible, strict=True) if ok})
+    routes = feasible_routes(refined, task.route_points(), task.goal, collide)
     figures = []
     try:
         from vimpc.plotting.svmpc import plot_fig5

@@ -1,0 +1,52 @@
+"""The metrics of ``vimpc plan`` and ``vimpc run`` (experiments/planning.py)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from vimpc.experiments.planning import cost_summary, open_loop
+
+
+def _side(path, centre):
+    """ "L" if the summed turns of ``path - centre`` are clockwise, else "R"."""
+    rel = np.asarray(path, np.float64)[:, :2] - np.asarray(centre, np.float64)
+    a, b = rel[:-1], rel[1:]
+    turns = np.arctan2(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0], np.sum(a * b, axis=1))
+    return "L" if turns.sum() < 0 else "R"
+
+
+@pytest.mark.parametrize(
+    "costs, mean, half_width",
+    [
+        # std (ddof=1) of 1, 2, 3 is 1.
+        ([1.0, 2.0, 3.0], 2.0, 1.96 / math.sqrt(3.0)),
+        # std of (10, 14) is sqrt(8).
+        ([10.0, 14.0], 12.0, 1.96 * math.sqrt(8.0) / math.sqrt(2.0)),
+        ([5.0, 5.0, 5.0, 5.0], 5.0, 0.0),
+        ([7.5], 7.5, 0.0),  # one episode: no spread to estimate
+    ],
+)
+def test_cost_summary_is_the_normal_95_interval(costs, mean, half_width):
+    got_mean, got_ci = cost_summary(np.array(costs))
+    assert got_mean == pytest.approx(mean, rel=1e-12)
+    assert got_ci == pytest.approx(half_width, rel=1e-12, abs=1e-12)
+
+
+def test_paets_mode_mass_is_the_pi_mass_of_each_components_route():
+    # PaETS on the three-obstacle toy (Okada & Taniguchi 2019, fig. 1): the reported
+    # mass is the mixture weight pi summed over the components whose mean path takes
+    # each route, labelled here by summed turns instead of unwrapped angles.
+    out = open_loop("pointmass_obstacles", "paets", seed=0, num_posterior=16)
+    task = out["task"]
+    states, pi = out["component_states"], out["component_weights"]
+    assert states.shape[0] == pi.shape[0] == 5
+    expected: dict[str, float] = {}
+    for path, weight in zip(states, pi / pi.sum(), strict=True):
+        label = "".join(_side(path, c) for c in task.route_points())
+        expected[label] = expected.get(label, 0.0) + float(weight)
+    assert out["mode_mass"] == pytest.approx(expected, abs=1e-9)
+    assert out["modes"] == sum(m >= 0.1 for m in expected.values())
+    # The mixture keeps several routes from the start (the paper's claim); a
+    # collapsed update would leave one.
+    assert out["modes"] >= 2

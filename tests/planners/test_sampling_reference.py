@@ -1,0 +1,366 @@
+"""VI-MPC iterations against independent NumPy float64 references.
+
+* PaETS (Okada & Taniguchi 2019): one iteration with kappa > 0 inside the planner:
+  the component allocation of the samples, CEM elites, the normalised entropy bonus
+  of eq. (35)-(36) under the mixture density, and weighted EM, eq. (29)-(33), written
+  with explicit loops over components and samples.
+* The mixture's per-component sample counts (systematic and categorical).
+* MPPI with ``update_std=True`` (eq. 4 with the variance), ``include_nominal`` and
+  the mixture ``selection`` options.
+
+Only the random numbers come from JAX, along the key path that ``plan`` documents.
+"""
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from vimpc.distributions import mixture
+from vimpc.distributions.mixture import MixtureParams
+from vimpc.planners import presets
+from vimpc.planners.sampling import SamplingState
+
+H, NU, M, N = 4, 2, 3, 60
+rng = np.random.default_rng(7)
+TARGET = rng.uniform(-0.5, 0.5, (H, NU))
+
+
+class Quad(eqx.Module):
+    """Cost ``||U - target||^2`` per sequence (P = 1), an empty pytree."""
+
+    def evaluate(self, key, controls):
+        del key
+        target = jnp.asarray(TARGET, controls.dtype)
+        return jnp.sum((controls - target[None]) ** 2, axis=(1, 2))[:, None]
+
+
+def np_cost(controls):
+    return np.sum((controls - TARGET[None]) ** 2, axis=(1, 2))
+
+
+def _standard():
+    # The VI-MPC planners run under standard promotion rules (as elsewhere in tests).
+    return jax.numpy_rank_promotion("allow"), jax.numpy_dtype_promotion("standard")
+
+
+def iteration_keys(key):
+    """``(key_sample, key_assign, key_eval, key_mean)`` of the first iteration."""
+    _, key_iter = jax.random.split(key)
+    return jax.random.split(key_iter, 4)
+
+
+def np_lse(values, axis=None):
+    top = np.max(values, axis=axis, keepdims=True)
+    out = top + np.log(np.sum(np.exp(values - top), axis=axis, keepdims=True))
+    return np.squeeze(out, axis=axis) if axis is not None else out.item()
+
+
+def np_diag_log_normal(a, mean, std):
+    return float(
+        np.sum(
+            -0.5 * ((a - mean) / std) ** 2 - np.log(std) - 0.5 * math.log(2 * math.pi)
+        )
+    )
+
+
+def np_systematic_components(offset, log_pi, num):
+    """Component of each sample: the inverse CDF of pi at ``(k + offset) / num``."""
+    cdf = np.cumsum(np.exp(log_pi))
+    comps = []
+    for k in range(num):
+        u = (k + offset) / num
+        m = 0
+        while m < len(cdf) - 1 and cdf[m] < u:
+            m += 1
+        comps.append(m)
+    return np.array(comps)
+
+
+def _mixture_params():
+    means = rng.uniform(-0.6, 0.6, (M, H, NU))
+    stds = rng.uniform(0.2, 0.5, (M, H, NU))
+    log_pi = np.log(np.array([0.5, 0.3, 0.2]))
+    return log_pi, means, stds
+
+
+def np_paets_iteration(key, log_pi, means, stds, *, kappa, num_elites, alpha, std_min):
+    key_sample, key_assign, _, _ = iteration_keys(key)
+    noise = np.asarray(jax.random.normal(key_sample, (N, H, NU)), np.float64)
+    offset = float(jax.random.uniform(key_assign, ()))
+    comps = np_systematic_components(offset, log_pi, N)
+    controls = np.clip(means[comps] + stds[comps] * noise, -1.0, 1.0)
+    costs = np_cost(controls)
+    # CEM elites: the num_elites lowest costs get log f = 0.
+    elite = np.zeros(N, bool)
+    elite[np.argsort(costs)[:num_elites]] = True
+    log_f = np.where(elite, 0.0, -np.inf)
+    # Eq. (35)-(36): kappa times -log q min-max normalised over the samples.
+    joint = np.array(
+        [
+            [
+                log_pi[m] + np_diag_log_normal(controls[k], means[m], stds[m])
+                for k in range(N)
+            ]
+            for m in range(M)
+        ]
+    )  # [M, N]
+    neg_log_q = -np_lse(joint, axis=0)
+    bonus = kappa * (neg_log_q - neg_log_q.min()) / (neg_log_q.max() - neg_log_q.min())
+    log_lik = log_f + bonus
+    log_w = log_lik - np_lse(log_lik)
+    w = np.exp(log_w)
+    # Weighted EM: responsibilities eta, N_m, then the weighted moments.
+    eta = np.exp(joint - np_lse(joint, axis=0)[None])
+    new_log_pi = np.zeros(M)
+    new_means = np.zeros_like(means)
+    new_var = np.zeros_like(stds)
+    n_m = np.array([np.sum(eta[m] * w) for m in range(M)])
+    for m in range(M):
+        omega = eta[m] * w / n_m[m]
+        new_means[m] = np.einsum("k,khu->hu", omega, controls)
+        new_var[m] = np.einsum("k,khu->hu", omega, (controls - new_means[m]) ** 2)
+        new_log_pi[m] = math.log(n_m[m] / n_m.sum())
+    new_means = alpha * means + (1 - alpha) * new_means
+    new_std = np.maximum(np.sqrt(alpha * stds**2 + (1 - alpha) * new_var), std_min)
+    return dict(
+        controls=controls,
+        comps=comps,
+        log_w=log_w,
+        log_pi=new_log_pi,
+        means=new_means,
+        stds=new_std,
+        bonus=bonus,
+    )
+
+
+def _paets(kappa, alpha=0.1, **kw):
+    return presets.paets(
+        horizon=H,
+        action_dim=NU,
+        num_samples=N,
+        num_iterations=1,
+        num_components=M,
+        kappa=kappa,
+        alpha=alpha,
+        num_elites=12,
+        std_min=1e-3,
+        **kw,
+    )
+
+
+def _mixture_state(log_pi, means, stds):
+    params = MixtureParams(
+        jnp.asarray(log_pi, jnp.float32),
+        jnp.asarray(means, jnp.float32),
+        jnp.asarray(stds, jnp.float32),
+    )
+    return SamplingState(dist=params, step=jnp.zeros((), jnp.int32))
+
+
+@pytest.mark.parametrize("kappa", [0.0, 2.0])
+def test_paets_iteration_with_entropy_bonus_matches_numpy(kappa):
+    log_pi, means, stds = _mixture_params()
+    key = jax.random.key(13)
+    planner = _paets(kappa)
+    r1, r2 = _standard()
+    with r1, r2:
+        controls, state, info = jax.jit(planner.plan)(
+            key, _mixture_state(log_pi, means, stds), Quad()
+        )
+    ref = np_paets_iteration(
+        key, log_pi, means, stds, kappa=kappa, num_elites=12, alpha=0.1, std_min=1e-3
+    )
+    if kappa > 0:
+        # The bonus spreads the elites' weights: not one of them keeps 1/12.
+        elite_w = np.exp(ref["log_w"][np.isfinite(ref["log_w"])])
+        assert np.ptp(elite_w) > 0.05
+    # float32 against float64: log-weights of 12 elites to 1e-4 (the bonus is up to
+    # e^2), EM moments of 60 samples to 1e-5.
+    np.testing.assert_allclose(
+        np.exp(info.log_weights), np.exp(ref["log_w"]), atol=1e-5
+    )
+    np.testing.assert_allclose(state.dist.log_pi, ref["log_pi"], atol=1e-4)
+    np.testing.assert_allclose(state.dist.means, ref["means"], atol=1e-5)
+    np.testing.assert_allclose(state.dist.stds, ref["stds"], atol=1e-5)
+    heaviest = int(np.argmax(ref["log_pi"]))
+    np.testing.assert_allclose(
+        controls, np.clip(ref["means"][heaviest], -1, 1), atol=1e-5
+    )
+    np.testing.assert_allclose(info.costs, np_cost(ref["controls"]), rtol=1e-5)
+
+
+def test_entropy_bonus_favours_improbable_elites():
+    """kappa > 0 raises the weight of the elites that q found least probable."""
+    log_pi, means, stds = _mixture_params()
+    key = jax.random.key(13)
+    ref = np_paets_iteration(
+        key, log_pi, means, stds, kappa=2.0, num_elites=12, alpha=0.0, std_min=1e-3
+    )
+    planner = _paets(2.0, alpha=0.0)
+    r1, r2 = _standard()
+    with r1, r2:
+        _, _, info = jax.jit(planner.plan)(
+            key, _mixture_state(log_pi, means, stds), Quad()
+        )
+    w = np.exp(np.asarray(info.log_weights, np.float64))
+    elite = np.isfinite(ref["log_w"])
+    # Among the elites, the weight grows with the bonus (rank correlation 1).
+    order = np.argsort(ref["bonus"][elite])
+    assert np.all(np.diff(w[elite][order]) > -1e-7)
+    assert w[elite][order][-1] > 2.0 * w[elite][order][0]
+
+
+@pytest.mark.parametrize("num", [7, 10, 60])
+def test_systematic_component_counts_follow_pi(num):
+    log_pi, means, stds = _mixture_params()
+    # Components told apart by their means: zero noise returns the component's mean.
+    means = np.stack([np.full((H, NU), v) for v in (-0.6, 0.0, 0.6)])
+    dist = mixture(horizon=H, action_dim=NU, num_components=M)
+    params = MixtureParams(
+        jnp.asarray(log_pi, jnp.float32),
+        jnp.asarray(means, jnp.float32),
+        jnp.asarray(stds, jnp.float32),
+    )
+    for seed in range(5):
+        key = jax.random.key(seed)
+        out = np.asarray(dist.sample(key, params, jnp.zeros((num, H, NU))))
+        comps = np.rint(out[:, 0, 0] / 0.6).astype(int) + 1
+        offset = float(jax.random.uniform(key, ()))
+        np.testing.assert_array_equal(
+            comps, np_systematic_components(offset, log_pi, num)
+        )
+        counts = np.bincount(comps, minlength=M)
+        # Systematic allocation: each count is N pi_m rounded down or up.
+        expected = num * np.exp(log_pi)
+        assert np.all(np.abs(counts - expected) < 1.0), (counts, expected)
+
+
+def test_categorical_component_counts_are_multinomial():
+    log_pi, _, stds = _mixture_params()
+    means = np.stack([np.full((H, NU), v) for v in (-0.6, 0.0, 0.6)])
+    dist = mixture(
+        horizon=H, action_dim=NU, num_components=M, component_sampling="categorical"
+    )
+    params = MixtureParams(
+        jnp.asarray(log_pi, jnp.float32),
+        jnp.asarray(means, jnp.float32),
+        jnp.asarray(stds, jnp.float32),
+    )
+    num, draws = 50, 200
+    counts = []
+    for seed in range(draws):
+        out = np.asarray(
+            dist.sample(jax.random.key(seed), params, jnp.zeros((num, H, NU)))
+        )
+        counts.append(
+            np.bincount(np.rint(out[:, 0, 0] / 0.6).astype(int) + 1, minlength=M)
+        )
+    counts = np.array(counts)
+    pi = np.exp(log_pi)
+    # Mean count N pi (5 standard errors of the mean over 200 draws) and the
+    # multinomial spread N pi (1 - pi) (within 30 %), which systematic lacks.
+    se = np.sqrt(num * pi * (1 - pi) / draws)
+    assert np.all(np.abs(counts.mean(axis=0) - num * pi) < 5 * se)
+    np.testing.assert_allclose(counts.var(axis=0), num * pi * (1 - pi), rtol=0.3)
+
+
+def test_mppi_with_update_std_matches_weighted_moments():
+    key = jax.random.key(4)
+    temperature = 0.3
+    planner = presets.mppi(
+        horizon=H,
+        action_dim=NU,
+        num_samples=N,
+        num_iterations=1,
+        temperature=temperature,
+        update_std=True,
+        alpha=0.2,
+        init_std=0.4,
+        std_min=0.05,
+    )
+    state = planner.init(jax.random.key(0))
+    r1, r2 = _standard()
+    with r1, r2:
+        controls, new_state, info = jax.jit(planner.plan)(key, state, Quad())
+    key_sample = iteration_keys(key)[0]
+    noise = np.asarray(jax.random.normal(key_sample, (N, H, NU)), np.float64)
+    samples = np.clip(0.4 * noise, -1.0, 1.0)
+    costs = np_cost(samples)
+    # Eq. (34): exp(-(c - c_min) / ((c_max - c_min) lambda)), normalised.
+    logits = -(costs - costs.min()) / ((costs.max() - costs.min()) * temperature)
+    w = np.exp(logits) / np.sum(np.exp(logits))
+    mean = np.tensordot(w, samples, axes=1)
+    var = np.tensordot(w, (samples - mean) ** 2, axes=1)
+    mean = 0.2 * 0.0 + 0.8 * mean
+    std = np.maximum(np.sqrt(0.2 * 0.4**2 + 0.8 * var), 0.05)
+    np.testing.assert_allclose(np.exp(info.log_weights), w, atol=1e-6)
+    np.testing.assert_allclose(new_state.dist.mean, mean, atol=1e-5)
+    np.testing.assert_allclose(new_state.dist.std, std, atol=1e-5)
+    np.testing.assert_allclose(controls, mean, atol=1e-5)
+    # With the default update_std=False the spread stays at init_std.
+    fixed = presets.mppi(
+        horizon=H, action_dim=NU, num_samples=N, num_iterations=1, init_std=0.4
+    )
+    with r1, r2:
+        _, fixed_state, _ = jax.jit(fixed.plan)(
+            key, fixed.init(jax.random.key(0)), Quad()
+        )
+    np.testing.assert_array_equal(
+        fixed_state.dist.std, np.full((H, NU), 0.4, np.float32)
+    )
+
+
+@pytest.mark.parametrize("name", ["cem", "paets"])
+def test_include_nominal_evaluates_the_current_mean_as_sample_zero(name):
+    key = jax.random.key(6)
+    factory = presets.cem if name == "cem" else presets.paets
+    planner = factory(
+        horizon=H, action_dim=NU, num_samples=N, num_iterations=1, include_nominal=True
+    )
+    if name == "cem":
+        mean = rng.uniform(-0.4, 0.4, (H, NU))
+        state = planner.init(jax.random.key(0), jnp.asarray(mean, jnp.float32))
+    else:
+        log_pi, means, stds = _mixture_params()
+        state = _mixture_state(log_pi, means, stds)
+        mean = means[int(np.argmax(log_pi))]  # the executed ("heaviest") sequence
+    r1, r2 = _standard()
+    with r1, r2:
+        _, _, info = jax.jit(planner.plan)(key, state, Quad())
+        _, _, plain = jax.jit(
+            factory(horizon=H, action_dim=NU, num_samples=N, num_iterations=1).plan
+        )(key, state, Quad())
+    np.testing.assert_allclose(info.costs[0], np_cost(mean[None])[0], rtol=1e-5)
+    # Only sample 0 is replaced.
+    np.testing.assert_allclose(info.costs[1:], plain.costs[1:], rtol=1e-6)
+    assert abs(float(plain.costs[0]) - float(info.costs[0])) > 1e-3
+
+
+@pytest.mark.parametrize("selection", ["heaviest", "weighted", "sample"])
+def test_mixture_selection_executes_the_documented_sequence(selection):
+    log_pi, means, stds = _mixture_params()
+    key = jax.random.key(8)
+    planner = _paets(0.5, selection=selection)
+    r1, r2 = _standard()
+    with r1, r2:
+        controls, state, _ = jax.jit(planner.plan)(
+            key, _mixture_state(log_pi, means, stds), Quad()
+        )
+    pi = np.exp(np.asarray(state.dist.log_pi, np.float64))
+    new_means = np.asarray(state.dist.means, np.float64)
+    if selection == "heaviest":
+        expected = new_means[np.argmax(pi)]
+    elif selection == "weighted":
+        expected = np.einsum("m,mhu->hu", pi, new_means)
+    else:
+        # The component drawn by weight with the key left after the last iteration.
+        key_last, _ = jax.random.split(key)
+        expected = new_means[int(jax.random.categorical(key_last, state.dist.log_pi))]
+    np.testing.assert_allclose(controls, np.clip(expected, -1, 1), atol=1e-6)
+    if selection == "weighted":
+        # A blend of distinct means is none of them.
+        assert np.min(np.abs(new_means - expected[None]).max(axis=(1, 2))) > 1e-2
