@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: demo test lint bench slow clean
+.PHONY: demo test lint bench slow mutate planted clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,8 +23,17 @@ slow: $(VENV)/.installed
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check src tests benchmarks
 
+# Mutation testing of the update-rule code (docs/testing.md); about an hour on 2 cores.
+mutate: $(VENV)/.installed
+	$(VENV)/bin/mutmut run --max-children $(or $(JOBS),2)
+	mkdir -p runs && $(PY) tools/mutation_report.py --json runs/mutation.json
+
+# Known bugs planted one at a time; each must fail a default-suite test.
+planted: $(VENV)/.installed
+	$(PY) tools/planted_bugs.py
+
 bench: $(VENV)/.installed
 	$(VENV)/bin/vimpc bench --json
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	rm -rf $(VENV) runs .pytest_cache mutants

@@ -16,9 +16,9 @@ The default suite keeps one short case per family (VI-MPC: CEM; SV-MPC; SMC), ab
 40 s on two CPU cores; the task defaults of all six planners (CEM, MPPI, PETS, PaETS,
 SV-MPC, SMC-SIR) with ten episodes each are ``slow``.
 
-Thresholds come from runs over seeds 0-3 on CPU (issue 9; the numbers are in the
-comments of ``CASES``); a fixed key makes each case deterministic on one platform, and
-the margins leave room for another platform's different random streams.
+Thresholds come from runs over seeds 0-1 (some 0-3) on CPU (issue 9; the numbers are
+in the comments of ``CASES``); a fixed key makes each case deterministic on one
+platform, and the margins leave room for another platform's different random streams.
 """
 
 import functools
@@ -69,14 +69,17 @@ CASES = {
         40,
         4,
     ),
-    # SV-MPC, the task defaults untouched, arrives only at steps 46-69 (one SVGD step
-    # per MPC step, temperature 1 on raw costs), so 3/10 episodes of the default 60
-    # steps end before arriving; 100 steps: 57/60 over seeds 0-3 (failures hover
-    # 0.10-0.13 from the goal, just outside goal_radius). One of 4 may fail.
+    # SV-MPC, the task defaults untouched, arrives only at steps 46-69 (with the 1/m
+    # of eq. 15 and nearly orthogonal particles each one takes about 1/8 of an MPPI
+    # step; one particle of 64 samples arrives at 40-47), so 3/10 episodes of the
+    # default 60 steps end before arriving. 100 steps: 57/60 over seeds 0-3 (the
+    # failures hover 0.10-0.13 from the goal, just outside goal_radius). One of 4 may
+    # fail.
     "svmpc-short": Case("svmpc", "pointmass_obstacles", {}, 4, 100, 3),
     # SMC (SIR) on the wall, where its defaults are tuned (horizon 50, mixture
     # proposal), with 1000 particles (defaults 1500): 16/16 over seeds 0-3. One of 4
-    # may fail: at 1500 particles 18/20 over seeds 0-1, a stall at the wall.
+    # may fail: at 1500 particles 18/20 over seeds 0-1 (stalls at the wall), at 750
+    # 14/16.
     "smc_sir-short": Case(
         "smc_sir", "pointmass_wall", {"num_samples": 1000}, 4, None, 3
     ),
@@ -171,11 +174,11 @@ def _check(case_name: str):
     )
     print(summary)  # shown by pytest -rP: the measured numbers behind the thresholds
     assert int(success.sum()) >= case.min_success, summary
-    # Measured margins (seeds 0-3): in 40-60-step episodes random shooting rarely
-    # arrives and costs 2-2.5x more than CEM/MPPI/PETS/PaETS; in SV-MPC's 100 steps
-    # it does arrive (steps 53-93) and costs 47.9-52.0 against SV-MPC's 37.4-41.2 (4
-    # episodes); on the wall it stalls: about -0.7 against SMC's -5.6. A plain "less
-    # than" is at least 6 cost units from the noise.
+    # Measured margins (key 0; SV-MPC also seeds 1-3): random shooting costs 46.2
+    # against CEM 19.5, PETS 19.7, MPPI 25.8 and PaETS 34.9 (43.8 at PaETS's budget);
+    # in SV-MPC's 100 steps it does arrive (steps 53-93) and costs 47.9-52.0 against
+    # 37.4-41.2 (4 episodes); on the wall it stalls: -0.6 against SMC's -5.6. A plain
+    # "less than" is at least 6 cost units (several standard errors) from the noise.
     assert costs.mean() < baseline, summary
     if case.task == "pointmass_obstacles":
         # A bound, not a tolerance: float32 sums of ~60 terms err by < 1e-4.
