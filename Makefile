@@ -25,7 +25,7 @@ lint: $(VENV)/.installed
 
 # Mutation testing of the update-rule code (docs/testing.md); about an hour on 2 cores.
 mutate: $(VENV)/.installed
-	$(VENV)/bin/mutmut run --max-children $(or $(JOBS),2)
+	PYTHONPATH=$(CURDIR)/mutants/src $(VENV)/bin/mutmut run --max-children $(or $(JOBS),2)
 	mkdir -p runs && $(PY) tools/mutation_report.py --json runs/mutation.json
 
 # Known bugs planted one at a time; each must fail a default-suite test.

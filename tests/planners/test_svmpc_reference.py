@@ -344,3 +344,45 @@ def test_two_iterations_chain_the_reference():
     )
     np.testing.assert_allclose(np.asarray(state.particles), second, atol=5e-5)
     np.testing.assert_allclose(np.asarray(state.log_weights), log_w, atol=2e-4)
+
+
+@pytest.mark.parametrize("name", ["sgd", "adam"])
+def test_optax_optimiser_step_matches_numpy(name):
+    """The optimiser is applied to -phi: SGD is the plain step, Adam's first step is
+    ``lr * phi / (|phi| + eps)`` (bias-corrected moments of one gradient)."""
+    import optax
+
+    sigma, temperature, lr = 0.3, 0.4, 0.02
+    optimizer = optax.sgd(lr) if name == "sgd" else optax.adam(lr)
+    planner = svmpc(
+        horizon=H,
+        action_dim=NU,
+        num_particles=M,
+        num_samples=S,
+        noise_std=sigma,
+        temperature=temperature,
+        prior="uniform",
+        optimizer=optimizer,
+    )
+    problem, problem_np = _problem()
+    theta = _start_particles()
+    key = jax.random.key(5)
+    state = planner.init(jax.random.key(0))
+    state = state._replace(
+        particles=jnp.asarray(theta, jnp.float32),
+        opt_state=optimizer.init(jnp.asarray(theta, jnp.float32)),
+    )
+    _, new_state, _ = jax.jit(planner.plan)(key, state, problem)
+    _, _, _, phi = np_svmpc_iteration(
+        theta,
+        _iteration_noise(key),
+        problem_np,
+        sigma=sigma,
+        temperature=temperature,
+        step=lr,
+    )
+    if name == "sgd":
+        expected = np.clip(theta + lr * phi, -1.0, 1.0)
+    else:
+        expected = np.clip(theta + lr * phi / (np.abs(phi) + 1e-8), -1.0, 1.0)
+    np.testing.assert_allclose(np.asarray(new_state.particles), expected, atol=2e-5)

@@ -42,17 +42,9 @@ PLANNERS: dict[str, Callable[..., Planner]] = {
 }
 
 
-def accepted_kwargs(factory: Callable[..., Any]) -> set[str] | None:
-    """Keyword names a factory accepts, following ``**kwargs`` into :func:`vimpc`."""
-    params = inspect.signature(factory).parameters
-    names = {n for n, p in params.items() if p.kind is not p.VAR_KEYWORD}
-    if any(p.kind is p.VAR_KEYWORD for p in params.values()):
-        names |= set(inspect.signature(vimpc).parameters) - {
-            "optimality",
-            "distribution",
-            "max_ent",
-        }
-    return names
+def accepted_kwargs(factory: Callable[..., Any]) -> set[str]:
+    """Keyword names a factory accepts (factories have explicit signatures)."""
+    return set(inspect.signature(factory).parameters)
 
 
 def build_planner(

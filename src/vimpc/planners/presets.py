@@ -1,8 +1,10 @@
 """The VI-MPC family as presets: CEM, MPPI, Prop-CEM, CMA-ES, PETS, PaETS, random shooting.
 
 Okada & Taniguchi 2019 (https://arxiv.org/abs/1907.04202) write a planner as
-``VIMPC(<optimality>, <distribution>, <max_ent>)``; :func:`vimpc` takes exactly that
-and every named preset is one call of it (sec. 3 and 5):
+``VIMPC(<optimality>, <distribution>, <max_ent>)`` (sec. 3 and 5). Each named preset
+is one composition ``sampling_planner(distribution=..., transform=..., kappa=...)`` of
+public pieces with an explicit signature; :func:`vimpc` takes the paper's notation
+itself as a convenience:
 
 * ``cem``      = VIMPC('CEM', 'Gaussian', False)
 * ``mppi``     = VIMPC('MPPI', 'Gaussian', False), fixed covariance as in Williams et al.
@@ -169,16 +171,90 @@ def vimpc(
     )
 
 
-def cem(*, horizon: int, action_dim: int, alpha: float = 0.1, **kwargs) -> Planner:
-    """CEM: VIMPC('CEM', 'Gaussian', False); top 10 % elites, smoothing 0.1."""
-    return vimpc(
-        "CEM",
-        "Gaussian",
-        False,
+def _gaussian_planner(
+    transform: opt.Transform,
+    *,
+    horizon: int,
+    action_dim: int,
+    num_samples: int,
+    num_iterations: int,
+    init_std: float,
+    std_min: float,
+    alpha: float,
+    update_std: bool,
+    fill: str,
+    likelihood: str,
+    include_nominal: bool,
+) -> Planner:
+    """``sampling_planner`` with a diagonal Gaussian: the body of the Gaussian presets."""
+    return sampling_planner(
+        distribution=gaussian(
+            horizon=horizon,
+            action_dim=action_dim,
+            init_std=init_std,
+            std_min=std_min,
+            alpha=alpha,
+            update_std=update_std,
+            fill=fill,
+        ),
+        transform=transform,
+        num_samples=num_samples,
+        num_iterations=num_iterations,
+        likelihood=likelihood,
+        include_nominal=include_nominal,
+    )
+
+
+def cem(
+    *,
+    horizon: int,
+    action_dim: int,
+    num_samples: int = 500,
+    num_iterations: int = 5,
+    elite_fraction: float = 0.1,
+    num_elites: int | None = None,
+    init_std: float = 0.5,
+    std_min: float = 1e-3,
+    alpha: float = 0.1,
+    update_std: bool = True,
+    fill: str = "last",
+    likelihood: str = "mean_cost",
+    include_nominal: bool = False,
+) -> Planner:
+    """CEM: VIMPC('CEM', 'Gaussian', False); top 10 % elites, smoothing 0.1.
+
+    Args:
+        horizon: H.
+        action_dim: nu.
+        num_samples: K, sequences per iteration.
+        num_iterations: U, iterations per MPC step.
+        elite_fraction: e, the share of samples kept.
+        num_elites: the elite count (overrides ``elite_fraction``).
+        init_std: initial standard deviation (normalised units).
+        std_min: floor of the updated standard deviation.
+        alpha: smoothing of the moment update.
+        update_std: match the variance (False keeps the sampling spread fixed, as
+            the CEM baseline of SV-MPC's table 6 does).
+        fill: shift fill, ``"last"`` or ``"init"``.
+        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        include_nominal: evaluate the current mean as sample 0.
+
+    Returns:
+        The planner.
+    """
+    return _gaussian_planner(
+        opt.elites(num_elites=num_elites, elite_fraction=elite_fraction),
         horizon=horizon,
         action_dim=action_dim,
+        num_samples=num_samples,
+        num_iterations=num_iterations,
+        init_std=init_std,
+        std_min=std_min,
         alpha=alpha,
-        **kwargs,
+        update_std=update_std,
+        fill=fill,
+        likelihood=likelihood,
+        include_nominal=include_nominal,
     )
 
 
@@ -186,51 +262,148 @@ def mppi(
     *,
     horizon: int,
     action_dim: int,
+    num_samples: int = 500,
+    num_iterations: int = 5,
     temperature: float = 0.1,
+    normalize: bool = True,
+    init_std: float = 0.5,
+    std_min: float = 1e-3,
+    alpha: float = 0.0,
     update_std: bool = False,
-    **kwargs,
+    fill: str = "last",
+    likelihood: str = "mean_cost",
+    include_nominal: bool = False,
 ) -> Planner:
     """MPPI: VIMPC('MPPI', 'Gaussian', False); λ = 0.1 on normalised costs (app. G).
 
     The covariance stays fixed by default, as in Williams et al.; ``update_std=True``
     gives the moment-matched variant of the paper's eq. (4).
+
+    Args:
+        horizon: H.
+        action_dim: nu.
+        num_samples: K, sequences per iteration.
+        num_iterations: U, iterations per MPC step.
+        temperature: λ > 0.
+        normalize: the min-max cost normalisation of eq. (34).
+        init_std: the sampling standard deviation (normalised units).
+        std_min: floor of the updated standard deviation (with ``update_std``).
+        alpha: smoothing of the moment update.
+        update_std: match the variance too.
+        fill: shift fill, ``"last"`` or ``"init"``.
+        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        include_nominal: evaluate the current mean as sample 0.
+
+    Returns:
+        The planner.
     """
-    return vimpc(
-        "MPPI",
-        "Gaussian",
-        False,
+    return _gaussian_planner(
+        opt.exponential(temperature=temperature, normalize=normalize),
         horizon=horizon,
         action_dim=action_dim,
-        temperature=temperature,
-        update_std=update_std,
-        **kwargs,
-    )
-
-
-def prop_cem(*, horizon: int, action_dim: int, **kwargs) -> Planner:
-    """Prop-CEM: VIMPC('PROP', 'Gaussian', False) (Goschin et al. 2013)."""
-    return vimpc(
-        "PROP", "Gaussian", False, horizon=horizon, action_dim=action_dim, **kwargs
-    )
-
-
-def cmaes(*, horizon: int, action_dim: int, **kwargs) -> Planner:
-    """CMA-ES-style rank weights: VIMPC('CMAES', 'Gaussian', False), diagonal covariance."""
-    return vimpc(
-        "CMAES", "Gaussian", False, horizon=horizon, action_dim=action_dim, **kwargs
-    )
-
-
-def pets(*, horizon: int, action_dim: int, alpha: float = 0.1, **kwargs) -> Planner:
-    """PETS's CEM: VIMPC('CEM', 'GMM(M=1)', False) (Chua et al. 2018)."""
-    return vimpc(
-        "CEM",
-        "GMM(M=1)",
-        False,
-        horizon=horizon,
-        action_dim=action_dim,
+        num_samples=num_samples,
+        num_iterations=num_iterations,
+        init_std=init_std,
+        std_min=std_min,
         alpha=alpha,
-        **kwargs,
+        update_std=update_std,
+        fill=fill,
+        likelihood=likelihood,
+        include_nominal=include_nominal,
+    )
+
+
+def prop_cem(
+    *,
+    horizon: int,
+    action_dim: int,
+    num_samples: int = 500,
+    num_iterations: int = 5,
+    init_std: float = 0.5,
+    std_min: float = 1e-3,
+    alpha: float = 0.0,
+    fill: str = "last",
+    likelihood: str = "mean_cost",
+    include_nominal: bool = False,
+) -> Planner:
+    """Prop-CEM: VIMPC('PROP', 'Gaussian', False) (Goschin et al. 2013).
+
+    Args:
+        horizon: H.
+        action_dim: nu.
+        num_samples: K, sequences per iteration.
+        num_iterations: U, iterations per MPC step.
+        init_std: initial standard deviation (normalised units).
+        std_min: floor of the updated standard deviation.
+        alpha: smoothing of the moment update.
+        fill: shift fill, ``"last"`` or ``"init"``.
+        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        include_nominal: evaluate the current mean as sample 0.
+
+    Returns:
+        The planner.
+    """
+    return _gaussian_planner(
+        opt.proportional(),
+        horizon=horizon,
+        action_dim=action_dim,
+        num_samples=num_samples,
+        num_iterations=num_iterations,
+        init_std=init_std,
+        std_min=std_min,
+        alpha=alpha,
+        update_std=True,
+        fill=fill,
+        likelihood=likelihood,
+        include_nominal=include_nominal,
+    )
+
+
+def cmaes(
+    *,
+    horizon: int,
+    action_dim: int,
+    num_samples: int = 500,
+    num_iterations: int = 5,
+    num_parents: int | None = None,
+    init_std: float = 0.5,
+    std_min: float = 1e-3,
+    alpha: float = 0.0,
+    fill: str = "last",
+    likelihood: str = "mean_cost",
+    include_nominal: bool = False,
+) -> Planner:
+    """CMA-ES-style rank weights: VIMPC('CMAES', 'Gaussian', False), diagonal covariance.
+
+    Args:
+        horizon: H.
+        action_dim: nu.
+        num_samples: K (λ), sequences per iteration.
+        num_iterations: U, iterations per MPC step.
+        num_parents: μ, the ranked samples kept (default half).
+        init_std: initial standard deviation (normalised units).
+        std_min: floor of the updated standard deviation.
+        alpha: smoothing of the moment update.
+        fill: shift fill, ``"last"`` or ``"init"``.
+        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        include_nominal: evaluate the current mean as sample 0.
+
+    Returns:
+        The planner.
+    """
+    return _gaussian_planner(
+        opt.rank_weights(num_parents=num_parents),
+        horizon=horizon,
+        action_dim=action_dim,
+        num_samples=num_samples,
+        num_iterations=num_iterations,
+        init_std=init_std,
+        std_min=std_min,
+        alpha=alpha,
+        update_std=True,
+        fill=fill,
+        likelihood=likelihood,
+        include_nominal=include_nominal,
     )
 
 
@@ -240,26 +413,130 @@ def paets(
     action_dim: int,
     num_components: int = 5,
     kappa: float = 0.5,
+    num_samples: int = 500,
+    num_iterations: int = 5,
+    elite_fraction: float = 0.1,
+    num_elites: int | None = None,
+    init_std: float = 0.5,
+    std_min: float = 1e-3,
     alpha: float = 0.1,
-    **kwargs,
+    fill: str = "last",
+    selection: str = "heaviest",
+    likelihood: str = "mean_cost",
+    include_nominal: bool = False,
 ) -> Planner:
-    """PaETS: VIMPC('CEM', 'GMM(M=5)', True), κ = 0.5 (table 4)."""
-    return vimpc(
-        "CEM",
-        f"GMM(M={num_components})",
-        True,
+    """PaETS: VIMPC('CEM', 'GMM(M=5)', True), κ = 0.5 (table 4).
+
+    Args:
+        horizon: H.
+        action_dim: nu.
+        num_components: M, mixture components.
+        kappa: κ >= 0, the weight of the normalised entropy bonus (eq. 35-36).
+        num_samples: K, sequences per iteration.
+        num_iterations: U, iterations per MPC step.
+        elite_fraction: e, the share of samples kept.
+        num_elites: the elite count (overrides ``elite_fraction``).
+        init_std: initial (and reset) standard deviation (normalised units).
+        std_min: floor of the updated standard deviations.
+        alpha: smoothing of the EM update.
+        fill: shift fill, ``"last"`` or ``"init"``.
+        selection: the executed sequence: ``"heaviest"``, ``"weighted"``,
+            ``"sample"`` (see :func:`vimpc.distributions.mixture`) or ``"best"``,
+            the component whose mean scored best (the means are evaluated as
+            samples).
+        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        include_nominal: evaluate the executed sequence as sample 0.
+
+    Returns:
+        The planner.
+    """
+    return sampling_planner(
+        distribution=mixture(
+            horizon=horizon,
+            action_dim=action_dim,
+            num_components=num_components,
+            init_std=init_std,
+            std_min=std_min,
+            alpha=alpha,
+            fill=fill,
+            selection=selection,
+        ),
+        transform=opt.elites(num_elites=num_elites, elite_fraction=elite_fraction),
+        num_samples=num_samples,
+        num_iterations=num_iterations,
+        kappa=kappa,
+        likelihood=likelihood,
+        include_nominal=include_nominal,
+        select_best_component=selection == "best",
+    )
+
+
+def pets(
+    *,
+    horizon: int,
+    action_dim: int,
+    num_samples: int = 500,
+    num_iterations: int = 5,
+    elite_fraction: float = 0.1,
+    num_elites: int | None = None,
+    init_std: float = 0.5,
+    std_min: float = 1e-3,
+    alpha: float = 0.1,
+    fill: str = "last",
+    likelihood: str = "mean_cost",
+    include_nominal: bool = False,
+) -> Planner:
+    """PETS's CEM: VIMPC('CEM', 'GMM(M=1)', False) (Chua et al. 2018).
+
+    Args:
+        horizon: H.
+        action_dim: nu.
+        num_samples: K, sequences per iteration.
+        num_iterations: U, iterations per MPC step.
+        elite_fraction: e, the share of samples kept.
+        num_elites: the elite count (overrides ``elite_fraction``).
+        init_std: initial (and reset) standard deviation (normalised units).
+        std_min: floor of the updated standard deviation.
+        alpha: smoothing of the EM update.
+        fill: shift fill, ``"last"`` or ``"init"``.
+        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        include_nominal: evaluate the current mean as sample 0.
+
+    Returns:
+        The planner.
+    """
+    return paets(
         horizon=horizon,
         action_dim=action_dim,
-        kappa=kappa,
+        num_components=1,
+        kappa=0.0,
+        num_samples=num_samples,
+        num_iterations=num_iterations,
+        elite_fraction=elite_fraction,
+        num_elites=num_elites,
+        init_std=init_std,
+        std_min=std_min,
         alpha=alpha,
-        **kwargs,
+        fill=fill,
+        likelihood=likelihood,
+        include_nominal=include_nominal,
     )
 
 
 def random_shooting(
     *, horizon: int, action_dim: int, num_samples: int = 500, num_iterations: int = 1
 ) -> Planner:
-    """Random shooting: uniform sequences, the best one executed."""
+    """Random shooting: uniform sequences, the best one executed.
+
+    Args:
+        horizon: H.
+        action_dim: nu.
+        num_samples: sequences per iteration.
+        num_iterations: iterations per MPC step (the uniform does not adapt).
+
+    Returns:
+        The planner.
+    """
     return sampling_planner(
         distribution=uniform(horizon=horizon, action_dim=action_dim),
         transform=opt.elites(num_elites=1),
