@@ -106,9 +106,11 @@ def _check_names(task: str | None, planner: str | None) -> None:
     from vimpc.planners import PLANNERS
     from vimpc.tasks import TASKS
 
-    if task is not None and task not in TASKS:
+    # A MODULE:NAME reference is checked when it is loaded.
+    if task is not None and ":" not in task and task not in TASKS:
         raise UsageError(
-            f"unknown task {task!r}; valid tasks: {', '.join(sorted(TASKS))}"
+            f"unknown task {task!r}; valid tasks: {', '.join(sorted(TASKS))} "
+            "(or MODULE:NAME)"
         )
     if planner is not None and planner not in PLANNERS:
         raise UsageError(
@@ -137,19 +139,25 @@ def cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
+def _rate(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.2f}"
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """``vimpc run``: closed-loop episodes and their summary."""
-    from vimpc.experiments.planning import closed_loop
-    from vimpc.tasks import make_task
+    from vimpc.experiments.planning import closed_loop, make
 
     _check_names(args.task, args.planner)
     if args.episodes < 1:
         raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
-    if not make_task(args.task).is_jax:
+    settings = parse_settings(args.set)
+    # Builds the task (a MODULE:NAME reference is loaded and checked here) and the
+    # planner, so that bad input fails before any output.
+    task, _ = make(args.task, args.planner, settings)
+    if not task.is_jax:
         raise UsageError(
             f"task {args.task!r} runs on a simulator with a learned model; use 'vimpc train'"
         )
-    settings = parse_settings(args.set)
     _progress(f"running {args.episodes} episodes of {args.planner} on {args.task} ...")
     summary = closed_loop(
         args.task,
@@ -169,14 +177,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = (
         Path(args.out)
         if args.out
-        else RUNS / "run" / f"{args.task}-{args.planner}-s{args.seed}"
+        else RUNS / "run" / f"{task.name}-{args.planner}-s{args.seed}"
     )
-    write_json_atomic(out / "summary.json", {**summary, "settings": settings})
+    write_json_atomic(
+        out / "summary.json", {**summary, "task_spec": args.task, "settings": settings}
+    )
     if args.json:
         print(json.dumps(summary))
     else:
         print(
-            f"{args.planner} on {args.task}: success {summary['success_rate']:.2f}, cost "
+            f"{args.planner} on {task.name}: success {_rate(summary['success_rate'])}, cost "
             f"{summary['mean_cost']:.3g} ± {summary['cost_ci95']:.2g}, "
             f"{summary['ms_per_step_median']:.2f} ms/step (compile {summary['compile_s']:.1f} s)"
         )
@@ -188,7 +198,7 @@ def _plan_json(
     plan: dict[str, Any], args: argparse.Namespace, figure: Path | None
 ) -> dict:
     return {
-        "task": args.task,
+        "task": plan["task"].name,
         "planner": args.planner,
         "seed": args.seed,
         "modes": plan.get("modes"),
@@ -209,7 +219,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     plan = open_loop(
         args.task, args.planner, seed=args.seed, overrides=parse_settings(args.set)
     )
-    name = f"{args.task}-{args.planner}-s{args.seed}.png"
+    name = f"{plan['task'].name}-{args.planner}-s{args.seed}.png"
     # --out is the figure's path, or a folder (no suffix) to put it in.
     figure = RUNS / "plan" / name if not args.out else Path(args.out)
     if not figure.suffix:
@@ -228,7 +238,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         print(json.dumps(payload, default=_json_default))
     else:
         print(
-            f"{args.planner} on {args.task}: modes {payload['modes']}, mass "
+            f"{args.planner} on {payload['task']}: modes {payload['modes']}, mass "
             f"{ {k: round(v, 2) for k, v in (payload['mode_mass'] or {}).items()} }, "
             f"best cost {payload['best_cost']:.3g}; figure {figure}"
         )
@@ -272,7 +282,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f"{'planner':<10} {'success':>8} {'cost':>10} {'ms/step':>9} {'modes':>6}")
     for row in rows:
         print(
-            f"{row['planner']:<10} {row['success_rate']:>8.2f} {row['mean_cost']:>10.2f} "
+            f"{row['planner']:<10} {_rate(row['success_rate']):>8} {row['mean_cost']:>10.2f} "
             f"{row['ms_per_step_median']:>9.2f} {row['modes']!s:>6}"
         )
     print(f"figures: {', '.join(figures)}  ({time.perf_counter() - start:.0f} s)")
@@ -358,11 +368,16 @@ def build_parser() -> argparse.ArgumentParser:
         ("plan", "one open-loop plan"),
     ):
         p = sub.add_parser(name, help=help_text)
-        p.add_argument("--task", required=True)
+        p.add_argument(
+            "--task", required=True, help="a registered task name or MODULE:NAME"
+        )
         p.add_argument("--planner", required=True)
         p.add_argument("--seed", type=int, default=0)
         p.add_argument(
-            "--set", action="append", metavar="KEY=VALUE", help="planner setting"
+            "--set",
+            action="append",
+            metavar="KEY=VALUE",
+            help="planner setting, or task field as task.<field>",
         )
         p.add_argument("--out", default=None)
         p.add_argument("--json", action="store_true")

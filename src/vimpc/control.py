@@ -105,14 +105,15 @@ class EpisodeResult(NamedTuple):
         states: ``[E, T + 1, nx]``.
         actions: ``[E, T, nu]`` normalised.
         costs: ``[E, T]`` true per-step costs.
-        success: ``[E]`` bool.
+        success: ``[E]`` bool, or None for a task without a success criterion
+            (``task.has_success`` false).
         info: :class:`StepInfo` with ``[E, T]`` fields.
     """
 
     states: Array
     actions: Array
     costs: Array
-    success: Array
+    success: Array | None
     info: StepInfo
 
 
@@ -136,7 +137,8 @@ def _episode(
         body, (controller.init(key_init), state0), jax.random.split(key_loop, length)
     )
     states = jnp.concatenate([state0[None], states], axis=0)
-    return EpisodeResult(states, actions, costs, task.success(states), infos)
+    success = task.success(states) if task.has_success else None
+    return EpisodeResult(states, actions, costs, success, infos)
 
 
 def run_episodes(

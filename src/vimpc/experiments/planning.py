@@ -28,12 +28,41 @@ from vimpc.types import Planner
 POSTERIOR_SAMPLES = 256
 
 
+def split_settings(
+    settings: Mapping[str, Any] | None,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Split ``--set`` settings into task fields (``task.<field>``) and planner ones."""
+    task_fields, planner = {}, {}
+    for key, value in (settings or {}).items():
+        if key.startswith("task."):
+            task_fields[key[len("task.") :]] = value
+        else:
+            planner[key] = value
+    return task_fields, planner
+
+
 def make(
     task_name: str, planner_name: str, overrides: Mapping[str, Any] | None = None
 ) -> tuple[Task, Planner]:
-    """The task and the planner with the task's defaults and ``overrides``."""
-    task = make_task(task_name)
-    overrides = dict(overrides or {})
+    """The task and the planner with the task's defaults and ``overrides``.
+
+    Args:
+        task_name: a registry name or a ``MODULE:NAME`` reference.
+        planner_name: a planner of the registry.
+        overrides: planner settings, and task fields as ``task.<field>``.
+
+    Returns:
+        ``(task, planner)``.
+
+    Raises:
+        KeyError: an unknown task or planner name.
+        ValueError: a bad reference, task field or planner setting.
+    """
+    task_fields, overrides = split_settings(overrides)
+    try:
+        task = make_task(task_name, **task_fields)
+    except TypeError as err:
+        raise ValueError(f"bad task setting for {task_name!r}: {err}") from None
     # A user's horizon is an override like any other (it beats a task default).
     planner = build_planner(
         planner_name,
@@ -56,10 +85,10 @@ def open_loop(
     """One plan from the start state, its posterior samples and their routes.
 
     Args:
-        task_name: a task of the registry (2-D for routes).
+        task_name: a task of the registry or ``MODULE:NAME`` (2-D for routes).
         planner_name: a planner of the registry.
         seed: PRNG seed.
-        overrides: planner settings.
+        overrides: planner settings (task fields as ``task.<field>``).
         num_posterior: samples drawn from the posterior to measure route mass.
 
     Returns:
@@ -147,15 +176,17 @@ def closed_loop(
     """Closed-loop episodes and the summary fields of ``vimpc run --json``.
 
     Args:
-        task_name: a JAX task of the registry.
+        task_name: a JAX task of the registry or ``MODULE:NAME``.
         planner_name: a planner of the registry.
         episodes: independent episodes (vmapped).
         seed: PRNG seed.
-        overrides: planner settings.
+        overrides: planner settings (task fields as ``task.<field>``).
         timing_steps: jitted single steps timed for ``ms_per_step_median``.
 
     Returns:
-        The JSON fields of DESIGN.md section 5 plus ``result`` (the EpisodeResult).
+        The JSON fields of DESIGN.md section 5 plus ``result`` (the EpisodeResult);
+        ``task`` is the task's own name and ``success_rate`` is None for a task
+        without a success criterion.
     """
     task, planner = make(task_name, planner_name, overrides)
     controller = control.make_controller(planner, task)
@@ -166,11 +197,13 @@ def closed_loop(
     nonfinite_steps = int(np.sum(np.asarray(result.info.num_finite) == 0))
     mean_cost, ci = cost_summary(costs)
     return {
-        "task": task_name,
+        "task": task.name,
         "planner": planner_name,
         "episodes": episodes,
         "seed": seed,
-        "success_rate": float(np.mean(np.asarray(result.success))),
+        "success_rate": None
+        if result.success is None
+        else float(np.mean(np.asarray(result.success))),
         "mean_cost": mean_cost,
         "cost_ci95": ci,
         "mean_return": -mean_cost,

@@ -5,6 +5,7 @@ Okada & Taniguchi 2019 (https://arxiv.org/abs/1907.04202), alg. 1 / sec. 5:
     vimpc train --task T --planner P [--episodes N] [--seed S] [--set key=value ...]
                 [--out DIR] [--resume DIR] [--json]
 
+``T`` is a registered task or ``MODULE:NAME`` (see :func:`vimpc.tasks.make_task`).
 ``--set`` takes the keys of :class:`vimpc.rl.config.LoopConfig` (``num_particles=5``,
 ``hidden=64,64``), ``train.<field>``, ``planner.<field>`` and ``task.<field>``. The run
 directory holds ``config.json``, ``checkpoint.pkl`` (after every episode, written
@@ -36,7 +37,10 @@ def _parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="vimpc train", description="Model-based RL with a learned ensemble."
     )
-    parser.add_argument("--task", help="task name (e.g. cartpole_swingup, halfcheetah)")
+    parser.add_argument(
+        "--task",
+        help="task name (e.g. cartpole_swingup, halfcheetah) or MODULE:NAME",
+    )
     parser.add_argument("--planner", help="planner name (pets, paets, mppi, cem, ...)")
     parser.add_argument(
         "--episodes", type=int, help="MPC episodes after the random one(s)"
@@ -80,7 +84,9 @@ def _resolve(args) -> tuple[LoopConfig, Path, int, bool]:
     out = (
         Path(args.out)
         if args.out
-        else Path("runs/train") / f"{args.task}-{args.planner}-s{args.seed}"
+        # A MODULE:NAME reference is named by its NAME (no path separators).
+        else Path("runs/train")
+        / f"{args.task.rpartition(':')[2]}-{args.planner}-s{args.seed}"
     )
     return config, out, args.seed, False
 
@@ -89,7 +95,7 @@ def _validate(config: LoopConfig) -> None:
     from vimpc.planners import PLANNERS
     from vimpc.tasks import TASKS
 
-    if config.task not in TASKS:
+    if ":" not in config.task and config.task not in TASKS:
         raise KeyError(
             f"unknown task {config.task!r}; valid tasks: {', '.join(sorted(TASKS))}"
         )

@@ -1,7 +1,8 @@
 """Planners by name (``PLANNERS``): every factory takes keyword arguments only.
 
 ``build_planner`` applies a task's defaults (only those a factory accepts) and then
-the caller's overrides (which must all be accepted).
+the caller's overrides (which must all be accepted); ``register_planner`` adds a
+factory.
 """
 
 from __future__ import annotations
@@ -55,6 +56,43 @@ def accepted_kwargs(factory: Callable[..., Any]) -> set[str] | None:
     return names
 
 
+def register_planner(
+    name: str, factory: Callable[..., Planner], *, overwrite: bool = False
+) -> None:
+    """Add a planner factory to ``PLANNERS``, so that ``--planner name`` works.
+
+    Args:
+        name: the registry name (non-empty).
+        factory: a keyword-only factory, ``factory(*, horizon, action_dim, ...) ->
+            Planner``, like the built-in ones (STYLE.md section 3); ``vimpc run
+            --set key=value`` passes its other keywords.
+        overwrite: replace an existing entry instead of raising.
+
+    Raises:
+        ValueError: a bad name, a name already registered (without ``overwrite``),
+            or a factory that is not callable or does not take ``horizon`` and
+            ``action_dim`` as keywords.
+    """
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"planner name must be a non-empty string, got {name!r}")
+    if name in PLANNERS and not overwrite:
+        raise ValueError(
+            f"planner {name!r} is already registered; pass overwrite=True to replace it"
+        )
+    if not callable(factory):
+        raise ValueError(
+            f"register_planner({name!r}, ...) needs a factory function, got "
+            f"{type(factory).__name__}"
+        )
+    missing = {"horizon", "action_dim"} - accepted_kwargs(factory)
+    if missing:
+        raise ValueError(
+            f"planner factory {name!r} must accept the keywords horizon and "
+            f"action_dim; missing: {', '.join(sorted(missing))}"
+        )
+    PLANNERS[name] = factory
+
+
 def build_planner(
     name: str,
     *,
@@ -97,4 +135,11 @@ def build_planner(
     return factory(**kwargs)
 
 
-__all__ = ["PLANNERS", "SamplingState", "build_planner", "sampling_planner", "vimpc"]
+__all__ = [
+    "PLANNERS",
+    "SamplingState",
+    "build_planner",
+    "register_planner",
+    "sampling_planner",
+    "vimpc",
+]

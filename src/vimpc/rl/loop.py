@@ -273,7 +273,7 @@ def train(
         row.update(
             _summary(episode), data=buffer.size, time_s=time.perf_counter() - start
         )
-        if task.is_jax:
+        if task.is_jax and task.has_success:
             row["success"] = bool(_success_fn(task)(jax.numpy.asarray(episode.states)))
         state = LoopState(
             index + 1, key_next, model, opt_state, buffer, state.metrics + [row]

@@ -1,15 +1,21 @@
-"""Tasks from the papers, by name (``TASKS``).
+"""Tasks by name (``TASKS``), the public task API and ``MODULE:NAME`` references.
 
-Each entry maps a name to a zero-argument factory, so that optional dependencies
-(MuJoCo) are imported only when their task is made.
+Each registry entry maps a name to a factory of keyword field overrides, so that
+optional dependencies (MuJoCo) are imported only when their task is made. New
+problems are written with :func:`task_from_functions` and either registered with
+:func:`register_task` or named as ``MODULE:NAME`` wherever a task name is taken
+(:func:`make_task`, ``vimpc run --task``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 
+from vimpc.tasks._loading import is_reference, load_task
 from vimpc.tasks.base import Planar, Task
 from vimpc.tasks.cartpole import CartpoleSwingup
+from vimpc.tasks.functional import FunctionTask, task_from_functions
 from vimpc.tasks.locomotion import Ant, HalfCheetah, Hopper, Walker2d
 from vimpc.tasks.motion_planning import MotionPlanning2D
 from vimpc.tasks.planar_nav import PlanarNav
@@ -28,11 +34,54 @@ TASKS: dict[str, Callable[..., Task]] = {
 }
 
 
-def make_task(name: str, **overrides) -> Task:
-    """The task called ``name``, with dataclass fields overridden.
+def _replacer(task: Task) -> Callable[..., Task]:
+    def factory(**overrides) -> Task:
+        return dataclasses.replace(task, **overrides) if overrides else task
+
+    return factory
+
+
+def register_task(
+    name: str, task: Task | Callable[..., Task], *, overwrite: bool = False
+) -> None:
+    """Add a task to ``TASKS``, so that ``make_task(name)`` and ``--task name`` work.
 
     Args:
-        name: a key of ``TASKS``.
+        name: the registry name (non-empty, without ``:``).
+        task: a task object (field overrides then go through
+            ``dataclasses.replace``) or a factory that takes field overrides as
+            keyword arguments and returns a task (a task class is one).
+        overwrite: replace an existing entry instead of raising.
+
+    Raises:
+        ValueError: a bad name, a name already registered (without ``overwrite``),
+            or something that is neither a task nor callable.
+    """
+    if not isinstance(name, str) or not name or ":" in name:
+        raise ValueError(
+            f"task name must be a non-empty string without ':', got {name!r}"
+        )
+    if name in TASKS and not overwrite:
+        raise ValueError(
+            f"task {name!r} is already registered; pass overwrite=True to replace it"
+        )
+    if isinstance(task, Task):
+        TASKS[name] = _replacer(task)
+    elif callable(task):
+        TASKS[name] = task
+    else:
+        raise ValueError(
+            f"register_task({name!r}, ...) needs a Task or a function returning one, "
+            f"got {type(task).__name__}"
+        )
+
+
+def make_task(name: str, **overrides) -> Task:
+    """The task called ``name`` (or referenced as ``MODULE:NAME``), fields overridden.
+
+    Args:
+        name: a key of ``TASKS``, or ``MODULE:NAME`` where MODULE is an importable
+            module or a ``.py`` path and NAME a task or a function returning one.
         **overrides: field values, e.g. ``episode_length=30``.
 
     Returns:
@@ -40,12 +89,26 @@ def make_task(name: str, **overrides) -> Task:
 
     Raises:
         KeyError: for an unknown name; the message lists the valid ones.
+        ValueError: a ``MODULE:NAME`` reference that does not resolve to a task.
+        TypeError: an override that is not a field of the task.
     """
+    if is_reference(name):
+        return _replacer(load_task(name))(**overrides)
     if name not in TASKS:
         raise KeyError(
-            f"unknown task {name!r}; valid tasks: {', '.join(sorted(TASKS))}"
+            f"unknown task {name!r}; valid tasks: {', '.join(sorted(TASKS))} "
+            "(or MODULE:NAME)"
         )
     return TASKS[name](**overrides)
 
 
-__all__ = ["TASKS", "Planar", "Task", "make_task"]
+__all__ = [
+    "TASKS",
+    "FunctionTask",
+    "Planar",
+    "Task",
+    "load_task",
+    "make_task",
+    "register_task",
+    "task_from_functions",
+]

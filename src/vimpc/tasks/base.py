@@ -68,6 +68,11 @@ class Task:
         """Whether an episode ``states[T + 1, nx]`` succeeded (bool scalar)."""
         raise NotImplementedError
 
+    @property
+    def has_success(self) -> bool:
+        """Whether the task defines :meth:`success` (else success rates are null)."""
+        return type(self).success is not Task.success
+
     def planner_defaults(self, planner: str) -> Mapping[str, Any]:
         """Keyword defaults for the planner factories on this task."""
         del planner
