@@ -21,5 +21,5 @@ def cost(x, u, x_next):  # gymnasium's cost, of the state before the step
 
 # fmt: off
 pendulum = task_from_functions("pendulum", dynamics, cost, initial_state=[jnp.pi, 0.0],
-    action_low=[-2.0], action_high=[2.0], horizon=30, episode_length=200, dt=0.05,
+    action_low=[-2.0], action_high=[2.0], horizon=50, episode_length=200, dt=0.05,
     success=lambda xs: jnp.all(jnp.cos(xs[-10:, 0]) > jnp.cos(0.3)))
