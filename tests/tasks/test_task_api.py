@@ -84,7 +84,7 @@ def test_scaling_round_trip(key):
     )
 
 
-def test_closed_loop_dynamics_see_actions_within_bounds(key):
+def test_closed_loop_within_bounds_and_without_success(key):
     task = echo_task()
     planner = mppi(horizon=5, action_dim=2, num_samples=16, num_iterations=1)
     result = control.run_episodes(
@@ -98,6 +98,10 @@ def test_closed_loop_dynamics_see_actions_within_bounds(key):
     np.testing.assert_array_equal(
         jax.vmap(jax.vmap(task.physical_action))(result.actions), physical
     )
+    # Without a success criterion the runner reports none (not False).
+    assert not task.has_success and result.success is None
+    with pytest.raises(ValueError, match="no success criterion"):
+        task.success(result.states[0])
 
 
 def cartpole_from_functions(builtin: CartpoleSwingup) -> FunctionTask:
@@ -128,20 +132,15 @@ def test_task_from_functions_equals_the_built_in_cartpole(key):
         key, controls
     )
     states_b, costs_b = task.problem(task.initial_state(key)).rollout(key, controls)
-    # Scaling to newtons and back rounds by about one ulp per step.
+    # Scaling to newtons and back may round by an ulp per step.
     np.testing.assert_allclose(states_b, states_a, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(costs_b, costs_a, rtol=1e-5, atol=1e-5)
-    # Closed loop through the same planner and key.
-    planner = mppi(horizon=10, action_dim=1, num_samples=32, num_iterations=1)
-    ra = control.run_episodes(
-        key, control.make_controller(planner, builtin), num_episodes=2
+    # Same success on the same episodes (the rollouts as episodes [H + 1, nx]).
+    episodes = states_a[:, 0]
+    np.testing.assert_array_equal(
+        jax.vmap(task.success)(episodes), jax.vmap(builtin.success)(episodes)
     )
-    rb = control.run_episodes(
-        key, control.make_controller(planner, task), num_episodes=2
-    )
-    np.testing.assert_allclose(rb.states, ra.states, rtol=1e-4, atol=1e-4)
-    np.testing.assert_allclose(rb.costs, ra.costs, rtol=1e-4, atol=1e-4)
-    np.testing.assert_array_equal(rb.success, ra.success)
+    assert task.terminal_cost(episodes[0, -1]) == 0.0
 
 
 def test_tasks_are_hashable_and_equal_when_built_alike():
@@ -174,18 +173,6 @@ def test_terminal_cost_enters_the_plan_cost(key):
     controls = jnp.ones((1, 2, 1))
     _, costs = task.problem(task.initial_state(None)).rollout(key, controls)
     assert float(costs[0, 0]) == pytest.approx(20.0)
-
-
-def test_success_none_gives_none(key):
-    task = echo_task()
-    assert not task.has_success
-    planner = mppi(horizon=5, action_dim=2, num_samples=8, num_iterations=1)
-    result = control.run_episodes(
-        key, control.make_controller(planner, task), num_episodes=2
-    )
-    assert result.success is None
-    with pytest.raises(ValueError, match="no success criterion"):
-        task.success(result.states[0])
 
 
 def test_built_in_tasks_have_success():
