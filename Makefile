@@ -21,7 +21,7 @@ slow: $(VENV)/.installed
 	$(PY) -m pytest -q -m slow
 
 lint: $(VENV)/.installed
-	$(VENV)/bin/ruff check src tests benchmarks
+	$(VENV)/bin/ruff check src tests benchmarks examples
 
 # Mutation testing of the update-rule code (docs/testing.md); about an hour on 2 cores.
 mutate: $(VENV)/.installed
