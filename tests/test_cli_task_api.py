@@ -169,3 +169,25 @@ def test_train_accepts_a_module_reference(capsys, modules, monkeypatch):
     rows = (modules / summary["out"] / "metrics.jsonl").read_text().splitlines()
     # The task has no success criterion, so the rows carry none.
     assert len(rows) == 2 and not any("success" in json.loads(r) for r in rows)
+
+
+def test_train_with_zero_mpc_episodes_writes_its_figure(capsys, modules, monkeypatch):
+    # Only the random episode: the learning-curve figure has no curve to label and
+    # must not warn (warnings are errors here).
+    monkeypatch.chdir(modules)
+    settings = ("hidden=8", "num_members=2", "num_particles=2", "train.max_epochs=1")
+    code, out, err = run(
+        capsys,
+        "train",
+        "--task",
+        "good.py:task",
+        "--planner",
+        "cem",
+        "--episodes",
+        "0",
+        *(arg for s in settings for arg in ("--set", s)),
+        "--json",
+    )
+    assert code == 0, err
+    summary = json.loads(out)
+    assert summary["episodes"] == 0 and summary["returns"] == []

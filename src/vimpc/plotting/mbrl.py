@@ -72,6 +72,7 @@ def learning_curves(
     if title:
         ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:  # no curves (e.g. zero episodes): no legend
+        ax.legend(fontsize=8)
     fig.tight_layout()
     return save(fig, path)
