@@ -21,12 +21,15 @@ slow: $(VENV)/.installed
 	$(PY) -m pytest -q -m slow
 
 lint: $(VENV)/.installed
-	$(VENV)/bin/ruff check src tests benchmarks examples
+	$(VENV)/bin/ruff check src tests benchmarks examples tools
 
-# Mutation testing of the update-rule code (docs/testing.md); about an hour on 2 cores.
+# Mutation testing of the update-rule code (docs/testing.md): by default the fifth of
+# the mutants whose number ends in 0 or 5 (about 45 minutes on 2 cores); FULL=1 runs
+# all of them (about 2 hours).
+MUTANTS := $(if $(FULL),,'*0' '*5')
 mutate: $(VENV)/.installed
-	PYTHONPATH=$(CURDIR)/mutants/src $(VENV)/bin/mutmut run --max-children $(or $(JOBS),2)
-	mkdir -p runs && $(PY) tools/mutation_report.py --json runs/mutation.json
+	PYTHONPATH=$(CURDIR)/mutants/src $(VENV)/bin/mutmut run --max-children $(or $(JOBS),2) $(MUTANTS)
+	mkdir -p runs && $(PY) tools/mutation_report.py $(if $(FULL),,--sample) --json runs/mutation.json
 
 # Known bugs planted one at a time; each must fail a default-suite test.
 planted: $(VENV)/.installed

@@ -5,7 +5,10 @@ mutants killed (a test failed, or the mutant timed out or crashed), survived, no
 covered by any selected test, and not yet checked, then lists every survivor. With
 ``--json FILE`` it also writes the table and the survivors' names.
 
-Usage: ``python tools/mutation_report.py [--root DIR] [--json FILE]``.
+With ``--sample`` only the mutants of ``make mutate``'s default sample (those whose
+number ends in 0 or 5) are counted.
+
+Usage: ``python tools/mutation_report.py [--root DIR] [--sample] [--json FILE]``.
 """
 
 from __future__ import annotations
@@ -34,7 +37,14 @@ def classify(code: int | None) -> str:
     return "other"
 
 
-def collect(root: pathlib.Path) -> tuple[dict[str, Counter], dict[str, list[str]]]:
+def in_sample(name: str) -> bool:
+    """Whether a mutant is in the default sample: its number ends in 0 or 5."""
+    return name[-1] in "05"
+
+
+def collect(
+    root: pathlib.Path, sample_only: bool = False
+) -> tuple[dict[str, Counter], dict[str, list[str]]]:
     """Counts per module and survivor names per module from the ``.meta`` files."""
     counts: dict[str, Counter] = defaultdict(Counter)
     survivors: dict[str, list[str]] = defaultdict(list)
@@ -42,6 +52,8 @@ def collect(root: pathlib.Path) -> tuple[dict[str, Counter], dict[str, list[str]
         codes = json.loads(meta.read_text()).get("exit_code_by_key", {})
         module = str(meta.relative_to(root / "mutants")).removesuffix(".meta")
         for name, code in codes.items():
+            if sample_only and not in_sample(name):
+                continue
             kind = classify(code)
             counts[module][kind] += 1
             if kind in ("survived", "no_tests"):
@@ -53,9 +65,10 @@ def main() -> int:
     """Print the table (and write JSON if asked)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--root", type=pathlib.Path, default=pathlib.Path("."))
+    parser.add_argument("--sample", action="store_true")
     parser.add_argument("--json", type=pathlib.Path, default=None)
     args = parser.parse_args()
-    counts, survivors = collect(args.root)
+    counts, survivors = collect(args.root, args.sample)
     if not counts:
         print(f"no mutmut results under {args.root / 'mutants'}", file=sys.stderr)
         return 2
