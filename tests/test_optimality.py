@@ -7,12 +7,14 @@ import pytest
 
 from vimpc import optimality as opt
 
+# Factories, called inside each test: a transform built at import time would be built
+# before a mutation-testing run switches its mutant on.
 TRANSFORMS = {
-    "exp_norm": opt.exponential(temperature=0.3, normalize=True),
-    "exp_raw": opt.exponential(temperature=2.0, normalize=False),
-    "elites": opt.elites(elite_fraction=0.25),
-    "prop": opt.proportional(),
-    "rank": opt.rank_weights(),
+    "exp_norm": lambda: opt.exponential(temperature=0.3, normalize=True),
+    "exp_raw": lambda: opt.exponential(temperature=2.0, normalize=False),
+    "elites": lambda: opt.elites(elite_fraction=0.25),
+    "prop": lambda: opt.proportional(),
+    "rank": lambda: opt.rank_weights(),
 }
 
 
@@ -23,7 +25,7 @@ def costs(key):
 
 @pytest.mark.parametrize("name", sorted(TRANSFORMS))
 def test_weights_normalised_and_shift_invariant(name, costs):
-    transform = TRANSFORMS[name]
+    transform = TRANSFORMS[name]()
     log_w = opt.normalize(transform(costs))
     shifted = opt.normalize(transform(costs + 123.0))
     # Tolerance: float32 rounding of costs ~1e2 after the shift.
@@ -34,7 +36,7 @@ def test_weights_normalised_and_shift_invariant(name, costs):
 
 @pytest.mark.parametrize("name", sorted(TRANSFORMS))
 def test_weights_prefer_lower_costs(name, costs):
-    w = np.exp(opt.normalize(TRANSFORMS[name](costs)))
+    w = np.exp(opt.normalize(TRANSFORMS[name]()(costs)))
     order = np.argsort(np.asarray(costs))
     assert np.all(np.diff(w[order]) <= 1e-7)  # monotone non-increasing in cost
 
@@ -74,15 +76,15 @@ def test_cmaes_weights_hand_computed():
 def test_nonfinite_costs_get_zero_weight():
     costs = opt.sanitize(jnp.array([1.0, jnp.nan, 2.0, -jnp.inf, jnp.inf]))
     assert np.all(np.asarray(costs)[1:4:2] == np.inf)
-    for transform in TRANSFORMS.values():
-        w = np.exp(np.asarray(opt.normalize(transform(costs))))
+    for factory in TRANSFORMS.values():
+        w = np.exp(np.asarray(opt.normalize(factory()(costs))))
         assert np.all(np.isfinite(w)) and w[1] == 0 and w[3] == 0 and w[4] == 0
 
 
 def test_all_nonfinite_gives_uniform_not_nan():
     costs = jnp.full((5,), jnp.inf)
-    for transform in TRANSFORMS.values():
-        log_w = np.asarray(opt.normalize(transform(costs)))
+    for factory in TRANSFORMS.values():
+        log_w = np.asarray(opt.normalize(factory()(costs)))
         np.testing.assert_allclose(np.exp(log_w), np.full(5, 0.2), rtol=1e-6)
 
 
@@ -138,3 +140,116 @@ def test_bad_arguments():
         opt.elites(elite_fraction=1.5)
     with pytest.raises(ValueError, match="likelihood"):
         opt.log_likelihood(jnp.zeros((2, 2)), opt.proportional(), likelihood="bogus")
+
+
+def _np_log(values):
+    with np.errstate(divide="ignore"):
+        return np.log(values)
+
+
+def test_proportional_matches_table_1():
+    # f(r) = (r - r_min) / (r_max - r_min) with r = -cost; non-finite costs get 0.
+    costs = jnp.array([3.0, 1.0, jnp.inf, 2.0, 5.0, jnp.nan, 0.5])
+    got = np.asarray(opt.proportional()(opt.sanitize(costs)), np.float64)
+    c = np.array([3.0, 1.0, 2.0, 5.0, 0.5])
+    expected = _np_log((c.max() - c) / (c.max() - c.min()))
+    finite = [0, 1, 3, 4, 6]
+    np.testing.assert_allclose(got[finite], expected, atol=1e-6)
+    assert got[2] == -np.inf and got[5] == -np.inf and got[4] == -np.inf
+    # All costs equal: every weight is 1 (log 0).
+    np.testing.assert_array_equal(opt.proportional()(jnp.full((4,), 2.5)), np.zeros(4))
+
+
+def test_exponential_raw_is_minus_cost_over_lambda():
+    costs = jnp.array([4.0, 1.0, 2.5, jnp.inf])
+    got = np.asarray(opt.exponential(temperature=0.5, normalize=False)(costs))
+    np.testing.assert_allclose(
+        got[:3], -(np.array([4.0, 1.0, 2.5]) - 1.0) / 0.5, rtol=1e-6
+    )
+    assert got[3] == -np.inf
+    # Normalised, all equal: the span falls back to 1, so every log f is 0.
+    np.testing.assert_array_equal(opt.exponential()(jnp.full((3,), 7.0)), np.zeros(3))
+
+
+@pytest.mark.parametrize(
+    "size, fraction, expected",
+    [(10, 0.25, 2), (10, 0.26, 3), (7, 0.01, 1), (8, 1.0, 8)],
+)
+def test_elite_fraction_rounds_to_at_least_one(size, fraction, expected):
+    costs = jnp.arange(size, dtype=jnp.float32)[::-1]
+    log_f = np.asarray(opt.elites(elite_fraction=fraction)(costs))
+    chosen = np.flatnonzero(log_f == 0.0)
+    assert sorted(chosen.tolist()) == list(range(size - expected, size))
+    assert np.all(log_f[np.isfinite(log_f) == False] == -np.inf)  # noqa: E712
+
+
+def test_elites_keep_their_shape_and_skip_nonfinite():
+    costs = jnp.array([[1.0, jnp.inf], [0.5, 3.0]])
+    log_f = np.asarray(opt.elites(num_elites=3)(costs))
+    assert log_f.shape == (2, 2)
+    # Three elites requested but one cost is infinite: it never counts as an elite.
+    np.testing.assert_array_equal(log_f, [[0.0, -np.inf], [0.0, 0.0]])
+
+
+@pytest.mark.parametrize("num_parents", [None, 3, 8])
+def test_rank_weights_by_rank(num_parents):
+    costs = jnp.array([7.0, 0.0, 5.0, 1.0, 6.0, 2.0, 4.0, 3.0])
+    mu = 4 if num_parents is None else num_parents
+    raw = np.array([max(math.log(4.5) - math.log(i), 1e-12) for i in range(1, mu + 1)])
+    by_rank = np.concatenate([raw / raw.sum(), np.zeros(8 - mu)])
+    got = np.exp(
+        np.asarray(opt.rank_weights(num_parents=num_parents)(costs), np.float64)
+    )
+    np.testing.assert_allclose(
+        got[np.argsort(np.asarray(costs))], by_rank, rtol=1e-5, atol=1e-12
+    )
+    with pytest.raises(ValueError, match="num_parents"):
+        opt.cmaes_weights(8, 9)
+    with pytest.raises(ValueError, match="num_parents"):
+        opt.cmaes_weights(8, 0)
+
+
+def test_rank_weights_skip_nonfinite_and_keep_shape():
+    costs = jnp.array([[2.0, jnp.inf], [1.0, 3.0]])
+    log_f = np.asarray(opt.rank_weights(num_parents=3)(costs))
+    assert log_f.shape == (2, 2) and log_f[0, 1] == -np.inf
+    assert np.all(np.isfinite(log_f[[0, 1, 1], [0, 0, 1]]))
+
+
+def test_mean_likelihood_is_log_mean_of_f():
+    costs = jnp.array([[1.0, 3.0, 2.0], [0.0, 0.5, 4.0]])
+
+    def f(c):
+        return -2.0 * c
+
+    got = np.asarray(opt.log_likelihood(costs, f, likelihood="mean_likelihood"))
+    c = np.asarray(costs, np.float64)
+    np.testing.assert_allclose(
+        got, np.log(np.mean(np.exp(-2.0 * c), axis=1)), rtol=1e-6
+    )
+    got_prime = np.asarray(opt.log_likelihood(costs, f))
+    np.testing.assert_allclose(got_prime, -2.0 * c.mean(axis=1), rtol=1e-6)
+
+
+def test_minmax_and_entropy_bonus_closed_form():
+    values = jnp.array([3.0, -1.0, 0.0, 7.0])
+    np.testing.assert_allclose(
+        opt.minmax(values), (np.array([3.0, -1.0, 0.0, 7.0]) + 1) / 8, rtol=1e-6
+    )
+    np.testing.assert_array_equal(opt.minmax(jnp.full((3,), 2.0)), np.zeros(3))
+    np.testing.assert_allclose(
+        opt.entropy_bonus(values, 2.0),
+        2.0 * (np.array([3.0, -1.0, 0.0, 7.0]) + 1) / 8,
+        rtol=1e-6,
+    )
+
+
+def test_normalize_and_ess_values():
+    log_lik = jnp.array([0.0, math.log(3.0), -jnp.inf])
+    np.testing.assert_allclose(
+        np.exp(opt.normalize(log_lik)), [0.25, 0.75, 0.0], atol=1e-7
+    )
+    # ESS = 1 / sum w^2 = 1 / (1/16 + 9/16) = 1.6.
+    assert float(opt.effective_sample_size(opt.normalize(log_lik))) == pytest.approx(
+        1.6, rel=1e-5
+    )
