@@ -22,12 +22,14 @@ def quad_cost(x, u, nx):
     return jnp.sum((nx - 1.0) ** 2) + 0.01 * jnp.sum(u**2)
 
 
-PROBLEM = ModelProblem(
-    model=AnalyticModel(linear),
-    state=jnp.zeros(2, jnp.float32),
-    cost_fn=quad_cost,
-    action_dim=NU,
-)
+def problem():
+    """The linear problem (built on call: no JAX array exists at import)."""
+    return ModelProblem(
+        model=AnalyticModel(linear),
+        state=jnp.zeros(2, jnp.float32),
+        cost_fn=quad_cost,
+        action_dim=NU,
+    )
 
 
 def first_iteration_samples(key, mean, std, num):
@@ -36,12 +38,12 @@ def first_iteration_samples(key, mean, std, num):
     key_sample, _, key_eval, _ = jax.random.split(key_iter, 4)
     noise = jax.random.normal(key_sample, (num, H, NU), jnp.float32)
     controls = jnp.clip(mean[None] + std * noise, -1.0, 1.0)
-    return controls, PROBLEM.evaluate(key_eval, controls)[:, 0]
+    return controls, problem().evaluate(key_eval, controls)[:, 0]
 
 
 def one_plan(planner, key):
     state = planner.init(jax.random.key(1))
-    return jax.jit(planner.plan)(key, state, PROBLEM), state
+    return jax.jit(planner.plan)(key, state, problem()), state
 
 
 def test_mppi_one_sample_gives_that_sample(key):
@@ -156,8 +158,8 @@ def test_nonfinite_costs(key):
         # NaN for every sequence whose first action has a positive x-component.
         return jnp.where(u[0] > 0, jnp.nan, quad_cost(x, u, nx))
 
-    partly = PROBLEM.__class__(
-        model=PROBLEM.model, state=PROBLEM.state, cost_fn=broken_cost, action_dim=NU
+    partly = ModelProblem(
+        model=problem().model, state=problem().state, cost_fn=broken_cost, action_dim=NU
     )
     planner = presets.cem(horizon=H, action_dim=NU, num_samples=32, num_iterations=1)
     state = planner.init(jax.random.key(1))
@@ -169,8 +171,8 @@ def test_nonfinite_costs(key):
     def all_nan(x, u, nx):
         return jnp.nan * jnp.sum(u)
 
-    broken = PROBLEM.__class__(
-        model=PROBLEM.model, state=PROBLEM.state, cost_fn=all_nan, action_dim=NU
+    broken = ModelProblem(
+        model=problem().model, state=problem().state, cost_fn=all_nan, action_dim=NU
     )
     controls, new_state, info = jax.jit(planner.plan)(key, state, broken)
     assert int(info.num_finite) == 0
@@ -183,7 +185,7 @@ def test_bad_shapes_and_settings():
     with pytest.raises(ValueError, match=r"shape \(3, 2\)"):
         planner.init(jax.random.key(0), jnp.zeros((3, 2)))
     with pytest.raises(ValueError, match=r"got shape \(4, 5\)"):
-        PROBLEM.evaluate(jax.random.key(0), jnp.zeros((4, 5)))
+        problem().evaluate(jax.random.key(0), jnp.zeros((4, 5)))
     with pytest.raises(ValueError, match="unknown distribution"):
         presets.vimpc("CEM", "GMM(K=2)", horizon=H, action_dim=NU)
     with pytest.raises(ValueError, match="unknown optimality"):
@@ -205,9 +207,9 @@ def test_best_component_selection_executes_the_best_mean(key):
         selection="best",
     )
     state = planner.init(jax.random.key(1))
-    controls, new_state, info = jax.jit(planner.plan)(key, state, PROBLEM)
+    controls, new_state, info = jax.jit(planner.plan)(key, state, problem())
     means = jnp.clip(state.dist.means, -1.0, 1.0)
     # The means were evaluated as samples 0..2 (alpha = 1 keeps them unchanged).
-    want = PROBLEM.evaluate(key, means)[:, 0]
+    want = problem().evaluate(key, means)[:, 0]
     np.testing.assert_allclose(info.costs[:3], want, rtol=1e-5)
     np.testing.assert_allclose(controls, means[int(jnp.argmin(want))], atol=1e-6)
