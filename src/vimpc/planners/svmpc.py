@@ -38,7 +38,7 @@ MPPI's mean update (app. F, eq. 83) and the PLC update is CEM's (eq. 86).
 
 from __future__ import annotations
 
-import inspect
+import functools
 import math
 from typing import Any, NamedTuple
 
@@ -435,16 +435,7 @@ def svmpc(
     )
 
 
-def svmpc_plc(**kwargs) -> Planner:
-    """SV-MPC with the probability-of-low-cost likelihood (eq. 19), see ``svmpc``."""
-    kwargs.setdefault("likelihood", "plc")
-    return svmpc(**kwargs)
-
-
-# The registry reads keyword names from the signature: expose svmpc's.
-svmpc_plc.__signature__ = inspect.signature(svmpc).replace(
-    parameters=[
-        p.replace(default="plc") if p.name == "likelihood" else p
-        for p in inspect.signature(svmpc).parameters.values()
-    ]
-)
+#: SV-MPC with the probability-of-low-cost likelihood (eq. 19): :func:`svmpc` with
+#: ``likelihood="plc"`` as the default; every other setting is ``svmpc``'s, and
+#: ``inspect.signature`` reads the partial's keywords as defaults.
+svmpc_plc = functools.partial(svmpc, likelihood="plc")
