@@ -33,6 +33,7 @@ from vimpc import control
 from vimpc.planners import build_planner
 from vimpc.tasks import make_task
 from vimpc.tasks.base import Task
+from vimpc.tuning import tuned_settings
 
 SEED = 0
 
@@ -119,7 +120,7 @@ def _run(task: Task, name: str, overrides, num_episodes: int, length: int):
         name,
         horizon=task.horizon,
         action_dim=task.action_dim,
-        defaults=task.planner_defaults(name),
+        defaults=tuned_settings(task, name),
         overrides=overrides,
     )
     result = control.run_episodes(
@@ -159,7 +160,7 @@ def _check(case_name: str):
     planner, costs, success = _run(
         task, case.planner, case.overrides, case.num_episodes, length
     )
-    settings = {**task.planner_defaults(case.planner), **case.overrides}
+    settings = {**tuned_settings(task, case.planner), **case.overrides}
     baseline, baseline_success = _random_shooting(
         task,
         planner.horizon,

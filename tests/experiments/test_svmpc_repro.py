@@ -15,6 +15,7 @@ from vimpc.experiments.svmpc_repro import (
     trial_stats,
 )
 from vimpc.tasks import make_task
+from vimpc.tuning import tuned_settings
 
 
 def _pd_episode_cost(task, kp, kd):
@@ -72,14 +73,14 @@ def test_table6_rows_use_table3_sample_counts():
     for m in (32, 12, 6):
         name, extra = rows[f"svmpc-{m}"]
         assert name == "svmpc" and extra["num_particles"] == m
-    sv = task.planner_defaults("svmpc")
+    sv = tuned_settings(task, "svmpc")
     assert (sv["num_samples"], sv["warmstart_iterations"], sv["num_iterations"]) == (
         8,
         30,
         1,
     )
     for name in ("mppi", "cem"):
-        defaults = task.planner_defaults(name)
+        defaults = tuned_settings(task, name)
         assert defaults["num_samples"] == 32 and defaults["num_iterations"] == 1
         np.testing.assert_allclose((defaults["init_std"] * task.max_accel) ** 2, 100.0)
     assert task.horizon == 64

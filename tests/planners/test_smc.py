@@ -28,6 +28,7 @@ from vimpc.planners.smc import (
     smc_sis,
 )
 from vimpc.tasks import make_task
+from vimpc.tuning import tuned_settings
 from vimpc.types import PlanInfo
 
 
@@ -70,7 +71,7 @@ def wall_setup(name="smc_sir", num=64, horizon=8, **kw):
         name,
         horizon=horizon,
         action_dim=2,
-        defaults=task.planner_defaults(name),
+        defaults=tuned_settings(task, name),
         overrides={"num_samples": num, "horizon": horizon, **kw},
     )
     return task, planner, task.problem(task.initial_state(jax.random.key(0)))
@@ -523,7 +524,7 @@ def test_closed_loop_reaches_the_goal(task_name):
         "smc_sir",
         horizon=task.horizon,
         action_dim=task.action_dim,
-        defaults=task.planner_defaults("smc_sir"),
+        defaults=tuned_settings(task, "smc_sir"),
     )
     result = control.run_episodes(
         jax.random.key(0), control.make_controller(planner, task), num_episodes=10

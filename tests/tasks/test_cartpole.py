@@ -63,13 +63,14 @@ def test_hanging_rest_is_an_equilibrium(key):
 def test_oracle_pets_swings_up(key):
     from vimpc.control import make_controller, run_episodes
     from vimpc.planners import build_planner
+    from vimpc.tuning import tuned_settings
 
     task = make_task("cartpole_swingup", episode_length=150)
     planner = build_planner(
         "pets",
         horizon=task.horizon,
         action_dim=1,
-        defaults=task.planner_defaults("pets"),
+        defaults=tuned_settings(task, "pets"),
     )
     result = run_episodes(key, make_controller(planner, task), num_episodes=2)
     assert bool(jnp.all(result.success))

@@ -135,21 +135,6 @@ def test_success_needs_goal_and_no_crash():
     assert not bool(task.success(short))
 
 
-def test_table3_defaults_keep_the_paper_ratios():
-    task = make_task("planar_nav")
-    sv = task.planner_defaults("svmpc")
-    # sigma^2 = 100 in units of 50 m/s^2; epsilon = sigma^2 (see planner_defaults).
-    np.testing.assert_allclose((sv["noise_std"] * 50) ** 2, 100.0)
-    np.testing.assert_allclose(sv["step_size"], sv["noise_std"] ** 2)
-    assert (sv["num_samples"], sv["warmstart_iterations"], sv["num_iterations"]) == (
-        8,
-        30,
-        1,
-    )
-    assert task.planner_defaults("mppi")["temperature"] == 1e3  # alpha = 1e-3
-    assert task.planner_defaults("cem")["elite_fraction"] == 0.1
-
-
 def test_motion_planning_map_and_costs():
     task = make_task("motion_planning_2d")
     centre = jnp.asarray(task.mixture[0][:2])

@@ -1,10 +1,11 @@
 """Benchmark case ``smc_sir_pointmass_wall`` (DESIGN.md section 6).
 
 SMCP-SIR (Piché et al. 2019, https://arxiv.org/abs/1811.00353, alg. 1) on
-``pointmass_wall`` with 1500 particles (sec. 4.1) and the task's SMC defaults
-(horizon 50, temperature, proposal spread, shifted-plan proposal). One timed
-unit is one MPC step: plan, shift, and the true dynamics applied to the executed
-action, so that consecutive steps plan from new states.
+``pointmass_wall`` with 1500 particles (sec. 4.1) and the SMC settings tuned for it
+in :mod:`vimpc.tuning` (horizon 50, temperature, proposal spread, mixture proposal,
+systematic resampling). One timed unit is one MPC step: plan, shift, and the true
+dynamics applied to the executed action, so that consecutive steps plan from new
+states.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import jax.numpy as jnp
 from vimpc.experiments.bench import Case
 from vimpc.planners import build_planner
 from vimpc.tasks import make_task
+from vimpc.tuning import tuned_settings
 
 NUM_PARTICLES = 1500
 
@@ -27,7 +29,7 @@ def smc_sir_pointmass_wall(*, repeats: int = 20) -> Case:
         "smc_sir",
         horizon=task.horizon,
         action_dim=task.action_dim,
-        defaults=task.planner_defaults("smc_sir"),
+        defaults=tuned_settings(task, "smc_sir"),
         overrides={"num_samples": NUM_PARTICLES},
     )
     problem = task.problem(task.initial_state(jax.random.key(0)))

@@ -19,11 +19,12 @@ import jax
 from vimpc.experiments.bench import Case
 from vimpc.planners import build_planner
 from vimpc.tasks import make_task
+from vimpc.tuning import tuned_settings
 
 
 def _case(name: str, horizon: int, overrides: dict) -> Case:
     task = make_task("planar_nav", horizon=horizon)
-    defaults = dict(task.planner_defaults("svmpc"))
+    defaults = tuned_settings(task, "svmpc")
     defaults["warmstart_iterations"] = None
     planner = build_planner(
         "svmpc", horizon=horizon, action_dim=2, defaults=defaults, overrides=overrides

@@ -1,8 +1,9 @@
 """Open-loop plans and closed-loop runs of a named planner on a named task.
 
 These are the engines behind ``vimpc plan`` and ``vimpc run``: they build the
-planner from the registry with the task's defaults and the user's overrides, jit the
-planner (experiments may), and return plain Python/NumPy results for the CLI.
+planner from the registry with its settings tuned for the task (:mod:`vimpc.tuning`)
+and the user's overrides, jit the planner (experiments may), and return plain
+Python/NumPy results for the CLI.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from vimpc.distributions.mixture import MixtureParams
 from vimpc.planners import build_planner
 from vimpc.tasks import make_task
 from vimpc.tasks.base import Planar, Task
+from vimpc.tuning import tuned_settings
 from vimpc.types import Planner
 
 POSTERIOR_SAMPLES = 256
@@ -44,7 +46,7 @@ def split_settings(
 def make(
     task_name: str, planner_name: str, overrides: Mapping[str, Any] | None = None
 ) -> tuple[Task, Planner]:
-    """The task and the planner with the task's defaults and ``overrides``.
+    """The task and the planner with its tuned settings and ``overrides``.
 
     Args:
         task_name: a registry name or a ``MODULE:NAME`` reference.
@@ -63,12 +65,12 @@ def make(
         task = make_task(task_name, **task_fields)
     except TypeError as err:
         raise ValueError(f"bad task setting for {task_name!r}: {err}") from None
-    # A user's horizon is an override like any other (it beats a task default).
+    # A user's horizon is an override like any other (it beats a tuned one).
     planner = build_planner(
         planner_name,
         horizon=task.horizon,
         action_dim=task.action_dim,
-        defaults=task.planner_defaults(planner_name),
+        defaults=tuned_settings(task, planner_name),
         overrides=overrides,
     )
     return task, planner

@@ -8,7 +8,7 @@ https://arxiv.org/abs/2011.07641.
   samples) at the settings of table 3 (horizon 64, 30 warm-start iterations at the
   first step, 1 iteration per step, sigma^2 = 100, alpha = 1e-3, CEM elites 10 %).
   SV-MPC steps by epsilon = sigma^2 with the kernel-sum normalisation, the one
-  documented deviation (:meth:`vimpc.tasks.planar_nav.PlanarNav.planner_defaults`);
+  documented deviation (``TUNING["planar_nav"]`` in :mod:`vimpc.tuning`);
   two more SV-MPC 32 rows: ``svmpc-32-eq15`` (table 3's epsilon = 10 with eq. 15's
   1 / m, taken literally) and ``svmpc-32-tf`` (the time-factorised kernel of eq.
   21). Rows carry the success rate and the mean episode cost of the successful
@@ -39,6 +39,7 @@ import numpy as np
 from vimpc.planners import build_planner
 from vimpc.routes import route_labels
 from vimpc.tasks import make_task
+from vimpc.tuning import tuned_settings
 
 # Table 6 (success rate in %, cost of the successful trials in 1e3); MPPI's cost is
 # not given in the paper.
@@ -288,7 +289,7 @@ def run_table6(
     for label, name, extra in table6_configs(quick):
         if only is not None and label not in only:
             continue
-        defaults = dict(task.planner_defaults(name))
+        defaults = tuned_settings(task, name)
         settings = {**(overrides or {}), **extra} if name == "svmpc" else dict(extra)
         planner = build_planner(
             name,
@@ -426,7 +427,7 @@ def run_fig5(
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     task = make_task("motion_planning_2d")
-    defaults = dict(task.planner_defaults("svtrajopt"))
+    defaults = tuned_settings(task, "svtrajopt")
     problem = task.problem(task.initial_state(None))
     key_init, key_a, key_b = jax.random.split(jax.random.key(seed), 3)
     first = build_planner(
@@ -523,7 +524,7 @@ def plan_figure(
         "svmpc",
         horizon=task.horizon,
         action_dim=2,
-        defaults=task.planner_defaults("svmpc"),
+        defaults=tuned_settings(task, "svmpc"),
     )
     key_init, key_loop, key_plan, key_post, key_roll = jax.random.split(
         jax.random.key(seed), 5

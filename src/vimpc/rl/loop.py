@@ -38,6 +38,7 @@ from vimpc.rl.config import LoopConfig
 from vimpc.rl.host import Episode, make_env, run_episode
 from vimpc.tasks import make_task
 from vimpc.tasks.base import Task
+from vimpc.tuning import tuned_settings
 from vimpc.types import Key
 
 METRICS_FILE = "metrics.jsonl"
@@ -96,7 +97,7 @@ def setup(config: LoopConfig, *, key: Key | None = None) -> Setup:
         config.planner,
         horizon=horizon,
         action_dim=task.action_dim,
-        defaults=task.planner_defaults(config.planner),
+        defaults=tuned_settings(task, config.planner),
         overrides=overrides,
     )
     controller = make_controller(planner, task, num_particles=config.num_particles)

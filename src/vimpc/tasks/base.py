@@ -14,7 +14,6 @@ JAX functions of ``(state, action, next_state)``, kept apart from the simulator.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import jax.numpy as jnp
@@ -72,11 +71,6 @@ class Task:
     def has_success(self) -> bool:
         """Whether the task defines :meth:`success` (else success rates are null)."""
         return type(self).success is not Task.success
-
-    def planner_defaults(self, planner: str) -> Mapping[str, Any]:
-        """Keyword defaults for the planner factories on this task."""
-        del planner
-        return {}
 
     def oracle_model(self) -> AnalyticModel:
         """The analytic model of the true dynamics (oracle planner)."""

@@ -17,7 +17,6 @@ Learned models see the features ``(x, sin theta, cos theta, x_dot, theta_dot)``.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -127,17 +126,6 @@ class CartpoleSwingup(Task):
         return jnp.stack(
             [state[0], jnp.sin(state[1]), jnp.cos(state[1]), state[2], state[3]]
         )
-
-    def planner_defaults(self, planner: str) -> dict[str, Any]:
-        """A 2-core CPU budget: 100 samples x 5 iterations, H = 20.
-
-        (PETS: 400 x 5, H = 25.)
-
-        ``init_std = 1`` (normalised units): with 0.5 the oracle occasionally stays
-        hanging, since from rest no 1 s plan reaches much reward.
-        """
-        del planner
-        return {"num_samples": 100, "num_iterations": 5, "init_std": 1.0}
 
 
 def cartpole_swingup(**overrides) -> CartpoleSwingup:

@@ -24,7 +24,7 @@ with the learned model.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import jax.numpy as jnp
 
@@ -103,11 +103,6 @@ class Locomotion(Task):
         from vimpc.models.mujoco import MujocoModel
 
         return MujocoModel(self.env_id, self.action_scale, self.qpos_drop)
-
-    def planner_defaults(self, planner: str) -> dict[str, Any]:
-        """Table 4: K = 500 samples, U = 5 iterations."""
-        del planner
-        return {"num_samples": 500, "num_iterations": 5, "init_std": 0.5}
 
 
 @dataclasses.dataclass(frozen=True)

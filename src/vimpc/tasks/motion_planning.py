@@ -18,10 +18,8 @@ is a circle of radius 2 s_k, and "collision" means entering one of those circles
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
 
 import jax.numpy as jnp
-import optax
 
 from vimpc.tasks.base import Planar
 from vimpc.types import Array, Key
@@ -102,23 +100,3 @@ class MotionPlanning2D(Planar):
         goal = jnp.asarray(self.goal, states.dtype)
         final = jnp.sqrt(jnp.sum((states[-1] - goal) ** 2))
         return (final < self.goal_radius) & ~jnp.any(self.in_collision(states))
-
-    def planner_defaults(self, planner: str) -> dict[str, Any]:
-        """SV-TrajOpt settings used for fig. 5 (the paper lists none)."""
-        if planner == "svtrajopt":
-            # Adam makes the SVGD step independent of the 1e5 cost scale; the plain
-            # SGD refinement needs a step below 2 / (largest curvature of log p).
-            return {
-                "num_particles": 16,
-                "num_iterations": 100,
-                "refine_iterations": 50,
-                "temperature": 100.0,
-                "optimizer": optax.adam(0.1),
-                "refine_step_size": 5e-4,
-                "prior_std": 1.0,
-                "smoothness_std": 0.1,
-                "kernel": "rbf",
-            }
-        if planner.startswith("svmpc"):
-            return {"num_particles": 8, "num_samples": 32, "noise_std": 0.3}
-        return {"num_samples": 256, "num_iterations": 5, "init_std": 0.5}

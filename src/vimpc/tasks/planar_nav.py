@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -155,57 +154,3 @@ class PlanarNav(Planar):
         goal = jnp.asarray(self.goal, states.dtype)
         final = jnp.sqrt(jnp.sum((states[-1, :2] - goal) ** 2))
         return (final < self.goal_radius) & ~self.crashed(states)
-
-    def planner_defaults(self, planner: str) -> dict[str, Any]:
-        """Table 3: sigma^2 = 100, alpha = 1e-3, H = 64, 1 iteration/step, 8 samples.
-
-        Physical units are mapped to normalised controls (u / 50): sigma = 10 / 50 and
-        the EU temperature ``1 / alpha`` acts on raw costs. The SV-MPC step is the
-        one deviation: table 3's epsilon = 10 (``step_size = 10 / 50^2``, i.e.
-        epsilon / sigma^2 = 0.1) with the 1 / m of eq. (15) moves 32 particles by
-        about 1 % of their likelihood step per MPC step here. On the square map
-        (8 trials, seed 0) that planner crashes in 8 of 8 trials; epsilon = 10 with
-        the kernel-sum normalisation reaches the goal in 2 of 8 (too slow to
-        steer, 5 crashes), Adam with learning rate epsilon in 0 of 8 (it
-        overshoots). So the default is epsilon = sigma^2 (the MPPI limit of app. F)
-        with the kernel-sum normalisation of :func:`vimpc.kernels.svgd_direction`
-        (8 of 8). ``{"step_size": 0.004, "kernel_normalisation": "mean"}`` gives
-        the literal setting (row ``svmpc-32-eq15`` of ``svmpc-table6``). MPPI and
-        CEM run table 3 as given (32 samples, fixed sigma, one iteration per step,
-        30 at the first); CEM's elite fraction is not in table 3 (which names it
-        only for PLC, unused here) and is 10 %.
-        """
-        sigma = 10.0 / self.max_accel
-        if planner.startswith("svmpc"):
-            return {
-                "num_particles": 32,
-                "num_samples": 8,
-                "noise_std": sigma,
-                "step_size": sigma**2,
-                "kernel_normalisation": "kernel_sum",
-                "temperature": 1e3,
-                "elite_fraction": 0.1,
-                "num_iterations": 1,
-                "warmstart_iterations": 30,
-                "prior_std": sigma,
-                "init_std": sigma,
-            }
-        if planner == "mppi":
-            return {
-                "num_samples": 32,
-                "num_iterations": 1,
-                "init_std": sigma,
-                "temperature": 1e3,
-                "normalize": False,
-                "alpha": 0.0,
-            }
-        if planner == "cem":
-            return {
-                "num_samples": 32,
-                "num_iterations": 1,
-                "init_std": sigma,
-                "elite_fraction": 0.1,
-                "update_std": False,
-                "alpha": 0.0,
-            }
-        return {"num_samples": 256, "num_iterations": 1, "init_std": sigma}

@@ -17,7 +17,6 @@ episode. Success is reaching the goal without a collision.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
 
 import jax.numpy as jnp
 
@@ -95,33 +94,6 @@ class PointmassObstacles(Planar):
         goal = jnp.asarray(self.goal, states.dtype)
         final = jnp.sqrt(jnp.sum((states[-1, :2] - goal) ** 2))
         return (final < self.goal_radius) & (states[-1, 2] < 0.5)
-
-    def planner_defaults(self, planner: str) -> dict[str, Any]:
-        """Per-planner defaults tuned for this task (sample counts, noise)."""
-        defaults: dict[str, Any] = {
-            "num_samples": 500,
-            "num_iterations": 5,
-            "init_std": 0.5,
-        }
-        if planner in ("smc_sir", "smc_sis"):
-            return {"num_samples": 1000, "noise_std": 0.5, "temperature": 0.05}
-        if planner.startswith("svmpc"):
-            return {"num_particles": 8, "num_samples": 64, "noise_std": 0.5}
-        if planner == "mppi":
-            # Collisions cost up to 10 per step, so the min-max range of eq. (34) is
-            # set by colliding samples; lambda 0.1 would leave the good ones near
-            # uniform. 0.01 restores the contrast among collision-free samples.
-            defaults["temperature"] = 0.01
-        if planner == "paets":
-            # The mixture keeps its routes when more samples are elite and the
-            # components get fewer EM steps to compete before the per-step reset of
-            # pi (Alg. 2, l. 12); measured over seeds 0-9 (issue 2 closing note).
-            # Executing the component that scored best (not the heaviest) keeps the
-            # closed loop from switching routes after each reset of pi.
-            defaults.update(
-                num_samples=1000, elite_fraction=0.3, num_iterations=2, selection="best"
-            )
-        return defaults
 
 
 @dataclasses.dataclass(frozen=True)
@@ -217,23 +189,3 @@ class PointmassWall(Planar):
     def route_names(self) -> dict[str, str]:
         """Travelling +x, passing the wall's centre on the left is going above it."""
         return {"L": "above", "R": "below"}
-
-    def planner_defaults(self, planner: str) -> dict[str, Any]:
-        """Per-planner defaults: 1500 particles for SMC as in the paper."""
-        if planner in ("smc_sir", "smc_sis"):
-            # SMC's step-wise resampling is myopic: with horizon 30 it often stalls
-            # at the wall, with 50 it sees (and keeps) a route around it. Closed
-            # loop, half the particles explore around 0 ("mixture"): around the
-            # shifted plan alone, 17/20 episodes reached the goal, with the mixture
-            # and systematic resampling 19/20 and 19/20 (seeds 0, 1; issue 5).
-            return {
-                "num_samples": 1500,
-                "noise_std": 1.0,
-                "temperature": 0.1,
-                "horizon": 50,
-                "proposal": "mixture",
-                "resampling": "systematic",
-            }
-        if planner.startswith("svmpc"):
-            return {"num_particles": 8, "num_samples": 64, "noise_std": 0.5}
-        return {"num_samples": 500, "num_iterations": 5, "init_std": 0.5}
