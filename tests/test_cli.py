@@ -55,6 +55,18 @@ def test_list(capsys):
             ),
             "init_std",
         ),
+        (
+            (
+                "run",
+                "--task",
+                "pointmass_wall",
+                "--planner",
+                "smc_sis",
+                "--set",
+                "resampling=systematic",
+            ),
+            "planner 'smc_sis' has no setting 'resampling'; valid: ",
+        ),
         (("reproduce", "nope"), "unknown reproduction"),
         (("bench", "--only", "nope"), "unknown bench case"),
         (("frobnicate",), "invalid choice"),

@@ -5,8 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from vimpc.planners import PLANNERS, SamplingState, build_planner
+from vimpc.planners import PLANNERS, SamplingState, accepted_kwargs, build_planner
 from vimpc.tasks import make_task
+from vimpc.tuning import tuned_settings
 from vimpc.types import PlanInfo
 
 H = 6
@@ -25,9 +26,15 @@ DETERMINISTIC = {"svtrajopt"}
 
 def make(name, **extra):
     task = make_task("pointmass_obstacles")
-    defaults = {**task.planner_defaults(name), **SMALL, **extra}
+    # Only the settings that the planner has (SMC has no iterations, for example).
+    accepted = accepted_kwargs(PLANNERS[name])
+    small = {k: v for k, v in {**SMALL, **extra}.items() if k in accepted}
     planner = build_planner(
-        name, horizon=H, action_dim=task.action_dim, defaults=defaults
+        name,
+        horizon=H,
+        action_dim=task.action_dim,
+        defaults=tuned_settings(task, name),
+        overrides=small,
     )
     problem = task.problem(task.initial_state(jax.random.key(0)))
     return task, planner, problem

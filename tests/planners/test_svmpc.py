@@ -1,5 +1,6 @@
 """SV-MPC (Lambert et al. 2020): limits, app. C shift/prior, eq. (22), errors."""
 
+import inspect
 import math
 
 import equinox as eqx
@@ -327,11 +328,15 @@ def test_bad_settings_raise(kwargs, bad):
 def test_registered():
     for name in ("svmpc", "svmpc_plc", "svtrajopt"):
         assert name in PLANNERS
+    # svmpc_plc is svmpc with likelihood="plc" as the default, read by inspect.
+    params = inspect.signature(PLANNERS["svmpc_plc"]).parameters
+    assert params["likelihood"].default == "plc"
+    assert set(params) == set(inspect.signature(svmpc).parameters)
     planner = build_planner(
         "svmpc_plc",
         horizon=H,
         action_dim=NU,
-        defaults={"num_particles": 2, "num_samples": 4, "bogus": 1},
+        defaults={"num_particles": 2, "num_samples": 4},
     )
     state = planner.init(jax.random.key(0))
     assert isinstance(state, SVMPCState) and state.particles.shape == (2, H, NU)

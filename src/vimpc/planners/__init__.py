@@ -1,8 +1,8 @@
 """Planners by name (``PLANNERS``): every factory takes keyword arguments only.
 
-``build_planner`` applies a task's defaults (only those a factory accepts) and then
-the caller's overrides (which must all be accepted); ``register_planner`` adds a
-factory.
+``build_planner`` applies tuned settings (from :mod:`vimpc.tuning`) and then the
+caller's overrides; a key that the factory does not accept is an error in both.
+``register_planner`` adds a factory.
 """
 
 from __future__ import annotations
@@ -45,7 +45,16 @@ PLANNERS: dict[str, Callable[..., Planner]] = {
 
 def accepted_kwargs(factory: Callable[..., Any]) -> set[str]:
     """Keyword names a factory accepts (factories have explicit signatures)."""
-    return set(inspect.signature(factory).parameters)
+    return {
+        param.name
+        for param in inspect.signature(factory).parameters.values()
+        if param.kind in (param.KEYWORD_ONLY, param.POSITIONAL_OR_KEYWORD)
+    }
+
+
+def _setting_error(name: str, key: str, accepted: set[str], where: str) -> ValueError:
+    valid = ", ".join(sorted(accepted - {"action_dim"}))
+    return ValueError(f"planner {name!r} has no setting {key!r}{where}; valid: {valid}")
 
 
 def register_planner(
@@ -62,8 +71,8 @@ def register_planner(
 
     Raises:
         ValueError: a bad name, a name already registered (without ``overwrite``),
-            or a factory that is not callable or does not take ``horizon`` and
-            ``action_dim`` as keywords.
+            or a factory that is not callable, takes ``**kwargs`` or does not take
+            ``horizon`` and ``action_dim`` as keywords.
     """
     if not isinstance(name, str) or not name:
         raise ValueError(f"planner name must be a non-empty string, got {name!r}")
@@ -75,6 +84,14 @@ def register_planner(
         raise ValueError(
             f"register_planner({name!r}, ...) needs a factory function, got "
             f"{type(factory).__name__}"
+        )
+    if any(
+        param.kind == param.VAR_KEYWORD
+        for param in inspect.signature(factory).parameters.values()
+    ):
+        raise ValueError(
+            f"planner factory {name!r} takes **kwargs; list its settings as "
+            "keyword arguments"
         )
     missing = {"horizon", "action_dim"} - accepted_kwargs(factory)
     if missing:
@@ -93,21 +110,22 @@ def build_planner(
     defaults: Mapping[str, Any] | None = None,
     overrides: Mapping[str, Any] | None = None,
 ) -> Planner:
-    """The planner called ``name`` with task defaults and user overrides.
+    """The planner called ``name`` with tuned settings and user overrides.
 
     Args:
         name: a key of ``PLANNERS``.
-        horizon: H.
+        horizon: H, unless ``defaults`` or ``overrides`` set ``horizon``.
         action_dim: nu.
-        defaults: task defaults; keys the factory does not accept are dropped.
-        overrides: user settings; an unknown key raises.
+        defaults: tuned settings, usually ``vimpc.tuning.tuned_settings(task, name)``.
+        overrides: the caller's settings, applied over ``defaults``.
 
     Returns:
         The planner.
 
     Raises:
         KeyError: unknown planner name (the message lists the valid ones).
-        ValueError: an override the factory does not accept.
+        ValueError: a key of ``defaults`` or ``overrides`` that the factory does not
+            accept (the message names it and lists the valid settings).
     """
     if name not in PLANNERS:
         raise KeyError(
@@ -115,13 +133,12 @@ def build_planner(
         )
     factory = PLANNERS[name]
     accepted = accepted_kwargs(factory)
-    kwargs = {k: v for k, v in (defaults or {}).items() if k in accepted}
-    for key, value in (overrides or {}).items():
-        if key not in accepted:
-            raise ValueError(
-                f"planner {name!r} has no setting {key!r}; valid: {', '.join(sorted(accepted - {'horizon', 'action_dim'}))}"
-            )
-        kwargs[key] = value
+    kwargs: dict[str, Any] = {}
+    for where, settings in ((" (in defaults)", defaults), ("", overrides)):
+        for key, value in (settings or {}).items():
+            if key not in accepted:
+                raise _setting_error(name, key, accepted, where)
+            kwargs[key] = value
     kwargs.setdefault("horizon", horizon)
     kwargs.setdefault("action_dim", action_dim)
     return factory(**kwargs)
