@@ -139,6 +139,21 @@ def cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_describe(args: argparse.Namespace) -> int:
+    """``vimpc describe NAME``: every setting with its type, default and meaning."""
+    from vimpc import describe
+
+    try:
+        description = describe.describe(args.name, kind=args.kind)
+    except KeyError as err:
+        raise UsageError(str(err.args[0])) from None
+    if args.json:
+        print(json.dumps(description))
+    else:
+        print(describe.format_text(description))
+    return 0
+
+
 def _rate(value: float | None) -> str:
     return "n/a" if value is None else f"{value:.2f}"
 
@@ -363,6 +378,19 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("list", help="tasks, planners, reproductions, bench cases")
     p.add_argument("--json", action="store_true")
 
+    p = sub.add_parser(
+        "describe",
+        help="the settings of a planner, task, reproduction or bench case",
+    )
+    p.add_argument("name", help="a name from 'vimpc list', or a task MODULE:NAME")
+    p.add_argument(
+        "--kind",
+        default=None,
+        choices=("planner", "task", "reproduction", "bench"),
+        help="where a name is registered under several kinds",
+    )
+    p.add_argument("--json", action="store_true")
+
     for name, help_text in (
         ("run", "closed-loop episodes"),
         ("plan", "one open-loop plan"),
@@ -410,6 +438,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 COMMANDS = {
     "list": cmd_list,
+    "describe": cmd_describe,
     "run": cmd_run,
     "plan": cmd_plan,
     "demo": cmd_demo,

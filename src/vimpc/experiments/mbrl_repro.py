@@ -279,7 +279,16 @@ def _figure(rows, path, title):
 
 
 def pets_cartpole(*, quick: bool, out_dir: Path, seed: int = 0) -> dict[str, Any]:
-    """PETS, PaETS and MPPI on cart-pole swing-up, 3 seeds, against the oracle."""
+    """PETS, PaETS and MPPI on cart-pole swing-up, 3 seeds, against the oracle.
+
+    Args:
+        quick: one seed, 3 episodes of 60 steps, 10 training epochs.
+        out_dir: where each run's checkpoints and the learning-curve figure go.
+        seed: the first seed (the full run uses seed, seed + 1, seed + 2).
+
+    Returns:
+        ``{"rows": [...], "figures": [...], "settings": [...]}``.
+    """
     out_dir = Path(out_dir)
     settings = CARTPOLE_SETTINGS + (CARTPOLE_QUICK if quick else ())
     seeds = [seed] if quick else [seed, seed + 1, seed + 2]
@@ -310,6 +319,15 @@ def paets_locomotion(*, quick: bool, out_dir: Path, seed: int = 0) -> dict[str, 
     Every run is followed by one oracle episode of the same length: the same planner
     (P = 1) planning with MuJoCo itself (``mujoco.rollout``, see
     :class:`vimpc.models.mujoco.MujocoModel`).
+
+    Args:
+        quick: halfcheetah only, one seed, the shorter settings of
+            ``LOCOMOTION_QUICK``.
+        out_dir: where each run's checkpoints and the figures go.
+        seed: the first seed (the full run uses 8 seeds from it).
+
+    Returns:
+        ``{"rows": [...], "figures": [...]}``.
     """
     out_dir = Path(out_dir)
     tasks = ("halfcheetah",) if quick else tuple(LOCOMOTION_TABLE4)

@@ -513,7 +513,27 @@ def smc_sir(
     fill: str = "last",
     ess_threshold: float | None = None,
 ) -> Planner:
-    """SMCP with Sequential Importance Resampling (alg. 1); see :func:`smc`."""
+    """SMCP with Sequential Importance Resampling (alg. 1); see :func:`smc`.
+
+    Args:
+        horizon: H, the planning depth.
+        action_dim: nu.
+        num_samples: N >= 1 particles.
+        temperature: > 0, divides the reward ``-cost`` in eq. (3.3).
+        noise_std: > 0, standard deviation of the built-in Gaussian proposals.
+        resampling: ``"multinomial"`` or ``"systematic"``.
+        proposal: ``"plan"`` (around the shifted previous plan), ``"mixture"``,
+            ``"gaussian"`` (around 0), ``"uniform"`` or a
+            :class:`~vimpc.planners.proposals.Proposal`.
+        value: ``V(s)``; default :class:`~vimpc.planners.proposals.ZeroValue`.
+        plan_fraction: in ``[0, 1]``, the previous plan's share in ``"mixture"``.
+        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"`` (0).
+        ess_threshold: ``None`` resamples after every depth; a value in ``(0, 1]``
+            resamples only when ``ESS < ess_threshold * N``.
+
+    Returns:
+        The planner.
+    """
     if resampling is None:
         raise ValueError(
             "smc_sir needs resampling 'multinomial' or 'systematic', got None"
@@ -545,7 +565,24 @@ def smc_sis(
     plan_fraction: float = 0.5,
     fill: str = "last",
 ) -> Planner:
-    """SMCP with Sequential Importance Sampling, never resampling (alg. 2); see smc."""
+    """SMCP with Sequential Importance Sampling, never resampling (alg. 2); see smc.
+
+    Args:
+        horizon: H, the planning depth.
+        action_dim: nu.
+        num_samples: N >= 1 particles.
+        temperature: > 0, divides the reward ``-cost`` in eq. (3.3).
+        noise_std: > 0, standard deviation of the built-in Gaussian proposals.
+        proposal: ``"plan"`` (around the shifted previous plan), ``"mixture"``,
+            ``"gaussian"`` (around 0), ``"uniform"`` or a
+            :class:`~vimpc.planners.proposals.Proposal`.
+        value: ``V(s)``; default :class:`~vimpc.planners.proposals.ZeroValue`.
+        plan_fraction: in ``[0, 1]``, the previous plan's share in ``"mixture"``.
+        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"`` (0).
+
+    Returns:
+        The planner.
+    """
     return smc(
         horizon=horizon,
         action_dim=action_dim,

@@ -435,7 +435,10 @@ def svmpc(
     )
 
 
-#: SV-MPC with the probability-of-low-cost likelihood (eq. 19): :func:`svmpc` with
-#: ``likelihood="plc"`` as the default; every other setting is ``svmpc``'s, and
-#: ``inspect.signature`` reads the partial's keywords as defaults.
 svmpc_plc = functools.partial(svmpc, likelihood="plc")
+svmpc_plc.__doc__ = """SV-MPC with the probability-of-low-cost likelihood (eq. 19).
+
+:func:`svmpc` with ``likelihood="plc"`` as the default. ``inspect.signature`` reads
+the partial's keyword as that default; the other settings and their meanings are
+``svmpc``'s.
+"""

@@ -126,7 +126,11 @@ class HalfCheetah(Locomotion):
 
 @dataclasses.dataclass(frozen=True)
 class Ant(Locomotion):
-    """Ant: ``v_x Phi(z, 0.75) - 1e-3 ||a||^2`` (table 3)."""
+    """Ant: ``v_x Phi(z, 0.75) - 1e-3 ||a||^2`` (table 3).
+
+    Attributes:
+        z_des: the torso height that ``Phi`` rewards (eq. 37).
+    """
 
     name = "ant"
     env_id = "Ant-v5"
@@ -146,6 +150,12 @@ class Ant(Locomotion):
 
 @dataclasses.dataclass(frozen=True)
 class _Biped(Locomotion):
+    """Hopper and Walker2d: forward velocity shaped by height and angle (table 3).
+
+    Attributes:
+        z_des: the torso height that ``Phi`` rewards (eq. 37).
+    """
+
     z_des: float = 1.2
 
     def reward(self, state: Array, action: Array, next_state: Array) -> Array:
