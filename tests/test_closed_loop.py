@@ -1,7 +1,7 @@
 """Closed loop to success: each planner family reaches the goal of a 2-D point mass.
 
 STYLE.md section 7, quality tests. Every case runs ``run_episodes`` (plan, act the
-first control, shift) on the true dynamics with the task's planner defaults and a
+first control, shift) on the true dynamics with the planners' tuned settings and a
 fixed key, then checks three things:
 
 * the task's own success (final position within ``goal_radius``, no collision) in
@@ -13,7 +13,7 @@ fixed key, then checks three things:
   bound (a broken cost or dynamics that let the point move faster would).
 
 The default suite keeps one short case per family (VI-MPC: CEM; SV-MPC; SMC), about
-40 s on two CPU cores; the task defaults of all six planners (CEM, MPPI, PETS, PaETS,
+40 s on two CPU cores; the tuned settings of all six planners (CEM, MPPI, PETS, PaETS,
 SV-MPC, SMC-SIR) with ten episodes each are ``slow``.
 
 Thresholds come from runs over seeds 0-1 (some 0-3) on CPU (issue 9; the numbers are
@@ -44,7 +44,7 @@ class Case(NamedTuple):
     Attributes:
         planner: a name of ``PLANNERS``.
         task: a task name.
-        overrides: planner settings on top of the task's defaults.
+        overrides: planner settings on top of the tuned settings (vimpc.tuning).
         num_episodes: E.
         episode_length: T (None: the task's).
         min_success: episodes that must succeed.
@@ -70,21 +70,21 @@ CASES = {
         40,
         4,
     ),
-    # SV-MPC, the task defaults untouched, arrives only at steps 46-69 (with the 1/m
+    # SV-MPC, the tuned settings untouched, arrives only at steps 46-69 (with the 1/m
     # of eq. 15 and nearly orthogonal particles each one takes about 1/8 of an MPPI
     # step; one particle of 64 samples arrives at 40-47), so 3/10 episodes of the
     # default 60 steps end before arriving. 100 steps: 57/60 over seeds 0-3 (the
     # failures hover 0.10-0.13 from the goal, just outside goal_radius). One of 4 may
     # fail.
     "svmpc-short": Case("svmpc", "pointmass_obstacles", {}, 4, 100, 3),
-    # SMC (SIR) on the wall, where its defaults are tuned (horizon 50, mixture
+    # SMC (SIR) on the wall, where its settings are tuned (horizon 50, mixture
     # proposal), with 1000 particles (defaults 1500): 16/16 over seeds 0-3. One of 4
     # may fail: at 1500 particles 18/20 over seeds 0-1 (stalls at the wall), at 750
     # 14/16.
     "smc_sir-short": Case(
         "smc_sir", "pointmass_wall", {"num_samples": 1000}, 4, None, 3
     ),
-    # --- slow: the task defaults of all six planners, 10 episodes ----------------
+    # --- slow: the tuned settings of all six planners, 10 episodes --------------
     # CEM, MPPI, PETS: 20/20 over seeds 0-1 each. All must succeed.
     "cem": Case("cem", "pointmass_obstacles", {}, 10, None, 10),
     "mppi": Case("mppi", "pointmass_obstacles", {}, 10, None, 10),

@@ -67,7 +67,7 @@ def test_table6_rows_use_table3_sample_counts():
     rows = {label: (name, extra) for label, name, extra in configs}
     assert len(rows) == len(configs) and set(rows) <= set(PAPER_TABLE6)
     assert {"svmpc-32", "svmpc-12", "svmpc-6", "mppi", "cem"} <= set(rows)
-    # The baselines run their task defaults untouched (table 3).
+    # The baselines run their tuned settings untouched (table 3).
     assert rows["mppi"] == ("mppi", {}) and rows["cem"] == ("cem", {})
     assert rows["svmpc-32-tf"][1]["kernel"] == "time_factorised"
     for m in (32, 12, 6):
