@@ -24,7 +24,7 @@ with the learned model.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import jax.numpy as jnp
 
@@ -104,11 +104,6 @@ class Locomotion(Task):
 
         return MujocoModel(self.env_id, self.action_scale, self.qpos_drop)
 
-    def planner_defaults(self, planner: str) -> dict[str, Any]:
-        """Table 4: K = 500 samples, U = 5 iterations."""
-        del planner
-        return {"num_samples": 500, "num_iterations": 5, "init_std": 0.5}
-
 
 @dataclasses.dataclass(frozen=True)
 class HalfCheetah(Locomotion):
@@ -131,7 +126,11 @@ class HalfCheetah(Locomotion):
 
 @dataclasses.dataclass(frozen=True)
 class Ant(Locomotion):
-    """Ant: ``v_x Phi(z, 0.75) - 1e-3 ||a||^2`` (table 3)."""
+    """Ant: ``v_x Phi(z, 0.75) - 1e-3 ||a||^2`` (table 3).
+
+    Attributes:
+        z_des: the torso height that ``Phi`` rewards (eq. 37).
+    """
 
     name = "ant"
     env_id = "Ant-v5"
@@ -151,6 +150,12 @@ class Ant(Locomotion):
 
 @dataclasses.dataclass(frozen=True)
 class _Biped(Locomotion):
+    """Hopper and Walker2d: forward velocity shaped by height and angle (table 3).
+
+    Attributes:
+        z_des: the torso height that ``Phi`` rewards (eq. 37).
+    """
+
     z_des: float = 1.2
 
     def reward(self, state: Array, action: Array, next_state: Array) -> Array:
