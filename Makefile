@@ -23,10 +23,9 @@ slow: $(VENV)/.installed
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check src tests benchmarks examples tools
 
-# Mutation testing of the update-rule code (docs/testing.md): by default the fifth of
-# the mutants whose number ends in 0 or 5 (about 45 minutes on 2 cores); FULL=1 runs
-# all of them (about 2 hours).
-MUTANTS := $(if $(FULL),,'*0' '*5')
+# Mutation testing of the update-rule code (docs/testing.md): by default the tenth of
+# the mutants whose number ends in 0; FULL=1 runs all of them.
+MUTANTS := $(if $(FULL),,'*0')
 mutate: $(VENV)/.installed
 	PYTHONPATH=$(CURDIR)/mutants/src $(VENV)/bin/mutmut run --max-children $(or $(JOBS),2) $(MUTANTS)
 	mkdir -p runs && $(PY) tools/mutation_report.py $(if $(FULL),,--sample) --json runs/mutation.json

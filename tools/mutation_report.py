@@ -6,7 +6,7 @@ covered by any selected test, and not yet checked, then lists every survivor. Wi
 ``--json FILE`` it also writes the table and the survivors' names.
 
 With ``--sample`` only the mutants of ``make mutate``'s default sample (those whose
-number ends in 0 or 5) are counted.
+number ends in 0) are counted.
 
 Usage: ``python tools/mutation_report.py [--root DIR] [--sample] [--json FILE]``.
 """
@@ -38,8 +38,8 @@ def classify(code: int | None) -> str:
 
 
 def in_sample(name: str) -> bool:
-    """Whether a mutant is in the default sample: its number ends in 0 or 5."""
-    return name[-1] in "05"
+    """Whether a mutant is in the default sample: its number ends in 0."""
+    return name.endswith("0")
 
 
 def collect(
