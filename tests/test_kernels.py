@@ -127,3 +127,45 @@ def test_svgd_matches_a_gaussian_target():
 def test_unknown_kernel_is_rejected():
     with pytest.raises(ValueError, match="'laplace'"):
         kernels.bandwidth(jnp.zeros((2, 1, 1)), "laplace")
+
+
+@pytest.mark.parametrize("kernel", ["rbf", "time_factorised"])
+@pytest.mark.parametrize("normalisation", ["mean", "kernel_sum"])
+def test_svgd_direction_matches_numpy(kernel, normalisation):
+    # Eq. (15) written pair by pair: phi_i = sum_j [k_ji s_j + d k_ji / d x_j] / Z_i
+    # with Z_i = m ("mean") or sum_j k_ji ("kernel_sum").
+    m, horizon, nu = 4, 3, 2
+    x = np.asarray(jax.random.normal(jax.random.key(1), (m, horizon, nu)), np.float64)
+    s = np.asarray(jax.random.normal(jax.random.key(2), (m, horizon, nu)), np.float64)
+    if kernel == "rbf":
+        h = _np_median_bandwidth(x)
+    else:
+        h = np.array([_np_median_bandwidth(x[:, t]) for t in range(horizon)])
+    phi = np.zeros_like(x)
+    for i in range(m):
+        total, z = np.zeros((horizon, nu)), 0.0
+        for j in range(m):
+            d = x[j] - x[i]
+            if kernel == "rbf":
+                k = math.exp(-np.sum(d**2) / h)
+                grad = -2.0 * d / h * k
+            else:
+                per = np.exp(-np.sum(d**2, axis=-1) / h)  # [H]
+                k = per.mean()
+                grad = -2.0 * d * (per / h)[:, None] / horizon
+            total += k * s[j] + grad
+            z += k
+        phi[i] = total / (m if normalisation == "mean" else z)
+    got = kernels.svgd_direction(
+        jnp.asarray(x, jnp.float32),
+        jnp.asarray(s, jnp.float32),
+        kernel=kernel,
+        normalisation=normalisation,
+    )
+    np.testing.assert_allclose(np.asarray(got), phi, atol=1e-5)
+
+
+def test_unknown_normalisation_is_rejected():
+    particles = jnp.zeros((2, 3, 1))
+    with pytest.raises(ValueError, match="normalisation"):
+        kernels.svgd_direction(particles, particles, normalisation="sum")
