@@ -232,3 +232,36 @@ def test_member_is_module():
     member = Member(3, 2, (4,), key=jax.random.key(1))
     mean, logvar = member(jnp.zeros((5, 3)))
     assert mean.shape == logvar.shape == (5, 2)
+
+
+def _angle_features(state):
+    # (sin x0, cos x0, x1): a feature map of a different width than the state.
+    return jnp.stack([jnp.sin(state[0]), jnp.cos(state[0]), state[1]])
+
+
+def test_feature_fn_maps_every_state_of_any_batch_shape(key):
+    model = _ensemble(
+        key=key,
+        state_dim=2,
+        action_dim=1,
+        num_members=2,
+        hidden=(8,),
+        feature_fn=_angle_features,
+    )
+    states = jax.random.normal(jax.random.key(1), (3, 4, 2))
+    out = np.asarray(model.features(states))
+    s = np.asarray(states, np.float64)
+    expected = np.stack([np.sin(s[..., 0]), np.cos(s[..., 0]), s[..., 1]], axis=-1)
+    assert out.shape == (3, 4, 3)
+    np.testing.assert_allclose(out, expected, atol=1e-6)
+    # The network input is the features and the action, side by side (identity
+    # normaliser before fitting).
+    actions = jnp.ones((3, 4, 1))
+    np.testing.assert_allclose(
+        model.inputs(states, actions),
+        np.concatenate([expected, np.ones((3, 4, 1))], axis=-1),
+        atol=1e-6,
+    )
+    # Without a feature map the states are the features.
+    plain = _ensemble(key=key, state_dim=2, action_dim=1, num_members=2, hidden=(8,))
+    np.testing.assert_array_equal(plain.features(states), states)
