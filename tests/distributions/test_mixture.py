@@ -141,3 +141,14 @@ def test_bad_distribution_arguments():
         gaussian(horizon=H, action_dim=NU, init_std=0.0)
     with pytest.raises(ValueError, match="fill"):
         gaussian(horizon=H, action_dim=NU, fill="zeros")
+
+
+@pytest.mark.parametrize("dtype", [jnp.float16, jnp.bfloat16])
+def test_gaussian_and_mixture_keep_the_nominals_dtype(dtype):
+    nominal = jnp.full((4, 2), 0.25, dtype)
+    g = gaussian(horizon=4, action_dim=2).init(jax.random.key(0), nominal)
+    assert g.mean.dtype == dtype and g.std.dtype == dtype
+    m = mixture(horizon=4, action_dim=2, num_components=3).init(
+        jax.random.key(0), nominal
+    )
+    assert m.means.dtype == dtype and m.stds.dtype == dtype and m.log_pi.dtype == dtype

@@ -1,5 +1,7 @@
 """Probabilistic ensemble: bounds, propagation (TS1, TS-inf, expectation), bad input."""
 
+import math
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -265,3 +267,21 @@ def test_feature_fn_maps_every_state_of_any_batch_shape(key):
     # Without a feature map the states are the features.
     plain = _ensemble(key=key, state_dim=2, action_dim=1, num_members=2, hidden=(8,))
     np.testing.assert_array_equal(plain.features(states), states)
+
+
+def test_member_initialisation_is_the_pets_truncated_normal(key):
+    # Weights ~ N(0, (1 / (2 sqrt(fan_in)))^2) truncated at 2 sigma, biases 0. The std
+    # of a standard normal truncated to [-2, 2] is 0.8796 (closed form below).
+    member = Member(64, 3, (256,), key=key)
+    phi = math.exp(-2.0) / math.sqrt(2 * math.pi)  # density at 2
+    mass = math.erf(2.0 / math.sqrt(2.0))  # P(|z| < 2)
+    trunc_std = math.sqrt(1.0 - 2 * 2.0 * phi / mass)
+    for w, b, fan_in in zip(member.weights, member.biases, (64, 256), strict=True):
+        sigma = 1.0 / (2.0 * math.sqrt(fan_in))
+        w = np.asarray(w, np.float64)
+        # The sample std of n draws has a relative error of about 1 / sqrt(2 n):
+        # 4 of those (64 x 256 draws: 2 %; 256 x 6: 7 %), the bound exact.
+        rtol = 4.0 / math.sqrt(2 * w.size)
+        np.testing.assert_allclose(w.std(), sigma * trunc_std, rtol=rtol)
+        assert np.abs(w).max() <= 2.0 * sigma + 1e-7
+        np.testing.assert_array_equal(b, 0.0)
