@@ -152,3 +152,21 @@ def test_gaussian_and_mixture_keep_the_nominals_dtype(dtype):
         jax.random.key(0), nominal
     )
     assert m.means.dtype == dtype and m.stds.dtype == dtype and m.log_pi.dtype == dtype
+
+
+def test_mixture_shift_fill_init_uses_init_mean(key):
+    m = mixture(horizon=H, action_dim=NU, num_components=2, fill="init", init_mean=0.3)
+    params = m.init(key)
+    shifted = m.shift(params, 2)
+    np.testing.assert_allclose(shifted.means[:, :-2], params.means[:, 2:])
+    np.testing.assert_allclose(shifted.means[:, -2:], 0.3)
+
+
+def test_mixture_heading_init_is_one_constant_control_per_component(key):
+    m = mixture(horizon=H, action_dim=NU, num_components=4, random_init="heading")
+    means = np.asarray(m.init(key).means)
+    assert means.shape == (4, H, NU)
+    # Constant over time, different across components, inside the control box.
+    np.testing.assert_array_equal(means, np.broadcast_to(means[:, :1], means.shape))
+    assert np.ptp(means[:, 0, 0]) > 0.1
+    assert np.all(np.abs(means) <= 1.0)

@@ -364,3 +364,20 @@ def test_mixture_selection_executes_the_documented_sequence(selection):
     if selection == "weighted":
         # A blend of distinct means is none of them.
         assert np.min(np.abs(new_means - expected[None]).max(axis=(1, 2))) > 1e-2
+
+
+def test_info_is_the_last_iterations_and_step_counts_plans():
+    """With two iterations, info is the second's; ``step`` counts plans, not iterations."""
+    key = jax.random.key(12)
+    two = presets.cem(horizon=H, action_dim=NU, num_samples=N, num_iterations=2)
+    one = presets.cem(horizon=H, action_dim=NU, num_samples=N, num_iterations=1)
+    r1, r2 = _standard()
+    with r1, r2:
+        _, state2, info2 = jax.jit(two.plan)(key, two.init(None), Quad())
+        # Iteration 2 of a plan uses the key that iteration 1 passes on.
+        key_next, _ = jax.random.split(key)
+        _, mid, _ = jax.jit(one.plan)(key, one.init(None), Quad())
+        _, _, info_last = jax.jit(one.plan)(key_next, mid, Quad())
+    np.testing.assert_allclose(info2.costs, info_last.costs, rtol=1e-6)
+    np.testing.assert_allclose(info2.log_weights, info_last.log_weights, atol=1e-6)
+    assert int(state2.step) == 1 and int(mid.step) == 1
