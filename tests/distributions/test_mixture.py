@@ -170,3 +170,11 @@ def test_mixture_heading_init_is_one_constant_control_per_component(key):
     np.testing.assert_array_equal(means, np.broadcast_to(means[:, :1], means.shape))
     assert np.ptp(means[:, 0, 0]) > 0.1
     assert np.all(np.abs(means) <= 1.0)
+
+
+def test_gaussian_has_one_component(key):
+    g = gaussian(horizon=H, action_dim=NU)
+    params = g.init(key)
+    np.testing.assert_array_equal(g.component_weights(params), np.ones(1))
+    np.testing.assert_array_equal(g.component_means(params), params.mean[None])
+    assert g.num_components == 1
