@@ -381,3 +381,43 @@ def test_info_is_the_last_iterations_and_step_counts_plans():
     np.testing.assert_allclose(info2.costs, info_last.costs, rtol=1e-6)
     np.testing.assert_allclose(info2.log_weights, info_last.log_weights, atol=1e-6)
     assert int(state2.step) == 1 and int(mid.step) == 1
+
+
+class TwoParticles(eqx.Module):
+    """P = 2 trajectory costs per sequence: the quadratic cost and three times it."""
+
+    def evaluate(self, key, controls):
+        del key
+        target = jnp.asarray(TARGET, controls.dtype)
+        cost = jnp.sum((controls - target[None]) ** 2, axis=(1, 2))
+        return jnp.stack([cost, 3.0 * cost], axis=1)
+
+
+@pytest.mark.parametrize("likelihood", ["mean_cost", "mean_likelihood"])
+def test_w_and_w_prime_inside_the_planner(likelihood):
+    # Okada & Taniguchi sec. 2.2 / app. B: W' = f(E[r]) or W = E[f(r)] over the P
+    # trajectory samples of each sequence; MPPI on raw costs, f = exp(-c / lambda).
+    key, temperature = jax.random.key(14), 0.5
+    planner = presets.mppi(
+        horizon=H,
+        action_dim=NU,
+        num_samples=N,
+        num_iterations=1,
+        temperature=temperature,
+        normalize=False,
+        likelihood=likelihood,
+    )
+    r1, r2 = _standard()
+    with r1, r2:
+        _, _, info = jax.jit(planner.plan)(key, planner.init(None), TwoParticles())
+    noise = np.asarray(
+        jax.random.normal(iteration_keys(key)[0], (N, H, NU)), np.float64
+    )
+    cost = np_cost(np.clip(0.5 * noise, -1.0, 1.0))
+    costs = np.stack([cost, 3.0 * cost], axis=1)
+    if likelihood == "mean_cost":
+        log_lik = -costs.mean(axis=1) / temperature
+    else:
+        log_lik = np.log(np.mean(np.exp(-costs / temperature), axis=1))
+    w = np.exp(log_lik - np_lse(log_lik))
+    np.testing.assert_allclose(np.exp(info.log_weights), w, atol=1e-5)
