@@ -421,3 +421,18 @@ def test_w_and_w_prime_inside_the_planner(likelihood):
         log_lik = np.log(np.mean(np.exp(-costs / temperature), axis=1))
     w = np.exp(log_lik - np_lse(log_lik))
     np.testing.assert_allclose(np.exp(info.log_weights), w, atol=1e-5)
+
+
+def test_include_nominal_clips_an_out_of_box_mean():
+    # A user nominal outside [-1, 1] is evaluated as the clipped sequence it would run.
+    planner = presets.cem(
+        horizon=H, action_dim=NU, num_samples=N, num_iterations=1, include_nominal=True
+    )
+    nominal = jnp.full((H, NU), -2.0).at[0].set(3.0)
+    r1, r2 = _standard()
+    with r1, r2:
+        _, _, info = jax.jit(planner.plan)(
+            jax.random.key(2), planner.init(None, nominal), Quad()
+        )
+    clipped = np.clip(np.asarray(nominal, np.float64), -1.0, 1.0)
+    np.testing.assert_allclose(info.costs[0], np_cost(clipped[None])[0], rtol=1e-5)
