@@ -71,7 +71,26 @@ def test_shapes_dtypes_finite_bounds(setup):
         assert a.shape == b.shape and a.dtype == b.dtype
 
 
+# Eager runs of these planners take 6-21 s each on 2 cores; the default suite keeps the
+# jit-versus-eager check for a cheaper planner of each family (mppi, pets, svmpc_plc,
+# smc_sis, ...) and the slow suite runs it for these.
+EAGER_SLOW = ("svtrajopt", "svmpc", "cem", "smc_sir", "paets")
+
+
+@pytest.mark.parametrize(
+    "setup", [n for n in NAMES if n not in EAGER_SLOW], indirect=True
+)
 def test_jit_equals_no_jit(setup):
+    _check_jit_equals_no_jit(setup)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("setup", [n for n in NAMES if n in EAGER_SLOW], indirect=True)
+def test_jit_equals_no_jit_slow_planners(setup):
+    _check_jit_equals_no_jit(setup)
+
+
+def _check_jit_equals_no_jit(setup):
     _, _, planner, problem, _, state, (controls, new_state, _) = setup
     with jax.disable_jit():
         controls_nojit, state_nojit, _ = planner.plan(jax.random.key(2), state, problem)
