@@ -198,6 +198,22 @@ def _run(planner, theta, key, problem, prior=None):
     return controls, new_state, info
 
 
+def _planner(**kwargs):
+    """SV-MPC with this file's shapes, sigma 0.3, temperature 0.4 and step 0.02."""
+    settings = dict(
+        horizon=H,
+        action_dim=NU,
+        num_particles=M,
+        num_samples=S,
+        noise_std=0.3,
+        step_size=0.02,
+        temperature=0.4,
+        prior="uniform",
+    )
+    settings.update(kwargs)
+    return svmpc(**settings)
+
+
 CASES = {
     "eu-rbf-uniform": dict(likelihood="eu", kernel="rbf", prior="uniform"),
     "eu-rbf-mixture-prior": dict(likelihood="eu", kernel="rbf", prior="mixture"),
@@ -278,16 +294,7 @@ def test_particles_only_see_their_own_samples():
     theta = _start_particles()
     key = jax.random.key(5)
     noise = _iteration_noise(key)
-    planner = svmpc(
-        horizon=H,
-        action_dim=NU,
-        num_particles=M,
-        num_samples=S,
-        noise_std=sigma,
-        step_size=step,
-        temperature=temperature,
-        prior="uniform",
-    )
+    planner = _planner()
     _, state, _ = _run(planner, theta, key, problem)
     # The reference with the noise blocks of the particles rotated by one: a planner
     # that gave each particle its neighbour's samples would match this instead.
@@ -313,17 +320,7 @@ def test_two_iterations_chain_the_reference():
     problem, problem_np = _problem()
     theta = _start_particles()
     key = jax.random.key(9)
-    planner = svmpc(
-        horizon=H,
-        action_dim=NU,
-        num_particles=M,
-        num_samples=S,
-        noise_std=sigma,
-        step_size=step,
-        temperature=temperature,
-        prior="uniform",
-        num_iterations=2,
-    )
+    planner = _planner(num_iterations=2)
     _, state, _ = _run(planner, theta, key, problem)
     key_next, _ = jax.random.split(key)
     first, _, _, _ = np_svmpc_iteration(
@@ -354,16 +351,7 @@ def test_optax_optimiser_step_matches_numpy(name):
 
     sigma, temperature, lr = 0.3, 0.4, 0.02
     optimizer = optax.sgd(lr) if name == "sgd" else optax.adam(lr)
-    planner = svmpc(
-        horizon=H,
-        action_dim=NU,
-        num_particles=M,
-        num_samples=S,
-        noise_std=sigma,
-        temperature=temperature,
-        prior="uniform",
-        optimizer=optimizer,
-    )
+    planner = _planner(optimizer=optimizer)
     problem, problem_np = _problem()
     theta = _start_particles()
     key = jax.random.key(5)
