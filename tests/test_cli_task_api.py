@@ -1,4 +1,4 @@
-"""``--task MODULE:NAME`` on the command line: the pendulum example, null success, errors.
+"""``--task`` / ``--planner MODULE:NAME`` on the command line: the examples, null success, errors.
 
 The runs are short (a few steps, few samples): they check the plumbing, not control
 quality (the pendulum's swing-up results are in docs/tasks.md).
@@ -11,7 +11,9 @@ import pytest
 
 from vimpc import cli
 
-PENDULUM = Path(__file__).resolve().parents[1] / "examples" / "pendulum.py"
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+PENDULUM = EXAMPLES / "pendulum.py"
+MIXTURE_MPPI = EXAMPLES / "mixture_mppi.py"
 
 GOOD = """
 import jax.numpy as jnp
@@ -72,6 +74,76 @@ def test_run_the_pendulum_example(capsys, tmp_path):
     stored = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert stored["task_spec"] == f"{PENDULUM}:pendulum"
     assert stored["settings"]["task.episode_length"] == 6
+
+
+def test_run_the_example_planner_on_the_example_task(capsys, tmp_path):
+    # A planner from one user file (examples/mixture_mppi.py), its settings by --set.
+    code, out, err = run(
+        capsys,
+        "run",
+        "--task",
+        f"{PENDULUM}:pendulum",
+        "--planner",
+        f"{MIXTURE_MPPI}:mixture_mppi",
+        "--episodes",
+        "1",
+        *SHORT,
+        "--set",
+        "num_components=2",
+        "--set",
+        "horizon=8",
+        "--set",
+        "task.episode_length=4",
+        "--out",
+        tmp_path / "run",
+        "--json",
+    )
+    assert code == 0, err
+    summary = json.loads(out)
+    assert summary["planner"] == f"{MIXTURE_MPPI}:mixture_mppi"
+    assert summary["episodes"] == 1 and summary["steps_without_finite_cost"] == 0
+    # An unknown setting of the user's factory names the key and the valid ones.
+    code, out, err = run(
+        capsys,
+        "run",
+        "--task",
+        f"{PENDULUM}:pendulum",
+        "--planner",
+        f"{MIXTURE_MPPI}:mixture_mppi",
+        "--set",
+        "kappa=1",
+    )
+    assert code == 2 and "'kappa'" in err and "num_components" in err
+
+
+def test_build_planner_takes_a_reference_like_a_name():
+    from vimpc.planners import build_planner, get_factory
+
+    spec = f"{MIXTURE_MPPI}:mixture_mppi"
+    planner = build_planner(spec, horizon=5, action_dim=2, overrides={"num_samples": 8})
+    assert planner.horizon == 5 and planner.action_dim == 2
+    assert get_factory(spec) is get_factory(spec)  # the file is imported once
+
+
+@pytest.mark.parametrize(
+    "planner, needle",
+    [
+        ("missing.py:f", "no such file 'missing.py'"),
+        ("no_such_module_for_vimpc_tests:f", "ModuleNotFoundError"),
+        (f"{MIXTURE_MPPI}:nope", "has no name 'nope'; planners there: mixture_mppi"),
+        (f"{PENDULUM}:dynamics", "must take the keywords horizon and action_dim"),
+        (f"{PENDULUM}:pendulum", "needs a factory function, got FunctionTask"),
+        ("nope", "valid planners: "),
+    ],
+)
+def test_bad_planner_references_exit_2_with_one_line(capsys, planner, needle):
+    code, out, err = run(
+        capsys, "run", "--task", "pointmass_obstacles", "--planner", planner
+    )
+    lines = err.strip().splitlines()
+    assert code == 2 and out == ""
+    assert len(lines) == 1 and lines[0].startswith("vimpc") and needle in lines[0]
+    assert "Traceback" not in err
 
 
 def test_a_task_without_success_reports_null(capsys, modules, monkeypatch):

@@ -112,9 +112,10 @@ def _check_names(task: str | None, planner: str | None) -> None:
             f"unknown task {task!r}; valid tasks: {', '.join(sorted(TASKS))} "
             "(or MODULE:NAME)"
         )
-    if planner is not None and planner not in PLANNERS:
+    if planner is not None and ":" not in planner and planner not in PLANNERS:
         raise UsageError(
-            f"unknown planner {planner!r}; valid planners: {', '.join(sorted(PLANNERS))}"
+            f"unknown planner {planner!r}; valid planners: {', '.join(sorted(PLANNERS))} "
+            "(or MODULE:NAME)"
         )
 
 

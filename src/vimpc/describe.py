@@ -160,10 +160,10 @@ def signature_settings(
 
 def describe_planner(name: str) -> dict[str, Any]:
     """The settings of registered planner ``name`` and the tasks tuned for it."""
-    from vimpc.planners import PLANNERS
+    from vimpc.planners import get_factory
     from vimpc.tuning import tuned_tasks
 
-    factory = PLANNERS[name]
+    factory = get_factory(name)
     return {
         "kind": "planner",
         "name": name,
@@ -274,7 +274,8 @@ def describe(name: str, kind: str | None = None) -> dict[str, Any]:
     """The description of ``name``: a planner, task, reproduction or bench case.
 
     Args:
-        name: a registered name, or a task reference ``MODULE:NAME``.
+        name: a registered name, or a reference ``MODULE:NAME`` to a task or a
+            planner factory.
         kind: one of ``KINDS`` when a name is registered under several.
 
     Returns:
@@ -284,10 +285,20 @@ def describe(name: str, kind: str | None = None) -> dict[str, Any]:
     Raises:
         KeyError: an unknown name or kind (the message lists the valid ones).
         ValueError: a name registered under several kinds without ``kind``, or a
-            ``MODULE:NAME`` reference that does not resolve to a task.
+            ``MODULE:NAME`` reference that does not resolve to a task or planner.
     """
     if kind is not None and kind not in KINDS:
         raise KeyError(f"unknown kind {kind!r}; valid: {', '.join(KINDS)}")
+    if ":" in name and kind in (None, "planner"):
+        from vimpc.planners import load_planner
+
+        try:
+            load_planner(name)
+        except ValueError:
+            if kind == "planner":
+                raise
+        else:
+            return describe_planner(name)
     if ":" in name and kind in (None, "task"):
         return describe_task(name)
     by_kind = names()

@@ -99,7 +99,7 @@ def _validate(config: LoopConfig) -> None:
         raise KeyError(
             f"unknown task {config.task!r}; valid tasks: {', '.join(sorted(TASKS))}"
         )
-    if config.planner not in PLANNERS:
+    if ":" not in config.planner and config.planner not in PLANNERS:
         raise KeyError(
             f"unknown planner {config.planner!r}; valid planners: "
             f"{', '.join(sorted(PLANNERS))}"

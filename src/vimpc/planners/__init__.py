@@ -2,7 +2,8 @@
 
 ``build_planner`` applies tuned settings (from :mod:`vimpc.tuning`) and then the
 caller's overrides; a key that the factory does not accept is an error in both.
-``register_planner`` adds a factory.
+``register_planner`` adds a factory; ``MODULE:NAME`` (a module or ``.py`` file and a
+factory in it) names one without registering it.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import inspect
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from vimpc._loading import is_reference, load_attribute, one_line
 from vimpc.planners.presets import (
     cem,
     cmaes,
@@ -57,13 +59,33 @@ def _setting_error(name: str, key: str, accepted: set[str], where: str) -> Value
     return ValueError(f"planner {name!r} has no setting {key!r}{where}; valid: {valid}")
 
 
+def _check_factory(what: str, factory: Any) -> None:
+    """Raise unless ``factory`` is a keyword factory taking horizon and action_dim."""
+    if not callable(factory):
+        raise ValueError(
+            f"{what} needs a factory function, got {type(factory).__name__}"
+        )
+    params = inspect.signature(factory).parameters.values()
+    if any(param.kind == param.VAR_KEYWORD for param in params):
+        raise ValueError(
+            f"{what}: the factory takes **kwargs; give it an explicit keyword "
+            "signature, so that unknown settings are caught"
+        )
+    missing = {"horizon", "action_dim"} - accepted_kwargs(factory)
+    if missing:
+        raise ValueError(
+            f"{what}: the factory must take the keywords horizon and "
+            f"action_dim; missing: {', '.join(sorted(missing))}"
+        )
+
+
 def register_planner(
     name: str, factory: Callable[..., Planner], *, overwrite: bool = False
 ) -> None:
     """Add a planner factory to ``PLANNERS``, so that ``--planner name`` works.
 
     Args:
-        name: the registry name (non-empty).
+        name: the registry name (non-empty, without ``:``).
         factory: a keyword-only factory, ``factory(*, horizon, action_dim, ...) ->
             Planner``, like the built-in ones (STYLE.md section 3); ``vimpc run
             --set key=value`` passes its other keywords.
@@ -74,32 +96,65 @@ def register_planner(
             or a factory that is not callable, takes ``**kwargs`` or does not take
             ``horizon`` and ``action_dim`` as keywords.
     """
-    if not isinstance(name, str) or not name:
-        raise ValueError(f"planner name must be a non-empty string, got {name!r}")
+    if not isinstance(name, str) or not name or is_reference(name):
+        raise ValueError(
+            f"planner name must be a non-empty string without ':', got {name!r}"
+        )
     if name in PLANNERS and not overwrite:
         raise ValueError(
             f"planner {name!r} is already registered; pass overwrite=True to replace it"
         )
-    if not callable(factory):
-        raise ValueError(
-            f"register_planner({name!r}, ...) needs a factory function, got "
-            f"{type(factory).__name__}"
-        )
-    if any(
-        param.kind == param.VAR_KEYWORD
-        for param in inspect.signature(factory).parameters.values()
-    ):
-        raise ValueError(
-            f"planner factory {name!r} takes **kwargs; list its settings as "
-            "keyword arguments"
-        )
-    missing = {"horizon", "action_dim"} - accepted_kwargs(factory)
-    if missing:
-        raise ValueError(
-            f"planner factory {name!r} must accept the keywords horizon and "
-            f"action_dim; missing: {', '.join(sorted(missing))}"
-        )
+    _check_factory(f"register_planner({name!r}, ...)", factory)
     PLANNERS[name] = factory
+
+
+def load_planner(spec: str) -> Callable[..., Planner]:
+    """The planner factory that a ``MODULE:NAME`` reference names.
+
+    Args:
+        spec: ``MODULE:NAME``; MODULE is an importable module or a ``.py`` path
+            (relative to the working directory), NAME a keyword factory
+            ``factory(*, horizon, action_dim, ...) -> Planner``.
+
+    Returns:
+        The factory (not registered; :func:`get_factory` resolves names and
+        references alike).
+
+    Raises:
+        ValueError: a reference that does not import or does not name such a
+            factory; the one-line message says which.
+    """
+
+    def is_factory(value: Any) -> bool:
+        try:
+            _check_factory("", value)
+        except (TypeError, ValueError):
+            return False
+        return True
+
+    _, factory = load_attribute(spec, "planner", is_factory)
+    try:
+        _check_factory(f"planner {spec!r}", factory)
+    except TypeError as err:  # inspect.signature of a builtin
+        raise ValueError(f"planner {spec!r}: {one_line(err)}") from err
+    return factory
+
+
+def get_factory(name: str) -> Callable[..., Planner]:
+    """The factory of a registered planner or of a ``MODULE:NAME`` reference.
+
+    Raises:
+        KeyError: an unknown registry name (the message lists the valid ones).
+        ValueError: a reference that does not resolve (see :func:`load_planner`).
+    """
+    if is_reference(name):
+        return load_planner(name)
+    if name not in PLANNERS:
+        raise KeyError(
+            f"unknown planner {name!r}; valid planners: {', '.join(sorted(PLANNERS))} "
+            "(or MODULE:NAME)"
+        )
+    return PLANNERS[name]
 
 
 def build_planner(
@@ -113,7 +168,7 @@ def build_planner(
     """The planner called ``name`` with tuned settings and user overrides.
 
     Args:
-        name: a key of ``PLANNERS``.
+        name: a key of ``PLANNERS`` or a ``MODULE:NAME`` reference to a factory.
         horizon: H, unless ``defaults`` or ``overrides`` set ``horizon``.
         action_dim: nu.
         defaults: tuned settings, usually ``vimpc.tuning.tuned_settings(task, name)``.
@@ -124,14 +179,10 @@ def build_planner(
 
     Raises:
         KeyError: unknown planner name (the message lists the valid ones).
-        ValueError: a key of ``defaults`` or ``overrides`` that the factory does not
+        ValueError: a reference that does not resolve, or a key of ``defaults`` or ``overrides`` that the factory does not
             accept (the message names it and lists the valid settings).
     """
-    if name not in PLANNERS:
-        raise KeyError(
-            f"unknown planner {name!r}; valid planners: {', '.join(sorted(PLANNERS))}"
-        )
-    factory = PLANNERS[name]
+    factory = get_factory(name)
     accepted = accepted_kwargs(factory)
     kwargs: dict[str, Any] = {}
     for where, settings in ((" (in defaults)", defaults), ("", overrides)):
@@ -148,6 +199,8 @@ __all__ = [
     "PLANNERS",
     "SamplingState",
     "build_planner",
+    "get_factory",
+    "load_planner",
     "register_planner",
     "sampling_planner",
     "vimpc",

@@ -8,49 +8,10 @@ class) that returns one when called without arguments. Every failure is a
 
 from __future__ import annotations
 
-import hashlib
-import importlib
-import importlib.util
-import sys
-from pathlib import Path
-from types import ModuleType
-
+from vimpc._loading import is_reference, load_attribute, one_line
 from vimpc.tasks.base import Task
 
-
-def is_reference(spec: str) -> bool:
-    """Whether ``spec`` is a ``MODULE:NAME`` reference rather than a registry name."""
-    return ":" in spec
-
-
-def _one_line(err: BaseException) -> str:
-    text = str(err).strip()
-    first = text.splitlines()[0] if text else ""
-    return f"{type(err).__name__}: {first}" if first else type(err).__name__
-
-
-def _is_path(module: str) -> bool:
-    return module.endswith(".py") or "/" in module or "\\" in module
-
-
-def _import_file(path: Path) -> ModuleType:
-    # One module per file, kept in sys.modules: loading the same file twice yields the
-    # same functions, hence equal (and equally hashed) tasks and no retrace.
-    digest = hashlib.sha1(str(path).encode()).hexdigest()[:10]
-    name = f"_vimpc_user_task_{path.stem}_{digest}"
-    if name in sys.modules:
-        return sys.modules[name]
-    loader_spec = importlib.util.spec_from_file_location(name, path)
-    if loader_spec is None or loader_spec.loader is None:
-        raise ImportError(f"cannot import {str(path)!r} as Python")
-    mod = importlib.util.module_from_spec(loader_spec)
-    sys.modules[name] = mod
-    try:
-        loader_spec.loader.exec_module(mod)
-    except BaseException:
-        del sys.modules[name]
-        raise
-    return mod
+__all__ = ["is_reference", "load_task"]
 
 
 def load_task(spec: str) -> Task:
@@ -69,23 +30,7 @@ def load_task(spec: str) -> Task:
             import error's first line is in the message), a missing NAME, or a
             NAME that is not (and does not return) a task.
     """
-    module, _, attr = spec.rpartition(":")
-    if not module or not attr:
-        raise ValueError(f"task reference {spec!r} must have the form MODULE:NAME")
-    path = Path(module).expanduser().resolve() if _is_path(module) else None
-    if path is not None and not path.is_file():
-        raise ValueError(f"task {spec!r}: no such file {module!r}")
-    try:
-        mod = importlib.import_module(module) if path is None else _import_file(path)
-    except Exception as err:
-        raise ValueError(
-            f"task {spec!r}: importing {module!r} failed: {_one_line(err)}"
-        ) from err
-    if not hasattr(mod, attr):
-        found = sorted(k for k, v in vars(mod).items() if isinstance(v, Task))
-        hint = f"; tasks there: {', '.join(found)}" if found else ""
-        raise ValueError(f"task {spec!r}: {module!r} has no name {attr!r}{hint}")
-    obj = getattr(mod, attr)
+    attr, obj = load_attribute(spec, "task", lambda v: isinstance(v, Task))
     if isinstance(obj, Task):
         return obj
     if not callable(obj):
@@ -97,7 +42,7 @@ def load_task(spec: str) -> Task:
         task = obj()
     except Exception as err:
         raise ValueError(
-            f"task {spec!r}: calling {attr}() failed: {_one_line(err)}"
+            f"task {spec!r}: calling {attr}() failed: {one_line(err)}"
         ) from err
     if not isinstance(task, Task):
         raise ValueError(
