@@ -9,8 +9,7 @@ policy) and corrects with the weight update of eq. (3.3), which needs the propos
 log-density and a **value** ``V(s)``, the log backward message
 ``log p(O_{t:T} | s_t)`` (eq. 3.2). Both are :class:`equinox.Module` s, so that their
 parameters are pytree leaves: the SMC planner keeps them in its state, and a learned
-policy or value network (SAC, a later issue) can replace them between calls without a
-retrace.
+policy or value network can replace them between calls without a retrace.
 
 Interfaces (batched over particles, actions in normalised units ``[-1, 1]``):
 

@@ -18,10 +18,10 @@ the layout nor the obstacle shape; both follow the reference code's ``grid_4x4``
 preset: axis-aligned squares of side 2.1 at spacing 4 (so straight corridors 1.9
 wide with square corners) in an open plane. (A later derivative of that code, DuSt-MPC,
 also makes the border cells of its 22 x 22 map obstacles; ``wall=10.8`` gives that
-variant, in which overshooting the goal by 1.8 is a crash.) An earlier version drew circles of the same area (radius 1.2); circles leave wide
-diagonal gaps at the corridor crossings, which made the grid far easier for the
-uni-modal baselines (``obstacle_shape="circle"`` keeps that variant). Success: the
-final position within 1 of the goal and no crash.
+variant, in which overshooting the goal by 1.8 is a crash.)
+``obstacle_shape="circle"`` draws discs of the same area (radius 1.2) instead, which
+leave wide diagonal gaps at the corridor crossings (docs/tasks.md). Success: the final
+position within 1 of the goal and no crash.
 """
 
 from __future__ import annotations

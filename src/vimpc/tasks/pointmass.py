@@ -107,11 +107,8 @@ class PointmassWall(Planar):
         goal_radius: success if the final position is this close to the goal.
         goal_tolerance: a move that ends this close to the goal reaches it: the
             point snaps onto the goal and stays there (reaching the goal ends the
-            task). The paper's reward is 0/0 at the goal and, near it, rewards the
-            final distance as ``(d_0 / d_T)^(2 / temperature)``: without an
-            absorbing goal the planning target is dominated by the few particles
-            that hover closest to it, and SIR's genealogy collapses onto one route
-            in the steps after arrival (measured, issue 5). ``0`` disables it.
+            task). The paper's reward is 0/0 at the goal; why the goal absorbs
+            is in docs/tuning.md. ``0`` disables it.
     """
 
     name = "pointmass_wall"
