@@ -27,6 +27,7 @@ lint: $(VENV)/.installed
 # the mutants whose number ends in 0; FULL=1 runs all of them.
 MUTANTS := $(if $(FULL),,'*0')
 mutate: $(VENV)/.installed
+	mkdir -p mutants/src  # on sys.path from the start, or Python caches it as missing
 	PYTHONPATH=$(CURDIR)/mutants/src $(VENV)/bin/mutmut run --max-children $(or $(JOBS),2) $(MUTANTS)
 	mkdir -p runs && $(PY) tools/mutation_report.py $(if $(FULL),,--sample) --json runs/mutation.json
 
