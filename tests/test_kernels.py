@@ -27,11 +27,63 @@ def test_median_bandwidth_matches_numpy(num):
     np.testing.assert_allclose(got, _np_median_bandwidth(np.asarray(points)), rtol=1e-5)
 
 
-def test_time_factorised_bandwidths_match_numpy():
+def _np_cliques(horizon, kernel):
+    # Eq. (21) on the chain of time steps: vertices {t}, edges {t, t + 1}.
+    vertices = [(t,) for t in range(horizon)]
+    if kernel == "per_step":
+        return vertices
+    return vertices + [(t, t + 1) for t in range(horizon - 1)]
+
+
+def _np_clique_bandwidths(points, kernel):
+    points = np.asarray(points, np.float64)
+    cliques = _np_cliques(points.shape[1], kernel)
+    return np.array([_np_median_bandwidth(points[:, list(c)]) for c in cliques])
+
+
+@pytest.mark.parametrize("kernel", ["time_factorised", "per_step"])
+def test_clique_bandwidths_match_numpy(kernel):
     points = jax.random.normal(jax.random.key(1), (6, 4, 2))
-    got = kernels.bandwidth(points, "time_factorised")
-    want = [_np_median_bandwidth(np.asarray(points[:, t])) for t in range(4)]
-    np.testing.assert_allclose(got, want, rtol=1e-5)
+    got = kernels.bandwidth(points, kernel)
+    assert got.shape == ((7,) if kernel == "time_factorised" else (4,))
+    np.testing.assert_allclose(got, _np_clique_bandwidths(points, kernel), rtol=1e-5)
+
+
+def test_eq21_against_a_direct_sum_over_vertices_and_edges():
+    # k(x, y) = [sum_{d in V} k(x_d, y_d) + sum_{(d,t) in E} k(x_(d,t), y_(d,t))] / |V + E|
+    # with one RBF per clique, written with explicit loops over V and E.
+    horizon, nu = 5, 2
+    x, y = np.asarray(
+        jax.random.normal(jax.random.key(5), (2, horizon, nu)), np.float64
+    )
+    h_v = 0.3 + np.arange(horizon) / 10.0
+    h_e = 1.1 + np.arange(horizon - 1) / 7.0
+    total = 0.0
+    for d in range(horizon):
+        total += math.exp(-np.sum((x[d] - y[d]) ** 2) / h_v[d])
+    for d in range(horizon - 1):
+        xe = np.concatenate([x[d], x[d + 1]])
+        ye = np.concatenate([y[d], y[d + 1]])
+        total += math.exp(-np.sum((xe - ye) ** 2) / h_e[d])
+    want = total / (2 * horizon - 1)
+    bw = jnp.asarray(np.concatenate([h_v, h_e]), jnp.float32)
+    got = kernels.time_factorised(
+        jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32), bw
+    )
+    np.testing.assert_allclose(float(got), want, rtol=1e-5)
+    # Without the edges (the vertex terms alone) it is a different kernel.
+    vertex_only = kernels.per_step(jnp.asarray(x), jnp.asarray(y), jnp.asarray(h_v))
+    assert abs(float(vertex_only) - want) > 1e-3
+
+
+def test_time_factorised_with_one_step_is_the_rbf_kernel():
+    points = jax.random.normal(jax.random.key(6), (5, 1, 3))
+    bw = kernels.bandwidth(points, "time_factorised")
+    np.testing.assert_allclose(bw, [kernels.bandwidth(points, "rbf")], rtol=1e-6)
+    K_tf, rep_tf = kernels.gram(points, bw, "time_factorised")
+    K_rbf, rep_rbf = kernels.gram(points, bw[0], "rbf")
+    np.testing.assert_allclose(K_tf, K_rbf, rtol=1e-6)
+    np.testing.assert_allclose(rep_tf, rep_rbf, rtol=1e-5, atol=1e-7)
 
 
 def test_single_particle_bandwidth_is_one():
@@ -42,7 +94,7 @@ def test_single_particle_bandwidth_is_one():
 def test_gram_and_repulsive_match_autodiff(kernel):
     particles = jax.random.normal(jax.random.key(2), (5, 4, 2))
     bw = kernels.bandwidth(particles, kernel)
-    k_fn = kernels.rbf if kernel == "rbf" else kernels.time_factorised
+    k_fn = kernels.KERNEL_FUNCTIONS[kernel]
     K, repulsive = kernels.gram(particles, bw, kernel)
     K_ref = jax.vmap(lambda a: jax.vmap(lambda b: k_fn(a, b, bw))(particles))(particles)
     np.testing.assert_allclose(K, K_ref, rtol=1e-6, atol=1e-7)
@@ -129,30 +181,31 @@ def test_unknown_kernel_is_rejected():
         kernels.bandwidth(jnp.zeros((2, 1, 1)), "laplace")
 
 
-@pytest.mark.parametrize("kernel", ["rbf", "time_factorised"])
+@pytest.mark.parametrize("kernel", kernels.KERNELS)
 @pytest.mark.parametrize("normalisation", ["mean", "kernel_sum"])
 def test_svgd_direction_matches_numpy(kernel, normalisation):
     # Eq. (15) written pair by pair: phi_i = sum_j [k_ji s_j + d k_ji / d x_j] / Z_i
-    # with Z_i = m ("mean") or sum_j k_ji ("kernel_sum").
+    # with Z_i = m ("mean") or sum_j k_ji ("kernel_sum"); the structured kernels
+    # clique by clique (eq. 21).
     m, horizon, nu = 4, 3, 2
     x = np.asarray(jax.random.normal(jax.random.key(1), (m, horizon, nu)), np.float64)
     s = np.asarray(jax.random.normal(jax.random.key(2), (m, horizon, nu)), np.float64)
     if kernel == "rbf":
-        h = _np_median_bandwidth(x)
+        cliques = [tuple(range(horizon))]
+        h = np.array([_np_median_bandwidth(x)])
     else:
-        h = np.array([_np_median_bandwidth(x[:, t]) for t in range(horizon)])
+        cliques = _np_cliques(horizon, kernel)
+        h = _np_clique_bandwidths(x, kernel)
     phi = np.zeros_like(x)
     for i in range(m):
         total, z = np.zeros((horizon, nu)), 0.0
         for j in range(m):
-            d = x[j] - x[i]
-            if kernel == "rbf":
-                k = math.exp(-np.sum(d**2) / h)
-                grad = -2.0 * d / h * k
-            else:
-                per = np.exp(-np.sum(d**2, axis=-1) / h)  # [H]
-                k = per.mean()
-                grad = -2.0 * d * (per / h)[:, None] / horizon
+            k, grad = 0.0, np.zeros((horizon, nu))
+            for c, steps in enumerate(cliques):
+                d = x[j, list(steps)] - x[i, list(steps)]
+                kc = math.exp(-np.sum(d**2) / h[c]) / len(cliques)
+                k += kc
+                grad[list(steps)] += -2.0 * d / h[c] * kc
             total += k * s[j] + grad
             z += k
         phi[i] = total / (m if normalisation == "mean" else z)

@@ -6,10 +6,14 @@ SVGD itself: Liu & Wang, NeurIPS 2016, https://arxiv.org/abs/1608.04471.
 
 * :func:`rbf` is ``k(x, y) = exp(-||x - y||^2 / h)`` with the median heuristic
   ``h = med^2 / log m`` over the m particles (:func:`median_bandwidth`);
-* :func:`time_factorised` is the structured kernel of eq. (21): one RBF kernel per
-  time step of the sequence, each with its own median bandwidth, summed over time.
-  It is divided by H here, a constant rescaling that keeps ``k(x, x) = 1`` so that a
-  step size means the same for both kernels (the paper's sum is H times this).
+* :func:`time_factorised` is the structured kernel of eq. (21) for the Markov chain of
+  a control sequence: one RBF kernel per vertex (a time step, ``theta_t``) and one per
+  edge (two consecutive steps, ``theta_(t, t+1)``), each with its own median
+  bandwidth, summed over the ``2H - 1`` cliques. It is divided by ``2H - 1`` here, a
+  constant rescaling that keeps ``k(x, x) = 1`` so that a step size means the same
+  for every kernel (the paper's sum is ``2H - 1`` times this);
+* ``"per_step"`` keeps only the vertex terms of eq. (21) (what vimpc's
+  ``time_factorised`` was before 2026-12-15), divided by H.
 
 :func:`gram` returns the Gram matrix and the summed kernel gradients
 ``sum_j grad_{x_j} k(x_j, x_i)`` (the repulsive term of eq. 12/15) in closed form;
@@ -26,7 +30,7 @@ import jax.numpy as jnp
 
 from vimpc.types import Array
 
-KERNELS = ("rbf", "time_factorised")
+KERNELS = ("rbf", "time_factorised", "per_step")
 
 _MIN_BANDWIDTH = 1e-12
 
@@ -80,35 +84,87 @@ def rbf(x: Array, y: Array, bandwidth: Array) -> Array:
     return jnp.exp(-jnp.sum((x - y) ** 2) / bandwidth)
 
 
-def time_factorised_bandwidths(particles: Array) -> Array:
-    """Per-time-step median bandwidths ``[H]`` of ``particles[m, H, nu]`` (eq. 21)."""
+def _edges(values: Array) -> Array:
+    """``values[..., H, d]`` of consecutive steps side by side: ``[..., H - 1, 2d]``."""
+    return jnp.concatenate([values[..., :-1, :], values[..., 1:, :]], axis=-1)
+
+
+def per_step_bandwidths(particles: Array) -> Array:
+    """Per-time-step median bandwidths ``[H]`` of ``particles[m, H, nu]``."""
     return jax.vmap(median_bandwidth, in_axes=1)(particles)
 
 
+def time_factorised_bandwidths(particles: Array) -> Array:
+    """Median bandwidths ``[2H - 1]`` of the cliques of eq. (21).
+
+    The first H are the vertices (time steps ``t``), the last ``H - 1`` the edges
+    ``(t, t + 1)``, each over the m particles restricted to that clique.
+    """
+    vertices = per_step_bandwidths(particles)
+    if particles.shape[1] < 2:
+        return vertices
+    edges = jax.vmap(median_bandwidth, in_axes=1)(_edges(particles))
+    return jnp.concatenate([vertices, edges])
+
+
+def _clique_sq_dists(diff: Array, kernel: str) -> Array:
+    """Squared distances ``[..., C]`` per clique from ``diff[..., H, nu]``."""
+    per_step = jnp.sum(diff**2, axis=-1)  # [..., H]
+    if kernel == "per_step" or diff.shape[-2] < 2:
+        return per_step
+    return jnp.concatenate([per_step, per_step[..., :-1] + per_step[..., 1:]], axis=-1)
+
+
 def time_factorised(x: Array, y: Array, bandwidths: Array) -> Array:
-    """Time-factorised kernel of eq. (21), divided by H: ``mean_t k_t(x_t, y_t)``.
+    """Eq. (21) in full, divided by its ``2H - 1`` cliques.
 
     Args:
         x: ``[H, nu]`` particle.
         y: ``[H, nu]`` particle.
-        bandwidths: ``[H]`` one bandwidth per time step.
+        bandwidths: ``[2H - 1]`` from :func:`time_factorised_bandwidths` (vertices
+            first, then edges).
+
+    Returns:
+        ``[]`` kernel value in ``(0, 1]``:
+        ``(sum_t k_t(x_t, y_t) + sum_t k_(t,t+1)(x_(t,t+1), y_(t,t+1))) / (2H - 1)``.
+    """
+    return jnp.mean(jnp.exp(-_clique_sq_dists(x - y, "time_factorised") / bandwidths))
+
+
+def per_step(x: Array, y: Array, bandwidths: Array) -> Array:
+    """The vertex terms of eq. (21) only, divided by H: ``mean_t k_t(x_t, y_t)``.
+
+    Args:
+        x: ``[H, nu]`` particle.
+        y: ``[H, nu]`` particle.
+        bandwidths: ``[H]`` from :func:`per_step_bandwidths`.
 
     Returns:
         ``[]`` kernel value in ``(0, 1]``.
     """
-    per_step = jnp.exp(-jnp.sum((x - y) ** 2, axis=-1) / bandwidths)  # [H] / [H]
-    return jnp.mean(per_step)
+    return jnp.mean(jnp.exp(-_clique_sq_dists(x - y, "per_step") / bandwidths))
+
+
+#: The kernel functions ``k(x[H, nu], y[H, nu], bandwidths)`` by name.
+KERNEL_FUNCTIONS = {
+    "rbf": rbf,
+    "time_factorised": time_factorised,
+    "per_step": per_step,
+}
 
 
 def bandwidth(particles: Array, kernel: str = "rbf") -> Array:
     """Median-heuristic bandwidths of ``particles[m, H, nu]`` for ``kernel``.
 
     Returns:
-        ``[]`` for ``"rbf"``, ``[H]`` for ``"time_factorised"``.
+        ``[]`` for ``"rbf"``, ``[2H - 1]`` for ``"time_factorised"`` (``[1]`` when
+        H = 1), ``[H]`` for ``"per_step"``.
     """
     check_kernel(kernel)
     if kernel == "rbf":
         return median_bandwidth(particles.reshape(particles.shape[0], -1))
+    if kernel == "per_step":
+        return per_step_bandwidths(particles)
     return time_factorised_bandwidths(particles)
 
 
@@ -119,8 +175,8 @@ def gram(
 
     Args:
         particles: ``[m, H, nu]``.
-        bandwidths: from :func:`bandwidth` (``[]`` or ``[H]``).
-        kernel: ``"rbf"`` or ``"time_factorised"``.
+        bandwidths: from :func:`bandwidth` (``[]``, ``[2H - 1]`` or ``[H]``).
+        kernel: one of ``KERNELS``.
 
     Returns:
         ``(K[m, m], repulsive[m, H, nu])`` with ``K[j, i] = k(x_j, x_i)`` and
@@ -134,13 +190,25 @@ def gram(
         K = jnp.exp(-sq / bandwidths)
         # grad_{x_j} exp(-|x_j - x_i|^2 / h) = -2 (x_j - x_i) / h * k_ji
         grads = -2.0 / bandwidths * K[:, :, None, None] * diff
-    else:
-        horizon = particles.shape[1]
-        bw = bandwidths[None, None, :]
-        per_step = jnp.exp(-jnp.sum(diff**2, axis=-1) / bw)  # [j, i, H]
-        K = jnp.mean(per_step, axis=-1)
-        scale = -2.0 / (horizon * bw) * per_step  # [j, i, H]
-        grads = scale[..., None] * diff
+        return K, grads.sum(axis=0)
+    horizon = particles.shape[1]
+    bw = bandwidths[None, None, :]
+    terms = jnp.exp(-_clique_sq_dists(diff, kernel) / bw)  # [j, i, C]
+    num_cliques = terms.shape[-1]
+    K = jnp.mean(terms, axis=-1)
+    # d/dx_j of clique c's term is -2 / h_c * term_c * (x_j - x_i) on the steps of c:
+    # step t collects its vertex and the edges (t - 1, t) and (t, t + 1).
+    coef = terms / bw  # [j, i, C]
+    per_step_coef = coef[..., :horizon]
+    if num_cliques > horizon:
+        edge = coef[..., horizon:]  # [j, i, H - 1], edge t joins t and t + 1
+        pad = jnp.zeros_like(edge[..., :1])
+        per_step_coef = (
+            per_step_coef
+            + jnp.concatenate([edge, pad], axis=-1)
+            + jnp.concatenate([pad, edge], axis=-1)
+        )
+    grads = (-2.0 / num_cliques) * per_step_coef[..., None] * diff
     return K, grads.sum(axis=0)
 
 
@@ -160,7 +228,7 @@ def svgd_direction(
     Args:
         particles: ``[m, H, nu]``.
         scores: ``[m, H, nu]``, ``grad log p`` at each particle.
-        kernel: ``"rbf"`` or ``"time_factorised"``.
+        kernel: one of ``KERNELS``.
         bandwidths: fixed bandwidth(s); the median heuristic by default.
         normalisation: ``"mean"`` divides by m (eq. 15); ``"kernel_sum"`` divides
             particle i's sum by ``sum_j k_ji`` instead, a per-particle positive

@@ -68,15 +68,24 @@ def _np_median_bandwidth_rbf(theta):
     return max(float(np.median(dists)) ** 2 / math.log(M), 1e-12)
 
 
-def _np_time_bandwidths(theta):
-    out = np.zeros(H)
-    for t in range(H):
+def _np_cliques(kernel):
+    """The cliques of eq. (21) as tuples of time steps: vertices, then edges."""
+    vertices = [(t,) for t in range(H)]
+    if kernel == "per_step":
+        return vertices
+    return vertices + [(t, t + 1) for t in range(H - 1)]
+
+
+def _np_clique_bandwidths(theta, cliques):
+    out = np.zeros(len(cliques))
+    for c, steps in enumerate(cliques):
+        sub = theta[:, list(steps)]  # [M, |c|, NU]: the particles on the clique
         dists = [
-            math.sqrt(np.sum((theta[i, t] - theta[j, t]) ** 2))
+            math.sqrt(np.sum((sub[i] - sub[j]) ** 2))
             for i in range(M)
             for j in range(i + 1, M)
         ]
-        out[t] = max(float(np.median(dists)) ** 2 / math.log(M), 1e-12)
+        out[c] = max(float(np.median(dists)) ** 2 / math.log(M), 1e-12)
     return out
 
 
@@ -92,14 +101,16 @@ def _np_kernel_and_grad(theta, kernel):
                 k[j, i] = math.exp(-np.sum(d**2) / h)
                 dk[j, i] = -2.0 * d / h * k[j, i]
     else:
-        hs = _np_time_bandwidths(theta)
+        cliques = _np_cliques(kernel)
+        hs = _np_clique_bandwidths(theta, cliques)
         for j in range(M):
             for i in range(M):
-                for t in range(H):
-                    d = theta[j, t] - theta[i, t]
-                    kt = math.exp(-np.sum(d**2) / hs[t])
-                    k[j, i] += kt / H
-                    dk[j, i, t] = -2.0 * d / hs[t] * kt / H
+                for c, steps in enumerate(cliques):
+                    d = theta[j, list(steps)] - theta[i, list(steps)]
+                    kc = math.exp(-np.sum(d**2) / hs[c])
+                    k[j, i] += kc / len(cliques)
+                    for n, t in enumerate(steps):
+                        dk[j, i, t] += -2.0 * d[n] / hs[c] * kc / len(cliques)
     return k, dk
 
 
@@ -220,6 +231,7 @@ CASES = {
     "eu-time-factorised": dict(
         likelihood="eu", kernel="time_factorised", prior="uniform"
     ),
+    "eu-per-step": dict(likelihood="eu", kernel="per_step", prior="uniform"),
     "eu-kernel-sum": dict(
         likelihood="eu",
         kernel="rbf",
