@@ -1,21 +1,20 @@
 """The ``vimpc`` command line (DESIGN.md section 5; JSON field names are a contract).
 
 Bad input gets one line on stderr naming the bad value and exit status 2. Results are
-written atomically (temporary file, then rename), so nothing half-written is left.
+written atomically and as strict JSON (:mod:`vimpc.io`), so nothing half-written is
+left and a non-finite number is null.
 """
 
 from __future__ import annotations
 
 import argparse
-import ast
-import json
-import os
 import sys
-import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
+
+from vimpc.io import dumps, parse_assignments, write_json
 
 RUNS = Path("runs")
 
@@ -30,7 +29,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def parse_settings(items: Sequence[str] | None) -> dict[str, Any]:
-    """Parse ``--set key=value`` pairs; values are Python literals or strings.
+    """Parse ``--set key=value`` pairs (:func:`vimpc.io.parse_assignment`).
 
     Args:
         items: the raw ``key=value`` strings.
@@ -41,51 +40,10 @@ def parse_settings(items: Sequence[str] | None) -> dict[str, Any]:
     Raises:
         UsageError: an item without ``=`` or with an empty key.
     """
-    out: dict[str, Any] = {}
-    for item in items or ():
-        key, sep, raw = item.partition("=")
-        if not sep or not key.strip():
-            raise UsageError(f"--set expects key=value, got {item!r}")
-        text = raw.strip()
-        lowered = text.lower()
-        if lowered in ("true", "false"):
-            value: Any = lowered == "true"
-        elif lowered in ("none", "null"):
-            value = None
-        else:
-            try:
-                value = ast.literal_eval(text)
-            except (ValueError, SyntaxError):
-                value = text
-        out[key.strip()] = value
-    return out
-
-
-def write_json_atomic(path: Path, payload: Any) -> Path:
-    """Write JSON to ``path`` via a temporary file and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
     try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(payload, fh, indent=2, default=_json_default)
-            fh.write("\n")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-    return path
-
-
-def _json_default(obj: Any) -> Any:
-    import numpy as np
-
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+        return parse_assignments(items)
+    except ValueError as err:
+        raise UsageError(f"--set {err}") from None
 
 
 def _progress(message: str) -> None:
@@ -132,7 +90,7 @@ def cmd_list(args: argparse.Namespace) -> int:
         "bench": sorted(CASES),
     }
     if args.json:
-        print(json.dumps(listing))
+        print(dumps(listing))
     else:
         for kind, names in listing.items():
             print(f"{kind}: {', '.join(names) or '(none)'}")
@@ -148,7 +106,7 @@ def cmd_describe(args: argparse.Namespace) -> int:
     except KeyError as err:
         raise UsageError(str(err.args[0])) from None
     if args.json:
-        print(json.dumps(description))
+        print(dumps(description))
     else:
         print(describe.format_text(description))
     return 0
@@ -194,11 +152,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         if args.out
         else RUNS / "run" / f"{task.name}-{args.planner}-s{args.seed}"
     )
-    write_json_atomic(
+    write_json(
         out / "summary.json", {**summary, "task_spec": args.task, "settings": settings}
     )
     if args.json:
-        print(json.dumps(summary))
+        print(dumps(summary))
     else:
         print(
             f"{args.planner} on {task.name}: success {_rate(summary['success_rate'])}, cost "
@@ -250,7 +208,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         figure = None
     payload = _plan_json(plan, args, figure)
     if args.json:
-        print(json.dumps(payload, default=_json_default))
+        print(dumps(payload))
     else:
         print(
             f"{args.planner} on {payload['task']}: modes {payload['modes']}, mass "
@@ -292,7 +250,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         str(plan_figure(plans, out / "plans.png")),
         str(episodes_figure(make_task(task_name), runs, out / "episodes.png")),
     ]
-    write_json_atomic(out / "summary.json", {"rows": rows, "figures": figures})
+    write_json(out / "summary.json", {"rows": rows, "figures": figures})
     print(f"vimpc demo: {task_name}, {episodes} episodes per planner, seed {args.seed}")
     print(f"{'planner':<10} {'success':>8} {'cost':>10} {'ms/step':>9} {'modes':>6}")
     for row in rows:
@@ -315,9 +273,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else RUNS / "reproduce" / args.name
     result = run(quick=args.quick, out_dir=out, seed=args.seed)
     payload = {"name": args.name, "quick": args.quick, **result}
-    write_json_atomic(out / "result.json", payload)
+    write_json(out / "result.json", payload)
     if args.json:
-        print(json.dumps(payload, default=_json_default))
+        print(dumps(payload))
     else:
         for row in payload.get("rows", []):
             paper = row.get("paper", {})
@@ -350,7 +308,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     for name in names:
         record = bench.run_case(name, repeats=args.repeats, seed=args.seed)
         if args.json:
-            print(json.dumps(record), flush=True)
+            print(dumps(record), flush=True)
         else:
             print(
                 f"{name}: median {record['median_ms']:.2f} ms, p90 {record['p90_ms']:.2f} ms, "

@@ -6,6 +6,7 @@ import jax
 import numpy as np
 import pytest
 
+from vimpc.io import atomic_write_text
 from vimpc.rl import LoopConfig, ReplayBuffer, apply_overrides
 from vimpc.rl import checkpoint as ckpt
 
@@ -57,8 +58,8 @@ def test_config_differences_names_fields():
 
 
 def test_atomic_write_leaves_no_temp(tmp_path):
-    ckpt.atomic_write_text(tmp_path / "x.json", "hello")
-    ckpt.atomic_write_text(tmp_path / "x.json", "world")
+    atomic_write_text(tmp_path / "x.json", "hello")
+    atomic_write_text(tmp_path / "x.json", "world")
     assert (tmp_path / "x.json").read_text() == "world"
     assert os.listdir(tmp_path) == ["x.json"]
 

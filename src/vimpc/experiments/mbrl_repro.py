@@ -28,7 +28,8 @@ import numpy as np
 
 from vimpc.experiments.bench import git_commit
 from vimpc.experiments.provenance import code_version
-from vimpc.rl.checkpoint import CHECKPOINT, atomic_write_text
+from vimpc.io import write_json
+from vimpc.rl.checkpoint import CHECKPOINT
 from vimpc.rl.config import LoopConfig, apply_overrides
 from vimpc.rl.loop import CONFIG_FILE, oracle_episodes, train
 
@@ -195,7 +196,7 @@ def run_one(
         "code_version": version,
     }
 
-    atomic_write_text(result_file, json.dumps(result, indent=2) + "\n")
+    write_json(result_file, result)
     return result
 
 

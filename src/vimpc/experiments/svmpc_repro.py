@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from vimpc.io import write_json
 from vimpc.planners import build_planner
 from vimpc.routes import route_labels
 from vimpc.tasks import make_task
@@ -349,7 +350,7 @@ def run_table6(
         "cost_lower_bound": bound,
         "wall_s": total_wall,
     }
-    _write_json(
+    write_json(
         out_dir
         / ("results.json" if only is None else f"results_{'_'.join(only)}.json"),
         result,
@@ -369,12 +370,6 @@ def _num(value: float | None) -> str:
 
 def _jsonable(value: Any) -> bool:
     return isinstance(value, int | float | str | bool) or value is None
-
-
-def _write_json(path: pathlib.Path, payload: dict[str, Any]) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(payload, indent=2))
-    tmp.replace(path)
 
 
 def feasible_routes(
@@ -490,7 +485,7 @@ def run_fig5(
         "rows": [row],
         "figures": figures,
     }
-    _write_json(out_dir / "results.json", result)
+    write_json(out_dir / "results.json", result)
     print(json.dumps(row), flush=True)
     return result
 

@@ -1,51 +1,29 @@
 """Atomic checkpoints of the MBRL loop: model, optimiser, buffer, key, metrics.
 
 A checkpoint is one pickle of NumPy arrays and plain Python values (no code objects),
-written to a temporary file in the same directory, flushed and fsynced, then moved
-into place with ``os.replace``, so that a run killed at any moment leaves either the
-previous checkpoint or the new one, never half of one. Pytrees (model, optimiser
+written atomically (:func:`vimpc.io.atomic_write_bytes`: a temporary file in the same
+directory, flushed and fsynced, then moved into place with ``os.replace``), so that a
+run killed at any moment leaves either the previous checkpoint or the new one, never
+half of one. Pytrees (model, optimiser
 state) are stored as their leaves and rebuilt on a template built from the config,
 which must match the stored one.
 """
 
 from __future__ import annotations
 
-import json
-import os
 import pickle
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import jax
 import numpy as np
 
+from vimpc.io import atomic_write_bytes, json_safe
+
 CHECKPOINT = "checkpoint.pkl"
 FORMAT_VERSION = 1
 #: Config fields that may change between a run and its resumption.
 RESUMABLE_FIELDS = ("episodes",)
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temp file + fsync + ``os.replace``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically."""
-    atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def _leaves(tree: Any) -> list[np.ndarray]:
@@ -81,8 +59,7 @@ def save(path: Path, payload: dict[str, Any]) -> None:
 
 def config_differences(stored: dict[str, Any], current: dict[str, Any]) -> list[str]:
     """Names of config fields (dotted) whose values differ, ignoring resumable ones."""
-    stored = json.loads(json.dumps(stored))
-    current = json.loads(json.dumps(current))
+    stored, current = json_safe(stored), json_safe(current)
     diffs = []
     for name in sorted(set(stored) | set(current)):
         if name in RESUMABLE_FIELDS:

@@ -8,11 +8,11 @@ result directory stores as JSON; ``--set key=value`` edits it (``num_particles=5
 
 from __future__ import annotations
 
-import ast
 import dataclasses
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+from vimpc.io import as_tuples, parse_assignment
 from vimpc.models.train import TrainConfig
 
 
@@ -83,9 +83,8 @@ class LoopConfig:
 
 
 def _pairs(mapping: Mapping[str, Any]) -> tuple[tuple[str, Any], ...]:
-    return tuple(
-        sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in mapping.items())
-    )
+    # Lists (from JSON) become tuples at every depth, as parse_assignment reads them.
+    return tuple(sorted((k, as_tuples(v)) for k, v in mapping.items()))
 
 
 def _jsonable(value):
@@ -93,22 +92,6 @@ def _jsonable(value):
         return {k: _jsonable(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
         return [_jsonable(v) for v in value]
-    return value
-
-
-def parse_value(text: str) -> Any:
-    """Parse a value: ``"5" -> 5``, ``"64,64" -> (64, 64)``, ``"true" -> True``."""
-    lowered = text.strip().lower()
-    if lowered in ("true", "false"):
-        return lowered == "true"
-    if lowered in ("none", "null"):
-        return None
-    try:
-        value = ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        return text
-    if isinstance(value, list):
-        value = tuple(value)
     return value
 
 
@@ -137,11 +120,7 @@ def apply_overrides(config: LoopConfig, settings: Iterable[str]) -> LoopConfig:
     planner = dict(config.planner_overrides)
     task = dict(config.task_overrides)
     for setting in settings:
-        if "=" not in setting:
-            raise ValueError(f"setting {setting!r} is not of the form key=value")
-        name, text = setting.split("=", 1)
-        name = name.strip()
-        value = parse_value(text)
+        name, value = parse_assignment(setting)
         if name.startswith("planner."):
             planner[name[len("planner.") :]] = value
         elif name.startswith("task."):

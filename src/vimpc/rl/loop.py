@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -29,6 +28,7 @@ import jax
 import numpy as np
 
 from vimpc.control import make_controller
+from vimpc.io import write_json, write_json_lines
 from vimpc.models.ensemble import ProbabilisticEnsemble, ensemble
 from vimpc.models.train import fit, init_optimizer
 from vimpc.planners import build_planner
@@ -135,8 +135,7 @@ def _write_outputs(out_dir: Path, state: LoopState, config: LoopConfig) -> None:
             "metrics": state.metrics,
         },
     )
-    lines = "".join(json.dumps(row) + "\n" for row in state.metrics)
-    ckpt.atomic_write_text(out_dir / METRICS_FILE, lines)
+    write_json_lines(out_dir / METRICS_FILE, state.metrics)
 
 
 @functools.lru_cache(maxsize=32)
@@ -213,7 +212,7 @@ def train(
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         meta = {"config": config.to_dict(), **(extra_config or {})}
-        ckpt.atomic_write_text(out / CONFIG_FILE, json.dumps(meta, indent=2) + "\n")
+        write_json(out / CONFIG_FILE, meta)
     env = make_env(task)
     act_fn = eqx.filter_jit(controller.act)
     total = config.random_episodes + config.episodes
