@@ -104,6 +104,12 @@ class Planner(NamedTuple):
             to draw figures and count modes).
         horizon: the planning horizon H.
         action_dim: nu.
+        components: ``(state) -> (means[K, H, nu], weights[K])`` or None: the
+            posterior's components and their weights (summing to 1), from which
+            route modes and their mass are counted: a mixture's component means
+            and weights pi, a Gaussian's mean (K = 1), or the weighted particles
+            of a particle planner. None for a planner without such a summary;
+            callers then count modes on draws from ``posterior``.
     """
 
     init: Callable[..., PyTree]
@@ -112,3 +118,4 @@ class Planner(NamedTuple):
     posterior: Callable[[Key, PyTree, int], tuple[Array, Array]]
     horizon: int
     action_dim: int
+    components: Callable[[PyTree], tuple[Array, Array]] | None = None

@@ -50,3 +50,32 @@ def test_paets_mode_mass_is_the_pi_mass_of_each_components_route():
     # The mixture keeps several routes from the start (the paper's claim); a
     # collapsed update would leave one.
     assert out["modes"] >= 2
+
+
+def test_without_components_the_modes_are_those_of_the_posterior_draws(monkeypatch):
+    # A planner whose Planner.components is None (the default of the NamedTuple):
+    # the route mass is that of its weighted posterior draws. (With components, a
+    # Gaussian's mass is its plan's: test_cli.py; a mixture's: the test above.)
+    from vimpc import routes
+    from vimpc.experiments import planning
+
+    make = planning.make
+
+    def without_components(*args, **kwargs):
+        task, planner = make(*args, **kwargs)
+        return task, planner._replace(components=None)
+
+    monkeypatch.setattr(planning, "make", without_components)
+    settings = {"num_samples": 32, "num_iterations": 1}
+    out = open_loop(
+        "pointmass_wall", "cem", seed=0, overrides=settings, num_posterior=16
+    )
+    assert "component_states" not in out
+    task = out["task"]
+    labels = routes.route_labels(
+        np.asarray(task.positions(out["sample_states"])), task.route_points()
+    )
+    modes, mass = routes.mode_mass(labels, out["sample_weights"])
+    names = task.route_names()
+    assert out["modes"] == modes
+    assert out["mode_mass"] == {names.get(k, k): v for k, v in mass.items()}

@@ -151,6 +151,19 @@ def test_posterior_shapes(setup):
     np.testing.assert_allclose(float(jax.nn.logsumexp(log_w)), 0.0, atol=1e-5)
 
 
+def test_components_are_weighted_sequences_in_bounds(setup):
+    # Every registered planner summarises its posterior by components (K >= 1).
+    _, task, planner, _, _, _, (_, new_state, _) = setup
+    assert planner.components is not None
+    means, weights = jax.jit(planner.components)(new_state)
+    assert means.ndim == 3 and means.shape[1:] == (H, task.action_dim)
+    assert weights.shape == (means.shape[0],) and means.dtype == jnp.float32
+    assert np.all(np.abs(np.asarray(means)) <= 1.0)
+    assert np.all(np.asarray(weights) >= 0.0)
+    # Weights are exp of normalised log-weights (float32).
+    np.testing.assert_allclose(float(weights.sum()), 1.0, rtol=1e-5)
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_two_iterations_equal_two_chained_plans(name):
     _, planner2, problem = make(name, num_iterations=2)

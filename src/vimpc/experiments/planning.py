@@ -15,12 +15,9 @@ from typing import Any
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from vimpc import control, routes
-from vimpc.distributions.gaussian import GaussianParams
-from vimpc.distributions.mixture import MixtureParams
 from vimpc.planners import build_planner
 from vimpc.tasks import make_task
 from vimpc.tasks.base import Planar, Task
@@ -94,10 +91,13 @@ def open_loop(
         num_posterior: samples drawn from the posterior to measure route mass.
 
     Returns:
-        A dict with ``controls[H, nu]``, ``plan_path[H + 1, 2]``,
-        ``sample_paths[S, H + 1, 2]``, ``sample_weights[S]``, optional
-        ``component_paths[M, H + 1, 2]`` and ``component_weights[M]``, ``modes``,
-        ``mode_mass``, ``best_cost``, ``ess``, ``num_finite`` and ``compile_s``.
+        A dict with ``task``, ``planner_name``, ``controls[H, nu]``,
+        ``plan_states[H + 1, nx]``, ``sample_states[S, H + 1, nx]``,
+        ``sample_weights[S]`` (the posterior draws), ``component_states[K, H + 1,
+        nx]`` and ``component_weights[K]`` (for a planner with
+        :attr:`~vimpc.types.Planner.components`), ``best_cost``, ``ess``,
+        ``num_finite``, ``compile_s`` and, for a 2-D task, ``modes`` and
+        ``mode_mass`` (counted on the components, else on the draws).
     """
     task, planner = make(task_name, planner_name, overrides)
     key = jax.random.key(seed)
@@ -129,17 +129,15 @@ def open_loop(
         "num_finite": int(info.num_finite),
         "compile_s": compile_s,
     }
-    # The posterior's modes: a mixture's components weighted by pi, a Gaussian's mean
-    # (unimodal by construction), and otherwise the weighted particles themselves.
-    dist = getattr(planner_state, "dist", None)
+    # The posterior's modes: the planner's components (a mixture's components
+    # weighted by pi, a Gaussian's mean, weighted particles), else its draws.
     mode_states, mode_weights = out["sample_states"], out["sample_weights"]
-    if isinstance(dist, MixtureParams):
-        comp_states, _ = rollout(key_roll, jnp.clip(dist.means, -1.0, 1.0))
+    if planner.components is not None:
+        means, weights = eqx.filter_jit(planner.components)(planner_state)
+        comp_states, _ = rollout(key_roll, means)
         out["component_states"] = np.asarray(comp_states[:, 0])
-        out["component_weights"] = np.exp(np.asarray(dist.log_pi, np.float64))
+        out["component_weights"] = np.asarray(weights, np.float64)
         mode_states, mode_weights = out["component_states"], out["component_weights"]
-    elif isinstance(dist, GaussianParams):
-        mode_states, mode_weights = out["plan_states"][None], np.ones(1)
     if isinstance(task, Planar):
         positions = np.asarray(task.positions(mode_states))
         labels = routes.route_labels(positions, task.route_points())

@@ -179,6 +179,12 @@ def sampling_planner(
         controls = dist_fns.sample(key_assign, state.dist, noise)
         return controls, jnp.full((num,), -math.log(num), controls.dtype)
 
+    def components(state: SamplingState) -> tuple[Array, Array]:
+        # The component means of q and their weights (a Gaussian: its mean, 1).
+        means = dist_fns.component_means(state.dist)
+        weights = dist_fns.component_weights(state.dist)
+        return jnp.clip(means, CONTROL_LOW, CONTROL_HIGH), weights
+
     return Planner(
         init=init,
         plan=plan,
@@ -186,6 +192,7 @@ def sampling_planner(
         posterior=posterior,
         horizon=dist_fns.horizon,
         action_dim=dist_fns.action_dim,
+        components=components,
     )
 
 

@@ -489,6 +489,11 @@ def smc(
         controls = state.particles[index]
         return controls, jnp.full((num,), -math.log(num), controls.dtype)
 
+    def components(state: SMCState) -> tuple[Array, Array]:
+        # The last plan's weighted particles themselves (no resampling noise).
+        particles = jnp.clip(state.particles, CONTROL_LOW, CONTROL_HIGH)
+        return particles, jnp.exp(state.log_weights)
+
     return Planner(
         init=init,
         plan=plan,
@@ -496,6 +501,7 @@ def smc(
         posterior=posterior,
         horizon=horizon,
         action_dim=action_dim,
+        components=components,
     )
 
 

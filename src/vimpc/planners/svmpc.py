@@ -425,6 +425,11 @@ def svmpc(
             )
         return controls, opt.normalize(log_w)
 
+    def components(state: SVMPCState) -> tuple[Array, Array]:
+        # The particles (policy means) with their weights (eq. 22).
+        particles = jnp.clip(state.particles, CONTROL_LOW, CONTROL_HIGH)
+        return particles, jnp.exp(state.log_weights)
+
     return Planner(
         init=init,
         plan=plan,
@@ -432,6 +437,7 @@ def svmpc(
         posterior=posterior,
         horizon=horizon,
         action_dim=action_dim,
+        components=components,
     )
 
 

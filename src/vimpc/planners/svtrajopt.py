@@ -274,6 +274,11 @@ def svtrajopt(
             )
         return state.refined[index], opt.normalize(log_w)
 
+    def components(state: SVTrajOptState) -> tuple[Array, Array]:
+        # The refined particles with their posterior weights, as ``posterior``.
+        refined = jnp.clip(state.refined, CONTROL_LOW, CONTROL_HIGH)
+        return refined, jnp.exp(state.log_weights)
+
     return Planner(
         init=init,
         plan=plan,
@@ -281,4 +286,5 @@ def svtrajopt(
         posterior=posterior,
         horizon=horizon,
         action_dim=action_dim,
+        components=components,
     )

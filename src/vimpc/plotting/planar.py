@@ -39,7 +39,7 @@ def draw_scene(ax, task) -> None:
 
 
 def draw_plan(ax, plan: Mapping[str, Any], *, title: str | None = None) -> None:
-    """Draw one open-loop plan: posterior samples, mixture components, the plan.
+    """Draw one open-loop plan: posterior samples, then its components or the plan.
 
     Args:
         ax: matplotlib axes.
@@ -60,7 +60,9 @@ def draw_plan(ax, plan: Mapping[str, Any], *, title: str | None = None) -> None:
             alpha=float(0.05 + 0.5 * w / wmax),
             zorder=3,
         )
-    if "component_states" in plan:
+    # Several components (mixture components, particles) are drawn by weight; a
+    # single one is the plan itself.
+    if len(plan.get("component_weights", ())) > 1:
         comps = task.positions(np.asarray(plan["component_states"]))
         for path, pi in zip(comps, plan["component_weights"], strict=True):
             if pi > 1e-3:
