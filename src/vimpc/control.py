@@ -1,14 +1,21 @@
-"""Closed-loop MPC: the controller (plan, act, shift) and the episode runner.
+"""Closed-loop MPC: the controller (plan, act, shift) and the episode runners.
 
 ``make_controller`` turns a planner and a task (optionally with a learned model) into a
 pure ``act(key, ctrl_state, observation, model) -> (action, ctrl_state, info)``; the
-model is an argument, so new parameters do not retrace a jitted ``act``. The episode
-runner scans ``act`` and the true dynamics over an episode and vmaps independent
-trials for JAX tasks; simulator tasks run a host loop with only the planner jitted.
+model is an argument, so new parameters do not retrace a jitted ``act``. Options cover
+what the reproductions need: a warm start (another planner, e.g. the same one with
+more iterations, plans the first step) and executed-action noise (the executed control
+is sampled around the plan, alg. 1 of Lambert et al. 2020,
+https://arxiv.org/abs/2011.07641).
+
+Every episode runs here: :func:`run_episodes` scans ``act`` and the true dynamics over
+an episode and vmaps independent trials for JAX tasks; :func:`run_host_episode` runs a
+host loop with only the planner jitted, for simulator tasks and the MBRL loop.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -19,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vimpc.tasks.base import Task
-from vimpc.types import Array, Key, PlanInfo, Planner
+from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PlanInfo, Planner
 
 
 class ControllerState(NamedTuple):
@@ -58,16 +65,25 @@ class Controller(NamedTuple):
         act: ``(key, state, observation, model) -> (action[nu], state, PlanInfo)``.
         planner: the planner it drives.
         task: the task it controls.
+        first_act: ``act`` of the first MPC step when it differs (a warm start),
+            else None. The episode runners call it at step 0.
     """
 
     init: Callable[[Key], ControllerState]
     act: Callable[..., tuple[Array, ControllerState, PlanInfo]]
     planner: Planner
     task: Task
+    first_act: Callable[..., tuple[Array, ControllerState, PlanInfo]] | None = None
 
 
 def make_controller(
-    planner: Planner, task: Task, *, num_particles: int = 1, shift_steps: int = 1
+    planner: Planner,
+    task: Task,
+    *,
+    num_particles: int = 1,
+    shift_steps: int = 1,
+    warm_planner: Planner | None = None,
+    action_noise_std: float = 0.0,
 ) -> Controller:
     """A receding-horizon controller: plan, execute the first action, shift.
 
@@ -76,26 +92,55 @@ def make_controller(
         task: the task; its cost and terminal cost define the problem.
         num_particles: P, trajectory samples per sequence (for stochastic models).
         shift_steps: how far the plan is shifted after each action.
+        warm_planner: plans the first MPC step instead of ``planner`` (a warm
+            start: the same factory with more iterations); its state must have the
+            structure of ``planner``'s. None plans every step with ``planner``.
+        action_noise_std: a Python float; when positive the executed action is
+            ``clip(u_0 + action_noise_std * eps, -1, 1)`` with ``eps ~ N(0, I)``
+            around the plan's first control ``u_0`` (alg. 1 of Lambert et al.
+            2020, "sample control"), in normalised units; 0 executes ``u_0``.
 
     Returns:
         The controller.
     """
-    if planner.action_dim != task.action_dim:
-        raise ValueError(
-            f"planner action_dim {planner.action_dim} != task {task.name!r} action_dim "
-            f"{task.action_dim}"
-        )
+    for p in (planner, warm_planner):
+        if p is not None and p.action_dim != task.action_dim:
+            raise ValueError(
+                f"planner action_dim {p.action_dim} != task {task.name!r} action_dim "
+                f"{task.action_dim}"
+            )
+    if action_noise_std < 0:
+        raise ValueError(f"action_noise_std must be >= 0, got {action_noise_std}")
 
     def init(key: Key) -> ControllerState:
         return ControllerState(planner.init(key), jnp.zeros((), jnp.int32))
 
-    def act(key: Key, state: ControllerState, observation: Array, model: Any = None):
-        problem = task.problem(observation, model=model, num_particles=num_particles)
-        controls, planner_state, info = planner.plan(key, state.planner, problem)
-        planner_state = planner.shift(planner_state, shift_steps)
-        return controls[0], ControllerState(planner_state, state.step + 1), info
+    def make_act(plan_with: Planner):
+        def act(key: Key, state: ControllerState, observation: Array, model=None):
+            if action_noise_std:
+                key, key_noise = jax.random.split(key)
+            problem = task.problem(
+                observation, model=model, num_particles=num_particles
+            )
+            controls, planner_state, info = plan_with.plan(key, state.planner, problem)
+            planner_state = plan_with.shift(planner_state, shift_steps)
+            action = controls[0]
+            if action_noise_std:
+                noise = jax.random.normal(key_noise, action.shape, action.dtype)
+                action = jnp.clip(
+                    action + action_noise_std * noise, CONTROL_LOW, CONTROL_HIGH
+                )
+            return action, ControllerState(planner_state, state.step + 1), info
 
-    return Controller(init=init, act=act, planner=planner, task=task)
+        return act
+
+    return Controller(
+        init=init,
+        act=make_act(planner),
+        planner=planner,
+        task=task,
+        first_act=None if warm_planner is None else make_act(warm_planner),
+    )
 
 
 class EpisodeResult(NamedTuple):
@@ -123,19 +168,29 @@ def _episode(
     task = controller.task
     key_init, key_reset, key_loop = jax.random.split(key, 3)
     state0 = task.initial_state(key_reset)
+    keys = jax.random.split(key_loop, length)
 
-    def body(carry, key_t):
+    def body(act, carry, key_t):
         ctrl_state, state = carry
         key_plan, key_env = jax.random.split(key_t)
-        action, ctrl_state, info = controller.act(key_plan, ctrl_state, state, model)
+        action, ctrl_state, info = act(key_plan, ctrl_state, state, model)
         next_state = task.dynamics(key_env, state, action)
         cost = task.cost(state, action, next_state)
         step = StepInfo(info.best_cost, info.mean_cost, info.ess, info.num_finite)
         return (ctrl_state, next_state), (next_state, action, cost, step)
 
-    _, (states, actions, costs, infos) = jax.lax.scan(
-        body, (controller.init(key_init), state0), jax.random.split(key_loop, length)
-    )
+    carry = (controller.init(key_init), state0)
+    if controller.first_act is None:
+        _, outputs = jax.lax.scan(functools.partial(body, controller.act), carry, keys)
+    else:
+        # The first step apart: under vmap a lax.cond on the step would run the
+        # warm start's iterations at every step.
+        carry, first = body(controller.first_act, carry, keys[0])
+        _, rest = jax.lax.scan(functools.partial(body, controller.act), carry, keys[1:])
+        outputs = jax.tree.map(
+            lambda a, b: jnp.concatenate([a[None], b], axis=0), first, rest
+        )
+    states, actions, costs, infos = outputs
     states = jnp.concatenate([state0[None], states], axis=0)
     success = task.success(states) if task.has_success else None
     return EpisodeResult(states, actions, costs, success, infos)
@@ -150,6 +205,11 @@ def run_episodes(
     episode_length: int | None = None,
 ) -> EpisodeResult:
     """Run independent closed-loop episodes of a JAX task, vmapped and jitted.
+
+    Episode ``e`` splits ``split(key, E)[e]`` into ``(key_init, key_reset,
+    key_loop)``: the controller's init, the initial state, and one key per step,
+    split into ``(key_plan, key_env)`` for ``act`` and the true dynamics. Step 0
+    runs ``controller.first_act`` when the controller has one.
 
     Args:
         key: one key; each episode gets its own split.
@@ -166,9 +226,10 @@ def run_episodes(
     task = controller.task
     if not task.is_jax:
         raise ValueError(
-            f"task {task.name!r} runs on a host simulator; use its host runner"
+            f"task {task.name!r} runs on a host simulator; use run_host_episode"
         )
     length = task.episode_length if episode_length is None else episode_length
+
     run = eqx.filter_jit(
         jax.vmap(lambda k, m: _episode(controller, k, m, length), in_axes=(0, None))
     )
@@ -217,3 +278,105 @@ def time_steps(
         jax.block_until_ready(action)
         times.append((time.perf_counter() - start) * 1e3)
     return StepTiming(compile_s, np.asarray(times))
+
+
+class Episode(NamedTuple):
+    """One episode in the true environment (host loop).
+
+    Attributes:
+        states: ``[T + 1, nx]``.
+        actions: ``[T, nu]`` normalised.
+        rewards: ``[T]`` (``-cost``).
+        ms_per_step: ``[T]`` wall time of each action choice.
+    """
+
+    states: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    ms_per_step: np.ndarray
+
+    @property
+    def total_return(self) -> float:
+        """Sum of rewards."""
+        return float(np.sum(self.rewards))
+
+
+@functools.lru_cache(maxsize=32)
+def _batched_cost(task: Task) -> Callable:
+    # One jitted function per task, so that later episodes hit the compile cache.
+    return jax.jit(jax.vmap(task.cost))
+
+
+def episode_rewards(task: Task, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """Rewards ``[T]`` = ``-cost(s_t, a_t, s_{t+1})`` of the task's JAX cost."""
+    cost = _batched_cost(task)
+    s = jnp.asarray(states, jnp.float32)
+    costs = cost(s[:-1], jnp.asarray(actions, jnp.float32), s[1:])
+    return -np.asarray(costs, np.float64)
+
+
+def run_host_episode(
+    key: Key,
+    task: Task,
+    env: Any,
+    *,
+    length: int,
+    controller: Controller | None = None,
+    act_fn: Callable | None = None,
+    model: Any = None,
+    step_fn: Callable[[int, np.ndarray], None] | None = None,
+) -> Episode:
+    """One closed-loop episode on the host: only the planner call is jitted.
+
+    The key is split into ``(key_reset, key_ctrl, key_loop)`` and each step's key
+    into ``(key_plan, key_env)``. Step 0 runs ``controller.first_act`` when the
+    controller has one.
+
+    Args:
+        key: randomness of the reset, the planner and the environment.
+        task: the task (its cost gives the rewards).
+        env: ``reset(key) -> state`` and ``step(key, action) -> state`` on NumPy
+            arrays (:func:`vimpc.rl.host.make_env`).
+        length: T, steps.
+        controller: the MPC controller; None runs uniformly random actions.
+        act_fn: the jitted ``controller.act`` (built once by the caller).
+        model: the planner's model (None: the task's oracle model).
+        step_fn: called after every step with ``(t, state)`` (progress, interrupts).
+
+    Returns:
+        The episode.
+    """
+    key_reset, key_ctrl, key_loop = jax.random.split(key, 3)
+    state = env.reset(key_reset)
+    states, actions, times = [state], [], []
+    if controller is not None:
+        act = act_fn if act_fn is not None else eqx.filter_jit(controller.act)
+        first = (
+            act
+            if controller.first_act is None
+            else eqx.filter_jit(controller.first_act)
+        )
+        ctrl_state = controller.init(key_ctrl)
+    for t, key_t in enumerate(jax.random.split(key_loop, length)):
+        key_plan, key_env = jax.random.split(key_t)
+        start = time.perf_counter()
+        if controller is None:
+            action = np.asarray(
+                jax.random.uniform(key_plan, (task.action_dim,), jnp.float32, -1.0, 1.0)
+            )
+        else:
+            step_act = first if t == 0 else act
+            action, ctrl_state, _ = step_act(
+                key_plan, ctrl_state, jnp.asarray(state), model
+            )
+            action = np.asarray(action, np.float32)
+        times.append((time.perf_counter() - start) * 1e3)
+        state = env.step(key_env, action)
+        states.append(state)
+        actions.append(action)
+        if step_fn is not None:
+            step_fn(t, state)
+    states_arr = np.stack(states).astype(np.float32)
+    actions_arr = np.stack(actions).astype(np.float32)
+    rewards = episode_rewards(task, states_arr, actions_arr)
+    return Episode(states_arr, actions_arr, rewards, np.asarray(times))

@@ -1,4 +1,4 @@
-"""Host-side episodes: an environment adapter and a runner that jits only the planner.
+"""Host-side environments for the episodes of :func:`vimpc.control.run_host_episode`.
 
 The MBRL loop acts in the true environment one step at a time (Okada & Taniguchi
 2019, https://arxiv.org/abs/1907.04202, alg. 1): the planner call is jitted, the
@@ -11,17 +11,10 @@ per-step reward is the task's JAX cost, evaluated once per episode (STYLE.md 10)
 
 from __future__ import annotations
 
-import functools
-import time
-from collections.abc import Callable
-from typing import Any, NamedTuple
-
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vimpc.control import Controller
 from vimpc.tasks.base import Task
 from vimpc.types import Key
 
@@ -57,92 +50,3 @@ def make_env(task: Task):
     if maker is None:
         raise ValueError(f"task {task.name!r} is not a JAX task and has no make_env()")
     return maker()
-
-
-class Episode(NamedTuple):
-    """One episode in the true environment.
-
-    Attributes:
-        states: ``[T + 1, nx]``.
-        actions: ``[T, nu]`` normalised.
-        rewards: ``[T]`` (``-cost``).
-        ms_per_step: ``[T]`` wall time of each action choice.
-    """
-
-    states: np.ndarray
-    actions: np.ndarray
-    rewards: np.ndarray
-    ms_per_step: np.ndarray
-
-    @property
-    def total_return(self) -> float:
-        """Sum of rewards."""
-        return float(np.sum(self.rewards))
-
-
-@functools.lru_cache(maxsize=32)
-def _batched_cost(task: Task) -> Callable:
-    # One jitted function per task, so that later episodes hit the compile cache.
-    return jax.jit(jax.vmap(task.cost))
-
-
-def episode_rewards(task: Task, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """Rewards ``[T]`` = ``-cost(s_t, a_t, s_{t+1})`` of the task's JAX cost."""
-    cost = _batched_cost(task)
-    s = jnp.asarray(states, jnp.float32)
-    costs = cost(s[:-1], jnp.asarray(actions, jnp.float32), s[1:])
-    return -np.asarray(costs, np.float64)
-
-
-def run_episode(
-    key: Key,
-    task: Task,
-    env: Any,
-    *,
-    length: int,
-    controller: Controller | None = None,
-    act_fn: Callable | None = None,
-    model: Any = None,
-    step_fn: Callable[[int, np.ndarray], None] | None = None,
-) -> Episode:
-    """One closed-loop episode on the host.
-
-    Args:
-        key: randomness of the reset, the planner and the environment.
-        task: the task (its cost gives the rewards).
-        env: from :func:`make_env`.
-        length: T, steps.
-        controller: the MPC controller; None runs uniformly random actions.
-        act_fn: the jitted ``controller.act`` (built once by the caller).
-        model: the planner's model (None: the task's oracle model).
-        step_fn: called after every step with ``(t, state)`` (progress, interrupts).
-
-    Returns:
-        The episode.
-    """
-    key_reset, key_ctrl, key_loop = jax.random.split(key, 3)
-    state = env.reset(key_reset)
-    states, actions, times = [state], [], []
-    if controller is not None:
-        act = act_fn if act_fn is not None else eqx.filter_jit(controller.act)
-        ctrl_state = controller.init(key_ctrl)
-    for t, key_t in enumerate(jax.random.split(key_loop, length)):
-        key_plan, key_env = jax.random.split(key_t)
-        start = time.perf_counter()
-        if controller is None:
-            action = np.asarray(
-                jax.random.uniform(key_plan, (task.action_dim,), jnp.float32, -1.0, 1.0)
-            )
-        else:
-            action, ctrl_state, _ = act(key_plan, ctrl_state, jnp.asarray(state), model)
-            action = np.asarray(action, np.float32)
-        times.append((time.perf_counter() - start) * 1e3)
-        state = env.step(key_env, action)
-        states.append(state)
-        actions.append(action)
-        if step_fn is not None:
-            step_fn(t, state)
-    states_arr = np.stack(states).astype(np.float32)
-    actions_arr = np.stack(actions).astype(np.float32)
-    rewards = episode_rewards(task, states_arr, actions_arr)
-    return Episode(states_arr, actions_arr, rewards, np.asarray(times))

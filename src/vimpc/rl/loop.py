@@ -27,7 +27,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from vimpc.control import make_controller
+from vimpc.control import Episode, make_controller, run_host_episode
 from vimpc.io import write_json, write_json_lines
 from vimpc.models.ensemble import ProbabilisticEnsemble, ensemble
 from vimpc.models.train import fit, init_optimizer
@@ -35,7 +35,7 @@ from vimpc.planners import build_planner
 from vimpc.rl import checkpoint as ckpt
 from vimpc.rl.buffer import ReplayBuffer
 from vimpc.rl.config import LoopConfig
-from vimpc.rl.host import Episode, make_env, run_episode
+from vimpc.rl.host import make_env
 from vimpc.tasks import make_task
 from vimpc.tasks.base import Task
 from vimpc.tuning import tuned_settings
@@ -230,7 +230,7 @@ def train(
         row: dict[str, Any] = {"episode": index}
         model, opt_state = state.model, state.opt_state
         if index < config.random_episodes:
-            episode = run_episode(
+            episode = run_host_episode(
                 key_episode, task, env, length=built.length, step_fn=step_fn
             )
             row["kind"] = "random"
@@ -257,7 +257,7 @@ def train(
                 else float("nan"),
                 fit_s=time.perf_counter() - fit_start,
             )
-            episode = run_episode(
+            episode = run_host_episode(
                 key_episode,
                 task,
                 env,
@@ -297,7 +297,7 @@ def oracle_episodes(
     env = make_env(built.task)
     act_fn = eqx.filter_jit(built.controller.act)
     return [
-        run_episode(
+        run_host_episode(
             k,
             built.task,
             env,
