@@ -137,3 +137,42 @@ def test_mode_mass_sums_weights_per_route_largest_first():
 def test_mode_mass_rejects_bad_input(labels, weights):
     with pytest.raises(ValueError):
         routes.mode_mass(labels, weights)
+
+
+def _bend(side, end=(4.0, 0.0), n=80):
+    """A path from (-4, 0) to ``end`` bulging above (+1) or below (-1) the origin."""
+    t = np.linspace(0.0, 1.0, n)
+    start = np.array([-4.0, 0.0])
+    line = start + t[:, None] * (np.asarray(end) - start)
+    return line + np.stack([0 * t, side * 2.0 * np.sin(np.pi * t)], axis=1)
+
+
+def test_feasible_routes_counts_the_routes_of_feasible_paths():
+    points, goal = [(0.0, 0.0)], (4.0, 0.0)
+    ok = np.zeros(4, bool)
+    # Two above and two below: two routes.
+    paths = np.stack([_bend(+1), _bend(+1), _bend(-1), _bend(-1)])
+    assert routes.feasible_routes(paths, points, goal, ok) == ["L", "R"]
+    # All on one side: one route.
+    same = np.stack([_bend(+1)] * 4)
+    assert routes.feasible_routes(same, points, goal, ok) == ["L"]
+    # The paths below collide, or stop 2 short of the goal: they do not count.
+    collide = np.array([False, False, True, True])
+    assert routes.feasible_routes(paths, points, goal, collide) == ["L"]
+    short = np.stack([_bend(+1), _bend(+1), _bend(-1, (2.0, 0.0)), _bend(-1, (2.0, 0))])
+    assert routes.feasible_routes(short, points, goal, ok) == ["L"]
+    # ... unless the tolerance admits them.
+    assert routes.feasible_routes(short, points, goal, ok, tolerance=2.5) == ["L", "R"]
+    assert routes.feasible_routes(paths, points, goal, np.ones(4, bool)) == []
+
+
+def test_feasible_routes_routes_on_the_task_name_both_route_points():
+    # motion_planning_2d's route points are (0, 0.6) and (0, -0.6): above both,
+    # between them, below both are three routes.
+    task = make_task("motion_planning_2d")
+    assert task.route_points() == ((0.0, 0.6), (0.0, -0.6))
+    paths = np.stack([_bend(+1), _bend(0), _bend(-1), _bend(0)])
+    found = routes.feasible_routes(
+        paths, task.route_points(), task.goal, np.zeros(4, bool)
+    )
+    assert found == ["LL", "RL", "RR"]

@@ -198,10 +198,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if not figure.suffix:
         figure = figure / name
     if args.task == "planar_nav" and args.planner.startswith("svmpc"):
-        # Fig. 2 of Lambert et al.: each particle's rollouts in its own colour.
-        from vimpc.experiments.svmpc_repro import plan_figure as svmpc_figure
+        # Fig. 2 of Lambert et al. (each particle's rollouts in its own colour),
+        # drawn from the plan that the JSON summarises.
+        from vimpc.experiments.svmpc_fig2 import plan_figure as svmpc_figure
 
-        figure = Path(svmpc_figure(seed=args.seed, out=figure))
+        figure = Path(svmpc_figure(plan, figure))
     elif "modes" in plan:
         plan_figure([plan], figure)
     else:

@@ -73,3 +73,34 @@ def mode_mass(
     mass = dict(sorted(mass.items(), key=lambda kv: -kv[1]))
     modes = sum(1 for m in mass.values() if m >= threshold - 1e-9)
     return modes, mass
+
+
+def feasible_routes(
+    positions: np.ndarray,
+    points,
+    goal,
+    collide: np.ndarray,
+    *,
+    tolerance: float = 1.0,
+) -> list[str]:
+    """The distinct routes (:func:`route_labels`) of the feasible paths.
+
+    A path ``positions[s]`` is feasible if it never collides and ends within
+    ``tolerance`` of ``goal`` (fig. 5 of Lambert et al. 2020 counts the routes
+    these paths take).
+
+    Args:
+        positions: ``[S, T, 2]`` paths.
+        points: ``[C, 2]`` route points.
+        goal: ``[2]`` goal position.
+        collide: ``[S]`` bool, whether each path ever enters an obstacle.
+        tolerance: the largest final distance to the goal.
+
+    Returns:
+        The sorted distinct labels of the feasible paths.
+    """
+    positions = np.asarray(positions, np.float64)
+    labels = route_labels(positions, points)
+    final = np.linalg.norm(positions[:, -1] - np.asarray(goal)[None], axis=1)
+    feasible = ~np.asarray(collide, bool) & (final < tolerance)
+    return sorted({lab for lab, ok in zip(labels, feasible, strict=True) if ok})

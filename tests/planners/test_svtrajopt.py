@@ -135,7 +135,7 @@ def test_bad_settings_raise(kwargs, bad):
 
 @pytest.mark.slow
 def test_fig5_two_routes_and_feasible_best(tmp_path):
-    from vimpc.experiments.svmpc_repro import run_fig5
+    from vimpc.experiments.svtrajopt_fig5 import run_fig5
 
     row = run_fig5(quick=True, out_dir=tmp_path, seed=0)["rows"][0]
     assert row["routes"] >= 2

@@ -60,6 +60,7 @@ def plot_particle_rollouts(
     *,
     executed: np.ndarray | None = None,
     title: str = "SV-MPC",
+    means: np.ndarray | None = None,
 ) -> str:
     """Fig. 2: sampled rollouts of every particle, one colour per particle.
 
@@ -70,6 +71,8 @@ def plot_particle_rollouts(
         path: the PNG to write.
         executed: optional ``[T', 2]`` executed path.
         title: axis title.
+        means: ``[m, T + 1, 2]`` each particle's mean path (default: its first
+            rollout, ``positions[:, 0]``).
 
     Returns:
         The path written.
@@ -83,9 +86,10 @@ def plot_particle_rollouts(
         for path_i in positions[i]:
             ax.plot(path_i[:, 0], path_i[:, 1], color=colours[i], alpha=0.35, lw=0.8)
         if weights is not None:
+            mean = positions[i, 0] if means is None else means[i]
             ax.plot(
-                positions[i, 0, :, 0],
-                positions[i, 0, :, 1],
+                mean[:, 0],
+                mean[:, 1],
                 color=colours[i],
                 lw=0.8 + 4.0 * float(weights[i]),
             )

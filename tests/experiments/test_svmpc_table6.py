@@ -7,10 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from vimpc.experiments.svmpc_repro import (
+from vimpc.experiments.svmpc_table6 import (
     PAPER_TABLE6,
     episode_cost_lower_bound,
-    feasible_routes,
+    first_arrival,
     table6_configs,
     trial_stats,
 )
@@ -87,8 +87,6 @@ def test_table6_rows_use_table3_sample_counts():
 
 
 def test_first_arrival_needs_the_goal_at_rest_before_a_crash():
-    from vimpc.experiments.svmpc_repro import first_arrival
-
     task = make_task("planar_nav")
     goal = np.asarray(task.goal)
     steps = 6
@@ -190,40 +188,3 @@ def test_trial_stats_without_successes_or_arrivals_gives_none():
     assert stats["mean_steps_to_goal"] is None
     assert stats["crash_rate"] == 1.0 and stats["mean_cost_all"] == 4.0
     assert stats["median_final_dist"] == 2.0
-
-
-def _bend(side, end=(4.0, 0.0), n=80):
-    """A path from (-4, 0) to ``end`` bulging above (+1) or below (-1) the origin."""
-    t = np.linspace(0.0, 1.0, n)
-    start = np.array([-4.0, 0.0])
-    line = start + t[:, None] * (np.asarray(end) - start)
-    return line + np.stack([0 * t, side * 2.0 * np.sin(np.pi * t)], axis=1)
-
-
-def test_fig5_counts_the_routes_of_feasible_paths():
-    points, goal = [(0.0, 0.0)], (4.0, 0.0)
-    ok = np.zeros(4, bool)
-    # Two above and two below: two routes.
-    paths = np.stack([_bend(+1), _bend(+1), _bend(-1), _bend(-1)])
-    assert feasible_routes(paths, points, goal, ok) == ["L", "R"]
-    # All on one side: one route.
-    same = np.stack([_bend(+1)] * 4)
-    assert feasible_routes(same, points, goal, ok) == ["L"]
-    # The paths below collide, or stop 2 short of the goal: they do not count.
-    collide = np.array([False, False, True, True])
-    assert feasible_routes(paths, points, goal, collide) == ["L"]
-    short = np.stack([_bend(+1), _bend(+1), _bend(-1, (2.0, 0.0)), _bend(-1, (2.0, 0))])
-    assert feasible_routes(short, points, goal, ok) == ["L"]
-    # ... unless the tolerance admits them.
-    assert feasible_routes(short, points, goal, ok, tolerance=2.5) == ["L", "R"]
-    assert feasible_routes(paths, points, goal, np.ones(4, bool)) == []
-
-
-def test_fig5_routes_on_the_task_name_both_route_points():
-    # motion_planning_2d's route points are (0, 0.6) and (0, -0.6): above both,
-    # between them, below both are three routes.
-    task = make_task("motion_planning_2d")
-    assert task.route_points() == ((0.0, 0.6), (0.0, -0.6))
-    paths = np.stack([_bend(+1), _bend(0), _bend(-1), _bend(0)])
-    routes = feasible_routes(paths, task.route_points(), task.goal, np.zeros(4, bool))
-    assert routes == ["LL", "RL", "RR"]
