@@ -9,7 +9,7 @@ import pytest
 pytest.importorskip("mujoco")
 pytest.importorskip("gymnasium")
 
-from vimpc.experiments import mbrl_repro  # noqa: E402
+from vimpc.experiments import _mbrl, paets_locomotion  # noqa: E402
 from vimpc.rl import LoopConfig, apply_overrides, train  # noqa: E402
 from vimpc.rl.loop import oracle_episodes, setup  # noqa: E402
 from vimpc.tasks import make_task  # noqa: E402
@@ -74,20 +74,23 @@ def test_tiny_halfcheetah_run_and_oracle(tmp_path, key):
     assert episode.states.shape == (7, 17) and np.isfinite(episode.total_return)
 
 
-@pytest.mark.parametrize("planner", mbrl_repro.PLANNERS)
+@pytest.mark.parametrize("planner", _mbrl.PLANNERS)
 def test_locomotion_settings_build(planner):
-    for task in mbrl_repro.LOCOMOTION_TABLE4:
-        extra = mbrl_repro.planner_settings(planner, task)
+    for task in paets_locomotion.LOCOMOTION_TABLE4:
+        extra = paets_locomotion.planner_settings(planner, task)
         full = apply_overrides(
-            LoopConfig(task=task, planner=planner), mbrl_repro.LOCOMOTION_FULL + extra
+            LoopConfig(task=task, planner=planner),
+            paets_locomotion.LOCOMOTION_FULL + extra,
         )
         built = setup(full)
         assert built.length == 1000 and full.num_particles == 20
-        assert built.planner.horizon == mbrl_repro.LOCOMOTION_TABLE4[task]["horizon"]
+        assert (
+            built.planner.horizon == paets_locomotion.LOCOMOTION_TABLE4[task]["horizon"]
+        )
     quick = apply_overrides(
         LoopConfig(task="halfcheetah", planner=planner),
-        mbrl_repro.LOCOMOTION_QUICK
-        + mbrl_repro.planner_settings(planner, "halfcheetah")[1:],
+        paets_locomotion.LOCOMOTION_QUICK
+        + paets_locomotion.planner_settings(planner, "halfcheetah")[1:],
     )
     assert setup(quick).task.episode_length == 200
 
@@ -110,7 +113,7 @@ def test_cached_result_written_before_new_train_settings_is_reused(tmp_path):
         "code_version": code_version(),
     }
     (tmp_path / "result.json").write_text(json.dumps(cached))
-    out = mbrl_repro.run_one(
+    out = _mbrl.run_one(
         task="cartpole_swingup",
         planner="pets",
         seed=0,

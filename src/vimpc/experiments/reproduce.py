@@ -1,8 +1,10 @@
 """Registry of paper reproductions run by ``vimpc reproduce NAME``.
 
-Each reproduction of Lambert et al. 2020 is one module of :mod:`vimpc.experiments`,
-named after it (``svmpc_table6``, ``svtrajopt_fig5``), with shared helpers in
-``_lambert.py``. Each entry maps a name to a function ``run(*, quick: bool, out_dir: pathlib.Path,
+Each reproduction is one module of :mod:`vimpc.experiments`, named after it
+(``svmpc_table6``, ``svtrajopt_fig5``, ``smcp_toy``, ``pets_cartpole``,
+``paets_locomotion``); helpers shared by the reproductions of one paper live in
+``_lambert.py`` (Lambert et al. 2020) and ``_mbrl.py`` (the MBRL runs). Each entry
+maps a name to a function ``run(*, quick: bool, out_dir: pathlib.Path,
 seed: int) -> dict`` that returns ``{"rows": [...], "figures": [...]}``: rows are
 ``{"label": ..., <metrics>..., "paper": {<metrics>...}}`` with the paper's row names
 (lower-case, hyphens) and the metric names of ``vimpc run``; figures are paths under
@@ -18,8 +20,8 @@ from typing import Any
 
 # name -> "module:function"
 REPRODUCTIONS: dict[str, str] = {
-    "pets-cartpole": "vimpc.experiments.mbrl_repro:pets_cartpole",
-    "paets-locomotion": "vimpc.experiments.mbrl_repro:paets_locomotion",
+    "pets-cartpole": "vimpc.experiments.pets_cartpole:pets_cartpole",
+    "paets-locomotion": "vimpc.experiments.paets_locomotion:paets_locomotion",
     "svmpc-table6": "vimpc.experiments.svmpc_table6:run_table6",
     "svtrajopt-fig5": "vimpc.experiments.svtrajopt_fig5:run_fig5",
     "smcp-toy": "vimpc.experiments.smcp_toy:run",

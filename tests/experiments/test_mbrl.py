@@ -1,4 +1,4 @@
-"""Rows of the MBRL reproductions and the cache of their runs (mbrl_repro.py)."""
+"""Rows of the MBRL reproductions and the cache of their runs (experiments/_mbrl.py)."""
 
 import json
 import types
@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vimpc.experiments import mbrl_repro
+from vimpc.experiments import _mbrl
 from vimpc.experiments.provenance import code_version, source_hash
 
 
@@ -28,7 +28,7 @@ def test_summarize_counts_episodes_to_90_percent_of_the_oracle():
         _run(2, [10.0, 20.0, 30.0, 89.9], 100.0, ms=None),  # never
         _run(3, [0.0, 90.0, 80.0, 91.0], 100.0, ms=9.0),  # exactly 90 counts
     ]
-    row = mbrl_repro.summarize(results, "pets")
+    row = _mbrl.summarize(results, "pets")
     assert row["label"] == "pets" and row["seeds"] == [0, 1, 2, 3]
     assert row["oracle_return"] == 100.0
     assert row["episodes_to_90pct_oracle"] == [3, 1, None, 2]
@@ -38,7 +38,7 @@ def test_summarize_counts_episodes_to_90_percent_of_the_oracle():
     assert row["ms_per_step_median"] == 4.0  # median of 2, 4, 9 (None skipped)
     assert row["returns_by_episode"][2] == [10.0, 20.0, 30.0, 89.9]
     # Without the seed that never gets there, every seed does.
-    row = mbrl_repro.summarize([results[0], results[1], results[3]], "pets")
+    row = _mbrl.summarize([results[0], results[1], results[3]], "pets")
     assert row["all_seeds_reach_90pct"] is True
 
 
@@ -46,7 +46,7 @@ def test_summarize_compares_every_seed_with_the_mean_oracle():
     # Oracles 80 and 120: the target is 90 for both seeds, so 85 (above 90 % of
     # its own oracle, 72) does not count.
     results = [_run(0, [85.0, 91.0], 80.0), _run(1, [85.0, 110.0], 120.0)]
-    row = mbrl_repro.summarize(results, "mppi")
+    row = _mbrl.summarize(results, "mppi")
     assert row["oracle_return"] == 100.0 and row["oracle_returns"] == [80.0, 120.0]
     assert row["episodes_to_90pct_oracle"] == [2, 2]
 
@@ -58,15 +58,15 @@ def test_summarize_with_a_negative_oracle_stays_below_it():
         _run(0, [-150.0, -111.0, -109.0, -95.0], -100.0),
         _run(1, [-100.0, -50.0], -100.0),
     ]
-    row = mbrl_repro.summarize(results, "paets")
+    row = _mbrl.summarize(results, "paets")
     assert row["episodes_to_90pct_oracle"] == [3, 1]
     # An oracle of 0 asks for a return of at least 0.
-    row = mbrl_repro.summarize([_run(0, [-1.0, 0.0], 0.0)], "paets")
+    row = _mbrl.summarize([_run(0, [-1.0, 0.0], 0.0)], "paets")
     assert row["episodes_to_90pct_oracle"] == [2]
 
 
 def test_summarize_without_an_oracle_has_no_episode_count():
-    row = mbrl_repro.summarize([_run(0, [1.0, 2.0], None, ms=None)], "pets")
+    row = _mbrl.summarize([_run(0, [1.0, 2.0], None, ms=None)], "pets")
     assert row["oracle_return"] is None and row["oracle_returns"] == []
     assert "episodes_to_90pct_oracle" not in row
     assert row["ms_per_step_median"] is None and row["mean_return"] == 2.0
@@ -127,9 +127,9 @@ class _FakeTrain:
 @pytest.fixture
 def fake_train(monkeypatch):
     fake = _FakeTrain()
-    monkeypatch.setattr(mbrl_repro, "train", fake)
+    monkeypatch.setattr(_mbrl, "train", fake)
     monkeypatch.setattr(
-        mbrl_repro,
+        _mbrl,
         "oracle_episodes",
         lambda key, config, num_episodes: [types.SimpleNamespace(total_return=11.0)],
     )
@@ -137,7 +137,7 @@ def fake_train(monkeypatch):
 
 
 def _run_one(out_dir):
-    return mbrl_repro.run_one(
+    return _mbrl.run_one(
         task="cartpole_swingup",
         planner="pets",
         seed=0,
@@ -147,8 +147,8 @@ def _run_one(out_dir):
 
 
 def _cache(out_dir, version):
-    config = mbrl_repro.apply_overrides(
-        mbrl_repro.LoopConfig(task="cartpole_swingup", planner="pets"), SETTINGS
+    config = _mbrl.apply_overrides(
+        _mbrl.LoopConfig(task="cartpole_swingup", planner="pets"), SETTINGS
     ).to_dict()
     cached = {"config": config, "returns": [1.0], "marker": "cached"}
     if version is not None:
