@@ -11,6 +11,9 @@ import numpy as np
 
 from vimpc.plotting import plt, save
 
+#: Plans with more components than this are drawn by their plan alone.
+MAX_DRAWN_COMPONENTS = 32
+
 
 def draw_scene(ax, task) -> None:
     """Obstacles, wall, start and goal of a planar task, on equal axes without ticks."""
@@ -60,9 +63,9 @@ def draw_plan(ax, plan: Mapping[str, Any], *, title: str | None = None) -> None:
             alpha=float(0.05 + 0.5 * w / wmax),
             zorder=3,
         )
-    # Several components (mixture components, particles) are drawn by weight; a
-    # single one is the plan itself.
-    if len(plan.get("component_weights", ())) > 1:
+    # A few components (mixture components, Stein particles) are drawn by weight;
+    # one is the plan itself, and hundreds (SMC's particles) would hide the draws.
+    if 1 < len(plan.get("component_weights", ())) <= MAX_DRAWN_COMPONENTS:
         comps = task.positions(np.asarray(plan["component_states"]))
         for path, pi in zip(comps, plan["component_weights"], strict=True):
             if pi > 1e-3:
