@@ -103,11 +103,11 @@ def make_controller(
     Returns:
         The controller.
     """
-    for p in (planner, warm_planner):
-        if p is not None and p.action_dim != task.action_dim:
+    for each in (planner, warm_planner):
+        if each is not None and each.action_dim != task.action_dim:
             raise ValueError(
-                f"planner action_dim {p.action_dim} != task {task.name!r} action_dim "
-                f"{task.action_dim}"
+                f"planner action_dim {each.action_dim} != task {task.name!r} "
+                f"action_dim {task.action_dim}"
             )
     if action_noise_std < 0:
         raise ValueError(f"action_noise_std must be >= 0, got {action_noise_std}")
@@ -117,12 +117,15 @@ def make_controller(
 
     def make_act(plan_with: Planner):
         def act(key: Key, state: ControllerState, observation: Array, model=None):
+            key_plan, key_noise = key, None
             if action_noise_std:
-                key, key_noise = jax.random.split(key)
+                key_plan, key_noise = jax.random.split(key)
             problem = task.problem(
                 observation, model=model, num_particles=num_particles
             )
-            controls, planner_state, info = plan_with.plan(key, state.planner, problem)
+            controls, planner_state, info = plan_with.plan(
+                key_plan, state.planner, problem
+            )
             planner_state = plan_with.shift(planner_state, shift_steps)
             action = controls[0]
             if action_noise_std:

@@ -2,10 +2,12 @@
 
 import math
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from vimpc.experiments.planning import cost_summary, open_loop
+from vimpc.types import PlanInfo, Planner
 
 
 def _side(path, centre):
@@ -52,30 +54,54 @@ def test_paets_mode_mass_is_the_pi_mass_of_each_components_route():
     assert out["modes"] >= 2
 
 
+def _draws_only_planner(horizon, action_dim):
+    """A stub planner without components whose posterior is two weighted draws.
+
+    Draw 0 (weight 0.7) steers right and up, draw 1 (weight 0.3) right and down;
+    the plan itself is zero and evaluates nothing.
+    """
+    up = jnp.tile(jnp.asarray([1.0, 0.6], jnp.float32), (horizon, 1))
+    draws = jnp.stack([up, up * jnp.asarray([[1.0, -1.0]], jnp.float32)])
+
+    def plan(key, state, problem):
+        del key, problem
+        zero = jnp.zeros((), jnp.float32)
+        one = jnp.ones((1,), jnp.float32)
+        info = PlanInfo(
+            one, zero[None], zero + 1, zero, zero, jnp.ones((), jnp.int32), one, one
+        )
+        return jnp.zeros((horizon, action_dim), jnp.float32), state, info
+
+    def posterior(key, state, num):
+        del key, state
+        index = jnp.arange(num) % 2
+        weights = jnp.asarray([0.7, 0.3], jnp.float32)[index] / (num // 2)
+        return draws[index], jnp.log(weights)
+
+    return Planner(
+        init=lambda key, nominal=None: jnp.zeros((), jnp.int32),
+        plan=plan,
+        shift=lambda state, num_steps: state,
+        posterior=posterior,
+        horizon=horizon,
+        action_dim=action_dim,
+    )
+
+
 def test_without_components_the_modes_are_those_of_the_posterior_draws(monkeypatch):
-    # A planner whose Planner.components is None (the default of the NamedTuple):
-    # the route mass is that of its weighted posterior draws. (With components, a
+    # A planner whose Planner.components is None (the NamedTuple's default): the
+    # route mass is that of its weighted posterior draws. (With components, a
     # Gaussian's mass is its plan's: test_cli.py; a mixture's: the test above.)
-    from vimpc import routes
     from vimpc.experiments import planning
 
     make = planning.make
 
-    def without_components(*args, **kwargs):
-        task, planner = make(*args, **kwargs)
-        return task, planner._replace(components=None)
+    def stub_make(task_name, planner_name, overrides=None):
+        task, _ = make(task_name, "cem", overrides)
+        return task, _draws_only_planner(task.horizon, task.action_dim)
 
-    monkeypatch.setattr(planning, "make", without_components)
-    settings = {"num_samples": 32, "num_iterations": 1}
-    out = open_loop(
-        "pointmass_wall", "cem", seed=0, overrides=settings, num_posterior=16
-    )
+    monkeypatch.setattr(planning, "make", stub_make)
+    out = open_loop("pointmass_wall", "stub", seed=0, num_posterior=8)
     assert "component_states" not in out
-    task = out["task"]
-    labels = routes.route_labels(
-        np.asarray(task.positions(out["sample_states"])), task.route_points()
-    )
-    modes, mass = routes.mode_mass(labels, out["sample_weights"])
-    names = task.route_names()
-    assert out["modes"] == modes
-    assert out["mode_mass"] == {names.get(k, k): v for k, v in mass.items()}
+    assert out["modes"] == 2
+    assert out["mode_mass"] == pytest.approx({"above": 0.7, "below": 0.3}, abs=1e-6)
