@@ -211,3 +211,34 @@ def test_plotting_writes_figures(tmp_path):
     states = np.zeros((2, 5, 3))
     out = episodes_figure(task, {"a": states, "b": states}, tmp_path / "e.png")
     assert out.exists() and out.stat().st_size > 0
+
+
+def test_non_finite_numbers_are_null_in_stdout_and_files(capsys, tmp_path, monkeypatch):
+    # A run whose costs are not finite (a broken task): the summary on stdout and
+    # summary.json are strict JSON with null where the numbers are NaN or infinite.
+    from vimpc.experiments import planning
+
+    def broken_closed_loop(task_name, planner_name, **kwargs):
+        return {
+            "task": task_name,
+            "planner": planner_name,
+            "episodes": 1,
+            "seed": 0,
+            "success_rate": 0.0,
+            "mean_cost": float("nan"),
+            "cost_ci95": float("inf"),
+            "mean_return": float("nan"),
+            "ms_per_step_median": 1.0,
+            "compile_s": 1.0,
+            "steps_without_finite_cost": 3,
+            "result": None,
+        }
+
+    monkeypatch.setattr(planning, "closed_loop", broken_closed_loop)
+    argv = ["run", "--task", "pointmass_wall", "--planner", "cem", "--json"]
+    code, out, err = run(capsys, *argv, "--out", str(tmp_path))
+    assert code == 0 and "3 MPC steps had no finite cost" in err
+    for text in (out, (tmp_path / "summary.json").read_text()):
+        payload = json.loads(text, parse_constant=_reject)
+        assert payload["mean_cost"] is None and payload["cost_ci95"] is None
+        assert payload["mean_return"] is None and payload["success_rate"] == 0.0
