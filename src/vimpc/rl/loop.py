@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -28,14 +27,15 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from vimpc.control import make_controller
+from vimpc.control import Episode, make_controller, run_host_episode
+from vimpc.io import write_json, write_json_lines
 from vimpc.models.ensemble import ProbabilisticEnsemble, ensemble
 from vimpc.models.train import fit, init_optimizer
 from vimpc.planners import build_planner
 from vimpc.rl import checkpoint as ckpt
 from vimpc.rl.buffer import ReplayBuffer
 from vimpc.rl.config import LoopConfig
-from vimpc.rl.host import Episode, make_env, run_episode
+from vimpc.rl.host import make_env
 from vimpc.tasks import make_task
 from vimpc.tasks.base import Task
 from vimpc.tuning import tuned_settings
@@ -135,8 +135,7 @@ def _write_outputs(out_dir: Path, state: LoopState, config: LoopConfig) -> None:
             "metrics": state.metrics,
         },
     )
-    lines = "".join(json.dumps(row) + "\n" for row in state.metrics)
-    ckpt.atomic_write_text(out_dir / METRICS_FILE, lines)
+    write_json_lines(out_dir / METRICS_FILE, state.metrics)
 
 
 @functools.lru_cache(maxsize=32)
@@ -213,7 +212,7 @@ def train(
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         meta = {"config": config.to_dict(), **(extra_config or {})}
-        ckpt.atomic_write_text(out / CONFIG_FILE, json.dumps(meta, indent=2) + "\n")
+        write_json(out / CONFIG_FILE, meta)
     env = make_env(task)
     act_fn = eqx.filter_jit(controller.act)
     total = config.random_episodes + config.episodes
@@ -231,7 +230,7 @@ def train(
         row: dict[str, Any] = {"episode": index}
         model, opt_state = state.model, state.opt_state
         if index < config.random_episodes:
-            episode = run_episode(
+            episode = run_host_episode(
                 key_episode, task, env, length=built.length, step_fn=step_fn
             )
             row["kind"] = "random"
@@ -258,7 +257,7 @@ def train(
                 else float("nan"),
                 fit_s=time.perf_counter() - fit_start,
             )
-            episode = run_episode(
+            episode = run_host_episode(
                 key_episode,
                 task,
                 env,
@@ -298,7 +297,7 @@ def oracle_episodes(
     env = make_env(built.task)
     act_fn = eqx.filter_jit(built.controller.act)
     return [
-        run_episode(
+        run_host_episode(
             k,
             built.task,
             env,
