@@ -21,7 +21,6 @@ from vimpc.planners.proposals import (
 )
 from vimpc.planners.smc import (
     normalized_ess,
-    resample,
     smc,
     smc_particles,
     smc_sir,
@@ -105,50 +104,6 @@ def test_planner_ess_is_n_when_weights_stay_uniform():
     )
     np.testing.assert_allclose(np.asarray(info.ess_per_depth), 32.0, rtol=1e-5)
     np.testing.assert_allclose(np.asarray(info.log_weights), -math.log(32), atol=1e-6)
-
-
-# --- resampling ----------------------------------------------------------------
-
-
-@pytest.mark.parametrize("method", ["multinomial", "systematic"])
-def test_resampling_preserves_weighted_mean(method):
-    n = 20000
-    key_x, key_w, key_r = jax.random.split(jax.random.key(3), 3)
-    x = jax.random.normal(key_x, (n,), jnp.float32)
-    log_w = 2.0 * jax.random.normal(key_w, (n,), jnp.float32)
-    w = np.exp(np.asarray(opt.normalize(log_w), np.float64))
-    xs = np.asarray(x, np.float64)
-    mean = np.sum(w * xs)
-    var = np.sum(w * (xs - mean) ** 2)
-    idx = np.asarray(resample(key_r, log_w, method))
-    assert idx.shape == (n,) and idx.min() >= 0 and idx.max() < n
-    # Multinomial: the resampled mean has standard error sqrt(var / N); 5 standard
-    # errors. Systematic resampling has a smaller variance, so the same bound holds.
-    tol = 5.0 * math.sqrt(var / n)
-    assert abs(xs[idx].mean() - mean) < tol
-    # Each index is drawn about N w_i times (here for the heaviest particle).
-    top = int(np.argmax(w))
-    counts = np.bincount(idx, minlength=n)
-    assert abs(counts[top] - n * w[top]) < 5.0 * math.sqrt(n * w[top]) + 1.0
-
-
-def test_systematic_is_identity_for_uniform_weights():
-    idx = resample(jax.random.key(0), jnp.zeros((64,), jnp.float32), "systematic")
-    np.testing.assert_array_equal(np.asarray(idx), np.arange(64))
-
-
-def test_resample_ignores_minus_inf_and_survives_all_minus_inf():
-    log_w = jnp.full((10,), -jnp.inf, jnp.float32).at[3].set(0.0)
-    for method in ("multinomial", "systematic"):
-        assert set(np.asarray(resample(jax.random.key(1), log_w, method)).tolist()) == {
-            3
-        }
-        idx = resample(
-            jax.random.key(1), jnp.full((10,), -jnp.inf, jnp.float32), method
-        )
-        assert np.all((np.asarray(idx) >= 0) & (np.asarray(idx) < 10))
-    with pytest.raises(ValueError, match="resampling"):
-        resample(jax.random.key(0), log_w, "stratified")
 
 
 # --- closed forms and limits ---------------------------------------------------

@@ -11,9 +11,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
+from vimpc.particles import check_fill
 from vimpc.types import Array, Key
-
-FILLS = ("last", "init")
 
 
 class Distribution(NamedTuple):
@@ -67,5 +66,4 @@ def check_common(
         raise ValueError(f"std_min must be in [0, init_std={init_std}], got {std_min}")
     if not 0 <= alpha <= 1:
         raise ValueError(f"alpha must be in [0, 1], got {alpha}")
-    if fill not in FILLS:
-        raise ValueError(f"fill must be one of {FILLS}, got {fill!r}")
+    check_fill(fill)

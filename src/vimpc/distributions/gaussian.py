@@ -14,6 +14,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from vimpc.distributions.base import Distribution, check_common
+from vimpc.particles import shift_sequences
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
 
 
@@ -27,28 +28,6 @@ class GaussianParams(NamedTuple):
 
     mean: Array
     std: Array
-
-
-def roll(values: Array, num_steps: int, fill: Array | str) -> Array:
-    """Roll ``values[H, ...]`` forward by ``num_steps`` and fill the tail.
-
-    Args:
-        values: the sequence.
-        num_steps: steps to drop from the front (0 leaves it unchanged).
-        fill: ``"last"`` repeats the last entry; an array ``[...]`` is used as is.
-
-    Returns:
-        The shifted sequence, same shape.
-    """
-    horizon = values.shape[0]
-    if num_steps < 0:
-        raise ValueError(f"num_steps must be >= 0, got {num_steps}")
-    if num_steps == 0:
-        return values
-    num_steps = min(num_steps, horizon)
-    tail = values[-1] if isinstance(fill, str) else fill
-    tail = jnp.broadcast_to(tail, (num_steps,) + values.shape[1:]).astype(values.dtype)
-    return jnp.concatenate([values[num_steps:], tail], axis=0)
 
 
 def diag_log_prob(mean: Array, std: Array, controls: Array) -> Array:
@@ -125,10 +104,13 @@ def gaussian(
         return params.mean
 
     def shift(params: GaussianParams, num_steps: int) -> GaussianParams:
-        fill_value = "last" if fill == "last" else jnp.full((action_dim,), init_mean)
-        mean = roll(params.mean, num_steps, fill_value)
+        mean = shift_sequences(
+            params.mean, num_steps, fill, shape=shape, init_value=init_mean
+        )
         # The filled steps get the initial spread back; the others keep theirs.
-        std = roll(params.std, num_steps, jnp.full((action_dim,), init_std))
+        std = shift_sequences(
+            params.std, num_steps, "init", shape=shape, init_value=init_std
+        )
         return GaussianParams(mean=mean, std=std)
 
     def component_weights(params: GaussianParams) -> Array:

@@ -15,14 +15,14 @@ initial values (l. 12), which keeps the mixture from collapsing onto one mode.
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from vimpc.distributions.base import Distribution, check_common
-from vimpc.distributions.gaussian import diag_log_prob, roll
+from vimpc.distributions.gaussian import diag_log_prob
+from vimpc.particles import resample, shift_sequences, uniform_log_weights
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
 
 SELECTIONS = ("heaviest", "weighted", "sample", "best")
@@ -130,7 +130,7 @@ def mixture(
     num = num_components
     random_init = num > 1 if random_init is None else random_init
     shape = (horizon, action_dim)
-    uniform_log_pi = jnp.full((num,), -math.log(num), jnp.float32)
+    uniform_log_pi = uniform_log_weights(num, jnp.float32)
 
     def init(key: Key, nominal: Array | None = None) -> MixtureParams:
         base = jnp.full(shape, init_mean, jnp.float32) if nominal is None else nominal
@@ -152,10 +152,7 @@ def mixture(
             # Counts proportional to pi with one shared uniform offset: the same
             # marginal as drawing components from pi, with far less variance in the
             # number of samples a component gets (so no component dies of bad luck).
-            offset = jax.random.uniform(key, (), noise.dtype)
-            grid = (jnp.arange(num_samples, dtype=noise.dtype) + offset) / num_samples
-            cdf = jnp.cumsum(jnp.exp(params.log_pi))
-            comp = jnp.minimum(jnp.searchsorted(cdf, grid), num - 1)
+            comp = resample(key, params.log_pi, "systematic", num_samples)
         else:
             comp = jax.random.categorical(key, params.log_pi, shape=(num_samples,))
         controls = params.means[comp] + params.stds[comp] * noise
@@ -182,8 +179,9 @@ def mixture(
     def shift(params: MixtureParams, num_steps: int) -> MixtureParams:
         if num_steps == 0:
             return params
-        fill_value = "last" if fill == "last" else jnp.full((action_dim,), init_mean)
-        means = jax.vmap(lambda m: roll(m, num_steps, fill_value))(params.means)
+        means = shift_sequences(
+            params.means, num_steps, fill, shape=(num,) + shape, init_value=init_mean
+        )
         stds = jnp.full_like(params.stds, init_std)
         return MixtureParams(uniform_log_pi.astype(means.dtype), means, stds)
 

@@ -14,7 +14,8 @@ import jax
 import jax.numpy as jnp
 
 from vimpc.distributions.base import Distribution
-from vimpc.distributions.gaussian import GaussianParams, roll
+from vimpc.distributions.gaussian import GaussianParams
+from vimpc.particles import shift_sequences
 from vimpc.types import Array, Key
 
 
@@ -58,7 +59,8 @@ def uniform(*, horizon: int, action_dim: int) -> Distribution:
         return params.mean
 
     def shift(params: GaussianParams, num_steps: int) -> GaussianParams:
-        return GaussianParams(mean=roll(params.mean, num_steps, "last"), std=params.std)
+        mean = shift_sequences(params.mean, num_steps, "last", shape=shape)
+        return GaussianParams(mean=mean, std=params.std)
 
     def component_weights(params: GaussianParams) -> Array:
         return jnp.ones((1,), params.mean.dtype)

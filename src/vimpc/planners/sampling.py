@@ -14,7 +14,6 @@ without a single finite cost leaves ``q`` unchanged and is flagged by
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import jax
@@ -22,6 +21,7 @@ import jax.numpy as jnp
 
 from vimpc import optimality as opt
 from vimpc.distributions.base import Distribution
+from vimpc.particles import check_nominal, uniform_log_weights
 from vimpc.planners._info import plan_info
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PlanInfo, Planner
 
@@ -96,10 +96,7 @@ def sampling_planner(
     shape = (num_samples, dist_fns.horizon, dist_fns.action_dim)
 
     def init(key: Key, nominal: Array | None = None) -> SamplingState:
-        if nominal is not None and tuple(nominal.shape) != shape[1:]:
-            raise ValueError(
-                f"nominal must have shape {list(shape[1:])}, got shape {tuple(nominal.shape)}"
-            )
+        check_nominal(nominal, dist_fns.horizon, dist_fns.action_dim)
         return SamplingState(
             dist=dist_fns.init(key, nominal), step=jnp.zeros((), jnp.int32)
         )
@@ -177,16 +174,9 @@ def sampling_planner(
             key_sample, (num,) + shape[1:], dist_fns_dtype(state.dist)
         )
         controls = dist_fns.sample(key_assign, state.dist, noise)
-        return controls, jnp.full((num,), -math.log(num), controls.dtype)
+        return controls, uniform_log_weights(num, controls.dtype)
 
-    return Planner(
-        init=init,
-        plan=plan,
-        shift=shift,
-        posterior=posterior,
-        horizon=dist_fns.horizon,
-        action_dim=dist_fns.action_dim,
-    )
+    return Planner(init, plan, shift, posterior, dist_fns.horizon, dist_fns.action_dim)
 
 
 def dist_fns_dtype(params) -> jnp.dtype:

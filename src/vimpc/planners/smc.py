@@ -36,14 +36,20 @@ were then reset to uniform, never NaN). :func:`normalized_ess` turns
 
 from __future__ import annotations
 
-import math
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from vimpc import optimality as opt
-from vimpc.distributions.gaussian import roll
+from vimpc.particles import (
+    check_fill,
+    check_nominal,
+    particle_posterior,
+    resample,
+    shift_sequences,
+    uniform_log_weights,
+)
 from vimpc.planners._info import plan_info
 from vimpc.planners.proposals import (
     GaussianProposal,
@@ -58,7 +64,6 @@ from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PlanInfo, Planner
 
 RESAMPLINGS = ("multinomial", "systematic", None)
 PROPOSALS = ("plan", "mixture", "gaussian", "uniform")
-FILLS = ("last", "init")
 
 
 class SMCState(NamedTuple):
@@ -103,37 +108,6 @@ class SMCParticles(NamedTuple):
     ess_per_depth: Array
     num_finite: Array
     index: Array
-
-
-def resample(key: Key, log_weights: Array, method: str = "multinomial") -> Array:
-    """Ancestor indices ``[N]`` drawn in proportion to the weights (sec. 2.2).
-
-    Args:
-        key: randomness.
-        log_weights: ``[N]`` log-weights (need not be normalised; ``-inf`` allowed).
-        method: ``"multinomial"`` (N independent categorical draws, alg. 1 line 10)
-            or ``"systematic"`` (one uniform offset, stratified positions
-            ``(i + u) / N``; lower variance, the identity for uniform weights).
-
-    Returns:
-        ``[N]`` int32 indices.
-    """
-    if method not in ("multinomial", "systematic"):
-        raise ValueError(f"resampling must be one of {RESAMPLINGS}, got {method!r}")
-    num = log_weights.shape[0]
-    log_weights = opt.normalize(log_weights)
-    cdf = jnp.cumsum(jnp.exp(log_weights))
-    # Rounding can leave cdf[-1] a little below 1; pin it so that no index falls off
-    # the end.
-    cdf = cdf.at[-1].set(jnp.inf)
-    if method == "multinomial":
-        # N i.i.d. inverse-CDF draws: O(N log N), where Gumbel-max categorical
-        # sampling would draw N x N noise.
-        positions = jax.random.uniform(key, (num,), log_weights.dtype)
-    else:
-        offset = jax.random.uniform(key, (), log_weights.dtype)
-        positions = (jnp.arange(num, dtype=log_weights.dtype) + offset) / num
-    return jnp.searchsorted(cdf, positions, side="right").astype(jnp.int32)
 
 
 def normalized_ess(ess_per_depth: Array, num_samples: int) -> Array:
@@ -222,7 +196,7 @@ def smc_particles(
     state0 = jnp.asarray(problem.state)
     states0 = jnp.broadcast_to(state0, (num_samples,) + state0.shape)
     terminal_fn = getattr(problem, "terminal_fn", None)
-    uniform = jnp.full((num_samples,), -math.log(num_samples), dtype)
+    uniform = uniform_log_weights(num_samples, dtype)
     identity = jnp.arange(num_samples, dtype=jnp.int32)
 
     def depth(carry, inputs):
@@ -401,8 +375,7 @@ def smc(
         raise ValueError(f"resampling must be one of {RESAMPLINGS}, got {resampling!r}")
     if not 0.0 <= plan_fraction <= 1.0:
         raise ValueError(f"plan_fraction must be in [0, 1], got {plan_fraction}")
-    if fill not in FILLS:
-        raise ValueError(f"fill must be one of {FILLS}, got {fill!r}")
+    check_fill(fill)
     if ess_threshold is not None and not 0.0 < ess_threshold <= 1.0:
         raise ValueError(
             f"ess_threshold must be in (0, 1] or None, got {ess_threshold}"
@@ -417,18 +390,14 @@ def smc(
 
     def init(key: Key, nominal: Array | None = None) -> SMCState:
         del key
+        check_nominal(nominal, horizon, action_dim)
         if nominal is None:
             nominal = jnp.zeros(shape, jnp.float32)
-        elif tuple(nominal.shape) != shape:
-            raise ValueError(
-                f"nominal must have shape {list(shape)}, got shape "
-                f"{tuple(nominal.shape)}"
-            )
         nominal = jnp.clip(jnp.asarray(nominal), CONTROL_LOW, CONTROL_HIGH)
         return SMCState(
             controls=nominal,
             particles=jnp.broadcast_to(nominal, (num_samples,) + shape),
-            log_weights=jnp.full((num_samples,), -math.log(num_samples), nominal.dtype),
+            log_weights=uniform_log_weights(num_samples, nominal.dtype),
             proposal=proposal_module,
             value=value_module,
             step=jnp.zeros((), jnp.int32),
@@ -472,31 +441,22 @@ def smc(
         return controls, new_state, info
 
     def shift(state: SMCState, num_steps: int) -> SMCState:
-        if num_steps == 0:
-            return state
-        fill_value = (
-            "last" if fill == "last" else jnp.zeros((action_dim,), state.controls.dtype)
-        )
-        controls = roll(state.controls, num_steps, fill_value)
-        particles = jax.vmap(lambda seq: roll(seq, num_steps, fill_value))(
-            state.particles
+        # "init" fills with zeros, the mean of the built-in proposals.
+        controls, particles = shift_sequences(
+            (state.controls, state.particles),
+            num_steps,
+            fill,
+            shape=(num_samples,) + shape,
         )
         return state._replace(controls=controls, particles=particles)
 
     def posterior(key: Key, state: SMCState, num: int) -> tuple[Array, Array]:
         # Draws by weight from the last particles (SIS weights are often degenerate).
-        index = jax.random.categorical(key, state.log_weights, shape=(num,))
-        controls = state.particles[index]
-        return controls, jnp.full((num,), -math.log(num), controls.dtype)
+        return particle_posterior(
+            key, state.particles, state.log_weights, num, by_weight=True
+        )
 
-    return Planner(
-        init=init,
-        plan=plan,
-        shift=shift,
-        posterior=posterior,
-        horizon=horizon,
-        action_dim=action_dim,
-    )
+    return Planner(init, plan, shift, posterior, horizon, action_dim)
 
 
 def smc_sir(

@@ -47,7 +47,15 @@ import jax.numpy as jnp
 
 from vimpc import kernels
 from vimpc import optimality as opt
-from vimpc.distributions.gaussian import roll
+from vimpc.particles import (
+    ascent_step,
+    check_fill,
+    check_nominal,
+    init_opt_state,
+    particle_posterior,
+    shift_sequences,
+    uniform_log_weights,
+)
 from vimpc.planners._info import plan_info
 from vimpc.planners.sampling import check_costs
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PlanInfo, Planner
@@ -56,7 +64,6 @@ LIKELIHOODS = ("eu", "plc")
 ACTIONS = ("map", "sample")
 PRIORS = ("mixture", "uniform")
 GRADIENTS = ("score", "autodiff")
-FILLS = ("last", "init")
 
 
 class SVMPCState(NamedTuple):
@@ -202,7 +209,7 @@ def svmpc(
     _check("prior", prior, PRIORS)
     _check("action", action, ACTIONS)
     _check("gradient", gradient, GRADIENTS)
-    _check("fill", fill, FILLS)
+    check_fill(fill)
     if gradient == "autodiff" and likelihood != "eu":
         raise ValueError(
             f"gradient='autodiff' needs likelihood='eu', got {likelihood!r}"
@@ -232,24 +239,20 @@ def svmpc(
     warm = num_iterations if warmstart_iterations is None else warmstart_iterations
 
     def init(key: Key, nominal: Array | None = None) -> SVMPCState:
-        if nominal is not None and tuple(nominal.shape) != shape[1:]:
-            raise ValueError(
-                f"nominal must have shape {list(shape[1:])}, "
-                f"got shape {tuple(nominal.shape)}"
-            )
+        check_nominal(nominal, horizon, action_dim)
         mean = (
             jnp.full(shape[1:], init_mean, jnp.float32) if nominal is None else nominal
         )
         noise = jax.random.normal(key, shape, mean.dtype)
         particles = jnp.clip(mean[None] + init_std * noise, CONTROL_LOW, CONTROL_HIGH)
-        uniform = jnp.full((num_particles,), -math.log(num_particles), mean.dtype)
+        uniform = uniform_log_weights(num_particles, mean.dtype)
         return SVMPCState(
             particles=particles,
             log_weights=uniform,
             # q_0 = p_0: every component sits on the nominal (alg. 1, first line).
             prior_means=jnp.broadcast_to(mean, shape),
             prior_log_weights=uniform,
-            opt_state=() if optimizer is None else optimizer.init(particles),
+            opt_state=init_opt_state(optimizer, particles),
             step=jnp.zeros((), jnp.int32),
         )
 
@@ -325,14 +328,9 @@ def svmpc(
         phi = kernels.svgd_direction(
             particles, scores, kernel=kernel, normalisation=kernel_normalisation
         )
-        if optimizer is None:
-            new = particles + step_size * phi
-        else:
-            # optax (e.g. Adam's bias correction) relies on standard promotion.
-            with jax.numpy_dtype_promotion("standard"):
-                updates, opt_state = optimizer.update(-phi, opt_state, particles)
-            new = particles + updates
-        new = jnp.clip(new, CONTROL_LOW, CONTROL_HIGH)
+        new, opt_state = ascent_step(
+            particles, phi, opt_state, optimizer=optimizer, step_size=step_size
+        )
         log_weights = opt.normalize(log_evidence + log_q)  # eq. (22)
         sample_log_w = opt.normalize((log_weights[:, None] + within).reshape(-1))
         info = plan_info(
@@ -391,15 +389,13 @@ def svmpc(
     def shift(state: SVMPCState, num_steps: int) -> SVMPCState:
         if num_steps == 0:
             return state
-        fill_value = "last" if fill == "last" else jnp.full((action_dim,), init_mean)
-
-        def roll_all(x):
-            return jax.vmap(lambda p: roll(p, num_steps, fill_value))(x)
-
-        particles = roll_all(state.particles)  # eq. (28)-(30)
-        opt_state = jax.tree.map(
-            lambda x: roll_all(x) if getattr(x, "shape", None) == shape else x,
-            state.opt_state,
+        # Eq. (28)-(30); the optimiser's moments move with the particles.
+        particles, opt_state = shift_sequences(
+            (state.particles, state.opt_state),
+            num_steps,
+            fill,
+            shape=shape,
+            init_value=init_mean,
         )
         # App. C: the weighted shifted particles become the next prior (eq. 27).
         return state._replace(
@@ -410,29 +406,13 @@ def svmpc(
         )
 
     def posterior(key: Key, state: SVMPCState, num: int) -> tuple[Array, Array]:
-        # The first m rows are the particles themselves; further rows are samples of
-        # their policies, particle by particle, and share the particle's mass.
-        index = jnp.arange(num) % num_particles
-        noise = jax.random.normal(key, (num,) + shape[1:], state.particles.dtype)
-        noise = jnp.where((jnp.arange(num) < num_particles)[:, None, None], 0.0, noise)
-        controls = jnp.clip(
-            state.particles[index] + noise_std * noise, CONTROL_LOW, CONTROL_HIGH
+        # Rows past the m particles are samples of their policies, particle by
+        # particle, and share the particle's mass.
+        return particle_posterior(
+            key, state.particles, state.log_weights, num, noise_std=noise_std
         )
-        copies = jnp.bincount(index, length=num_particles)
-        with jax.numpy_dtype_promotion("standard"):
-            log_w = state.log_weights[index] - jnp.log(
-                copies[index].astype(controls.dtype)
-            )
-        return controls, opt.normalize(log_w)
 
-    return Planner(
-        init=init,
-        plan=plan,
-        shift=shift,
-        posterior=posterior,
-        horizon=horizon,
-        action_dim=action_dim,
-    )
+    return Planner(init, plan, shift, posterior, horizon, action_dim)
 
 
 svmpc_plc = functools.partial(svmpc, likelihood="plc")

@@ -28,7 +28,15 @@ import numpy as np
 
 from vimpc import kernels
 from vimpc import optimality as opt
-from vimpc.distributions.gaussian import roll
+from vimpc.particles import (
+    ascent_step,
+    check_fill,
+    check_nominal,
+    init_opt_state,
+    particle_posterior,
+    shift_sequences,
+    uniform_log_weights,
+)
 from vimpc.planners._info import plan_info
 from vimpc.planners.sampling import check_costs
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PlanInfo, Planner
@@ -125,8 +133,7 @@ def svtrajopt(
     if tolerance < 0:
         raise ValueError(f"tolerance must be >= 0, got {tolerance}")
     kernels.check_kernel(kernel)
-    if fill not in ("last", "init"):
-        raise ValueError(f"fill must be one of ('last', 'init'), got {fill!r}")
+    check_fill(fill)
     refine_step_size = step_size if refine_step_size is None else refine_step_size
     if not refine_step_size > 0:
         raise ValueError(f"refine_step_size must be > 0, got {refine_step_size}")
@@ -142,11 +149,7 @@ def svtrajopt(
         return -0.5 * jnp.sum(theta * (Q @ theta)) + log_norm
 
     def init(key: Key, nominal: Array | None = None) -> SVTrajOptState:
-        if nominal is not None and tuple(nominal.shape) != shape[1:]:
-            raise ValueError(
-                f"nominal must have shape {list(shape[1:])}, "
-                f"got shape {tuple(nominal.shape)}"
-            )
+        check_nominal(nominal, horizon, action_dim)
         mean = jnp.zeros(shape[1:], jnp.float32) if nominal is None else nominal
         L = jnp.asarray(chol_cov, mean.dtype)
         noise = jax.random.normal(key, shape, mean.dtype)
@@ -154,12 +157,11 @@ def svtrajopt(
         particles = jnp.clip(
             mean[None] + jnp.einsum("ht,mtu->mhu", L, noise), CONTROL_LOW, CONTROL_HIGH
         )
-        uniform = jnp.full((num_particles,), -math.log(num_particles), mean.dtype)
         return SVTrajOptState(
             particles=particles,
             refined=particles,
-            log_weights=uniform,
-            opt_state=() if optimizer is None else optimizer.init(particles),
+            log_weights=uniform_log_weights(num_particles, mean.dtype),
+            opt_state=init_opt_state(optimizer, particles),
             step=jnp.zeros((), jnp.int32),
         )
 
@@ -189,13 +191,9 @@ def svtrajopt(
             key_next, key_iter = jax.random.split(key_chain)
             grad, _ = scores(key_iter, particles, problem)
             phi = kernels.svgd_direction(particles, grad, kernel=kernel)
-            if optimizer is None:
-                delta = step_size * phi
-            else:
-                # optax (e.g. Adam's bias correction) relies on standard promotion.
-                with jax.numpy_dtype_promotion("standard"):
-                    delta, opt_state = optimizer.update(-phi, opt_state, particles)
-            new = jnp.clip(particles + delta, CONTROL_LOW, CONTROL_HIGH)
+            new, opt_state = ascent_step(
+                particles, phi, opt_state, optimizer=optimizer, step_size=step_size
+            )
             moved = jnp.max(jnp.abs(new - particles))
             return j + 1, new, opt_state, key_next, moved
 
@@ -248,37 +246,17 @@ def svtrajopt(
         return jnp.clip(refined[index], CONTROL_LOW, CONTROL_HIGH), new_state, info
 
     def shift(state: SVTrajOptState, num_steps: int) -> SVTrajOptState:
-        if num_steps == 0:
-            return state
-        fill_value = "last" if fill == "last" else jnp.zeros((action_dim,))
-
-        def roll_all(x):
-            return jax.vmap(lambda p: roll(p, num_steps, fill_value))(x)
-
-        return state._replace(
-            particles=roll_all(state.particles),
-            refined=roll_all(state.refined),
-            opt_state=jax.tree.map(
-                lambda x: roll_all(x) if getattr(x, "shape", None) == shape else x,
-                state.opt_state,
-            ),
+        # "init" fills with zeros, the mean of the smoothness prior.
+        particles, refined, opt_state = shift_sequences(
+            (state.particles, state.refined, state.opt_state),
+            num_steps,
+            fill,
+            shape=shape,
         )
+        return state._replace(particles=particles, refined=refined, opt_state=opt_state)
 
     def posterior(key: Key, state: SVTrajOptState, num: int) -> tuple[Array, Array]:
-        del key
-        index = jnp.arange(num) % num_particles
-        copies = jnp.bincount(index, length=num_particles)
-        with jax.numpy_dtype_promotion("standard"):
-            log_w = state.log_weights[index] - jnp.log(
-                copies[index].astype(state.refined.dtype)
-            )
-        return state.refined[index], opt.normalize(log_w)
+        # The refined particles in turn, no policy noise: the plan is deterministic.
+        return particle_posterior(key, state.refined, state.log_weights, num)
 
-    return Planner(
-        init=init,
-        plan=plan,
-        shift=shift,
-        posterior=posterior,
-        horizon=horizon,
-        action_dim=action_dim,
-    )
+    return Planner(init, plan, shift, posterior, horizon, action_dim)

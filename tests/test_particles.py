@@ -1,0 +1,218 @@
+"""Shared particle machinery: closed forms of roll, shift, steps, resampling, posterior."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from vimpc import optimality as opt
+from vimpc.particles import (
+    ascent_step,
+    check_fill,
+    check_nominal,
+    init_opt_state,
+    particle_posterior,
+    resample,
+    roll,
+    shift_sequences,
+    take_rows,
+    uniform_log_weights,
+)
+
+H, NU, K = 5, 2, 3
+
+
+def sequences(shape):
+    return jnp.arange(math.prod(shape), dtype=jnp.float32).reshape(shape)
+
+
+# --- roll and shift -----------------------------------------------------------------
+
+
+def test_roll_by_zero_is_identity_and_by_horizon_leaves_only_fill():
+    seq = sequences((H, NU))
+    assert roll(seq, 0, "last") is seq
+    fill = jnp.asarray([7.0, -7.0])
+    np.testing.assert_array_equal(roll(seq, H, fill), np.tile([7.0, -7.0], (H, 1)))
+    np.testing.assert_array_equal(roll(seq, H + 4, "last"), np.tile(seq[-1], (H, 1)))
+
+
+def test_roll_drops_the_front_and_repeats_the_last_step():
+    seq = sequences((H, NU))
+    expected = np.concatenate([np.asarray(seq[2:]), np.tile(seq[-1], (2, 1))])
+    out = roll(seq, 2, "last")
+    np.testing.assert_array_equal(out, expected)
+    assert out.dtype == seq.dtype
+    with pytest.raises(ValueError, match="num_steps must be >= 0"):
+        roll(seq, -1, "last")
+
+
+def test_shift_sequences_rolls_sequence_leaves_only():
+    # K = H on purpose: the per-particle leaf [H, H, nu] must roll along axis 1.
+    batch = sequences((H, H, NU))
+    one = sequences((H, NU))
+    count = jnp.asarray(4, jnp.int32)
+    weights = jnp.ones((H,), jnp.float32)
+    tree = {"batch": batch, "one": one, "count": count, "w": weights, "none": None}
+    out = shift_sequences(tree, 1, "init", shape=(H, H, NU), init_value=0.5)
+    np.testing.assert_array_equal(
+        out["batch"],
+        np.concatenate([np.asarray(batch[:, 1:]), np.full((H, 1, NU), 0.5)], axis=1),
+    )
+    np.testing.assert_array_equal(
+        out["one"], np.concatenate([np.asarray(one[1:]), np.full((1, NU), 0.5)])
+    )
+    assert out["count"] is count and out["w"] is weights and out["none"] is None
+    assert shift_sequences(tree, 0, "last", shape=(H, H, NU)) is tree
+    # "last" on a per-particle leaf repeats each particle's own last step.
+    last = shift_sequences(batch, H, "last", shape=(H, H, NU))
+    np.testing.assert_array_equal(last, np.repeat(np.asarray(batch[:, -1:]), H, axis=1))
+
+
+def test_shift_sequences_checks_its_arguments():
+    with pytest.raises(ValueError, match="num_steps must be >= 0"):
+        shift_sequences(sequences((H, NU)), -1, "last", shape=(H, NU))
+    with pytest.raises(ValueError, match=r"fill must be one of \('last', 'init'\)"):
+        shift_sequences(sequences((H, NU)), 1, "zero", shape=(H, NU))
+
+
+def test_checks_name_the_problem():
+    check_fill("last")
+    check_fill("init")
+    with pytest.raises(ValueError, match="got 'first'"):
+        check_fill("first")
+    check_nominal(None, H, NU)
+    check_nominal(jnp.zeros((H, NU)), H, NU)
+    with pytest.raises(ValueError, match=r"nominal must have shape \[5, 2\].*\(2, 5\)"):
+        check_nominal(jnp.zeros((NU, H)), H, NU)
+
+
+# --- optimiser step -----------------------------------------------------------------
+
+
+def test_ascent_step_plain_and_sgd_agree_and_clip():
+    particles = 0.1 * sequences((K, H, NU)) / (K * H * NU)
+    phi = jnp.ones_like(particles)
+    assert init_opt_state(None, particles) == ()
+    plain, state = ascent_step(particles, phi, (), optimizer=None, step_size=0.25)
+    np.testing.assert_array_equal(plain, np.clip(particles + 0.25 * phi, -1.0, 1.0))
+    assert state == ()
+    # SGD minimises: given -phi it steps +lr phi, the plain step (up to rounding).
+    sgd = optax.sgd(0.25)
+    moved, _ = ascent_step(
+        particles, phi, init_opt_state(sgd, particles), optimizer=sgd, step_size=1.0
+    )
+    np.testing.assert_allclose(moved, plain, rtol=1e-6, atol=1e-7)
+    # A long step ends on the box.
+    far, _ = ascent_step(particles, phi, (), optimizer=None, step_size=10.0)
+    np.testing.assert_array_equal(far, 1.0)
+
+
+# --- resampling ---------------------------------------------------------------------
+
+
+def test_systematic_counts_are_floor_or_ceil_of_num_times_weight():
+    w = np.asarray([0.05, 0.3, 0.15, 0.5], np.float32)
+    for num in (4, 10, 37):
+        for seed in range(3):
+            idx = resample(jax.random.key(seed), jnp.log(w), "systematic", num)
+            assert idx.shape == (num,) and idx.dtype == jnp.int32
+            counts = np.bincount(np.asarray(idx), minlength=w.size)
+            target = num * w.astype(np.float64)
+            assert np.all(counts >= np.floor(target - 1e-6))
+            assert np.all(counts <= np.ceil(target + 1e-6))
+
+
+def test_systematic_is_identity_for_uniform_weights():
+    idx = resample(jax.random.key(0), jnp.zeros((64,), jnp.float32), "systematic")
+    np.testing.assert_array_equal(np.asarray(idx), np.arange(64))
+
+
+@pytest.mark.parametrize("method", ["multinomial", "systematic"])
+def test_resampling_preserves_weighted_mean(method):
+    n = 20000
+    key_x, key_w, key_r = jax.random.split(jax.random.key(3), 3)
+    x = jax.random.normal(key_x, (n,), jnp.float32)
+    log_w = 2.0 * jax.random.normal(key_w, (n,), jnp.float32)
+    w = np.exp(np.asarray(opt.normalize(log_w), np.float64))
+    xs = np.asarray(x, np.float64)
+    mean = np.sum(w * xs)
+    var = np.sum(w * (xs - mean) ** 2)
+    idx = np.asarray(resample(key_r, log_w, method))
+    assert idx.shape == (n,) and idx.min() >= 0 and idx.max() < n
+    # Multinomial: the resampled mean has standard error sqrt(var / N); 5 standard
+    # errors. Systematic resampling has a smaller variance, so the same bound holds.
+    tol = 5.0 * math.sqrt(var / n)
+    assert abs(xs[idx].mean() - mean) < tol
+    # Each index is drawn about N w_i times (here for the heaviest particle).
+    top = int(np.argmax(w))
+    counts = np.bincount(idx, minlength=n)
+    assert abs(counts[top] - n * w[top]) < 5.0 * math.sqrt(n * w[top]) + 1.0
+
+
+def test_resample_ignores_minus_inf_and_survives_all_minus_inf():
+    log_w = jnp.full((10,), -jnp.inf, jnp.float32).at[3].set(0.0)
+    for method in ("multinomial", "systematic"):
+        assert set(np.asarray(resample(jax.random.key(1), log_w, method)).tolist()) == {
+            3
+        }
+        idx = resample(
+            jax.random.key(1), jnp.full((10,), -jnp.inf, jnp.float32), method
+        )
+        assert np.all((np.asarray(idx) >= 0) & (np.asarray(idx) < 10))
+    with pytest.raises(ValueError, match="resampling"):
+        resample(jax.random.key(0), log_w, "stratified")
+
+
+def test_take_rows_gathers_every_leaf():
+    tree = (jnp.arange(4), {"x": jnp.arange(8).reshape(4, 2)}, None)
+    rows, nested, none = take_rows(tree, jnp.asarray([3, 3, 0]))
+    np.testing.assert_array_equal(rows, [3, 3, 0])
+    np.testing.assert_array_equal(nested["x"], [[6, 7], [6, 7], [0, 1]])
+    assert none is None
+
+
+# --- posterior ----------------------------------------------------------------------
+
+
+def test_posterior_of_a_single_particle_repeats_it():
+    particle = sequences((1, H, NU)) / 100.0
+    controls, log_w = particle_posterior(
+        jax.random.key(0), particle, jnp.zeros((1,)), 4
+    )
+    np.testing.assert_array_equal(controls, np.repeat(np.asarray(particle), 4, axis=0))
+    np.testing.assert_allclose(log_w, np.full(4, -math.log(4)), rtol=1e-6)
+    drawn, drawn_w = particle_posterior(
+        jax.random.key(0), particle, jnp.zeros((1,)), 4, by_weight=True
+    )
+    np.testing.assert_array_equal(drawn, controls)
+    np.testing.assert_array_equal(drawn_w, uniform_log_weights(4, jnp.float32))
+
+
+def test_posterior_enumerates_particles_and_shares_their_mass():
+    particles = sequences((K, H, NU)) / 100.0
+    log_weights = jnp.log(jnp.asarray([0.5, 0.3, 0.2], jnp.float32))
+    num = 7  # particle 0 appears 3 times, particles 1 and 2 twice
+    controls, log_w = particle_posterior(
+        jax.random.key(1), particles, log_weights, num, noise_std=0.1
+    )
+    # The first K rows are the particles themselves, the others noisy copies.
+    np.testing.assert_array_equal(controls[:K], particles)
+    assert not np.allclose(controls[K:], particles[np.arange(K, num) % K])
+    expected = np.asarray([0.5, 0.3, 0.2])[np.arange(num) % K] / [3, 2, 2, 3, 2, 2, 3]
+    np.testing.assert_allclose(np.exp(log_w), expected, rtol=1e-5)
+    exact, _ = particle_posterior(jax.random.key(1), particles, log_weights, num)
+    np.testing.assert_array_equal(exact, particles[np.arange(num) % K])
+
+
+def test_posterior_by_weight_draws_only_the_weighted_particle():
+    particles = sequences((K, H, NU))
+    one_hot = jnp.asarray([-jnp.inf, 0.0, -jnp.inf], jnp.float32)
+    controls, log_w = particle_posterior(
+        jax.random.key(2), particles, one_hot, 5, by_weight=True
+    )
+    np.testing.assert_array_equal(controls, np.repeat(np.asarray(particles[1:2]), 5, 0))
+    np.testing.assert_allclose(np.exp(log_w).sum(), 1.0, rtol=1e-6)
