@@ -14,6 +14,7 @@ from vimpc.particles import (
     check_fill,
     check_nominal,
     init_opt_state,
+    particle_components,
     particle_posterior,
     resample,
     roll,
@@ -216,3 +217,11 @@ def test_posterior_by_weight_draws_only_the_weighted_particle():
     )
     np.testing.assert_array_equal(controls, np.repeat(np.asarray(particles[1:2]), 5, 0))
     np.testing.assert_allclose(np.exp(log_w).sum(), 1.0, rtol=1e-6)
+
+
+def test_particle_components_clip_and_exponentiate():
+    particles = jnp.array([[[1.5, -0.2]], [[-3.0, 0.4]]])
+    log_weights = jnp.log(jnp.array([0.25, 0.75]))
+    means, weights = particle_components(particles, log_weights)
+    np.testing.assert_allclose(means, [[[1.0, -0.2]], [[-1.0, 0.4]]], rtol=1e-6)
+    np.testing.assert_allclose(weights, [0.25, 0.75], rtol=1e-6)

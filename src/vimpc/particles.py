@@ -305,3 +305,13 @@ def particle_posterior(
     with jax.numpy_dtype_promotion("standard"):
         log_w = log_weights[index] - jnp.log(copies[index].astype(controls.dtype))
     return controls, opt.normalize(log_w)
+
+
+def particle_components(particles: Array, log_weights: Array) -> tuple[Array, Array]:
+    """The components of a particle posterior: ``(particles[K, H, nu], weights[K])``.
+
+    The particles are clipped to the control box (what would be executed) and the
+    weights are ``exp(log_weights)``; this is :attr:`vimpc.types.Planner.components`
+    of the particle planners.
+    """
+    return jnp.clip(particles, CONTROL_LOW, CONTROL_HIGH), jnp.exp(log_weights)

@@ -183,13 +183,7 @@ def sampling_planner(
         return jnp.clip(means, CONTROL_LOW, CONTROL_HIGH), weights
 
     return Planner(
-        init=init,
-        plan=plan,
-        shift=shift,
-        posterior=posterior,
-        horizon=dist_fns.horizon,
-        action_dim=dist_fns.action_dim,
-        components=components,
+        init, plan, shift, posterior, dist_fns.horizon, dist_fns.action_dim, components
     )
 
 

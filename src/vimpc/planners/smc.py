@@ -45,6 +45,7 @@ from vimpc import optimality as opt
 from vimpc.particles import (
     check_fill,
     check_nominal,
+    particle_components,
     particle_posterior,
     resample,
     shift_sequences,
@@ -458,18 +459,9 @@ def smc(
 
     def components(state: SMCState) -> tuple[Array, Array]:
         # The last plan's weighted particles themselves (no resampling noise).
-        particles = jnp.clip(state.particles, CONTROL_LOW, CONTROL_HIGH)
-        return particles, jnp.exp(state.log_weights)
+        return particle_components(state.particles, state.log_weights)
 
-    return Planner(
-        init=init,
-        plan=plan,
-        shift=shift,
-        posterior=posterior,
-        horizon=horizon,
-        action_dim=action_dim,
-        components=components,
-    )
+    return Planner(init, plan, shift, posterior, horizon, action_dim, components)
 
 
 def smc_sir(

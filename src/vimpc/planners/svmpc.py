@@ -52,6 +52,7 @@ from vimpc.particles import (
     check_fill,
     check_nominal,
     init_opt_state,
+    particle_components,
     particle_posterior,
     shift_sequences,
     uniform_log_weights,
@@ -414,18 +415,9 @@ def svmpc(
 
     def components(state: SVMPCState) -> tuple[Array, Array]:
         # The particles (policy means) with their weights (eq. 22).
-        particles = jnp.clip(state.particles, CONTROL_LOW, CONTROL_HIGH)
-        return particles, jnp.exp(state.log_weights)
+        return particle_components(state.particles, state.log_weights)
 
-    return Planner(
-        init=init,
-        plan=plan,
-        shift=shift,
-        posterior=posterior,
-        horizon=horizon,
-        action_dim=action_dim,
-        components=components,
-    )
+    return Planner(init, plan, shift, posterior, horizon, action_dim, components)
 
 
 svmpc_plc = functools.partial(svmpc, likelihood="plc")

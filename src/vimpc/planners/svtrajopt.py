@@ -33,6 +33,7 @@ from vimpc.particles import (
     check_fill,
     check_nominal,
     init_opt_state,
+    particle_components,
     particle_posterior,
     shift_sequences,
     uniform_log_weights,
@@ -261,15 +262,6 @@ def svtrajopt(
 
     def components(state: SVTrajOptState) -> tuple[Array, Array]:
         # The refined particles with their posterior weights, as ``posterior``.
-        refined = jnp.clip(state.refined, CONTROL_LOW, CONTROL_HIGH)
-        return refined, jnp.exp(state.log_weights)
+        return particle_components(state.refined, state.log_weights)
 
-    return Planner(
-        init=init,
-        plan=plan,
-        shift=shift,
-        posterior=posterior,
-        horizon=horizon,
-        action_dim=action_dim,
-        components=components,
-    )
+    return Planner(init, plan, shift, posterior, horizon, action_dim, components)
