@@ -497,3 +497,12 @@ def test_closed_loop_reaches_the_goal(task_name):
     dist = np.linalg.norm(positions - np.asarray(task.goal)[None, None], axis=-1)
     assert np.all(dist.min(axis=1) < task.goal_radius)
     assert np.all(np.asarray(result.states[:, -1, 2]) < 0.5)
+
+
+@pytest.mark.parametrize("factory", ["smc_sir", "smc_sis"])
+def test_presets_keep_the_value_they_are_given(factory):
+    # The value reaches the planner's state (a mutant of smc_sir that dropped
+    # value=value ran with V = 0 and survived); no plan, so no compile.
+    value = FunctionValue(lambda states: -jnp.sum(states**2, axis=-1))
+    planner = PLANNERS[factory](horizon=4, action_dim=2, num_samples=8, value=value)
+    assert planner.init(jax.random.key(0)).value is value

@@ -343,3 +343,14 @@ def test_registered():
     assert math.isclose(
         float(np.exp(np.asarray(state.log_weights)).sum()), 1.0, rel_tol=1e-6
     )
+
+
+def test_one_dimensional_controls_are_accepted():
+    # action_dim = 1 is valid (a bound of 2 survived mutation testing).
+    state = svmpc(horizon=3, action_dim=1, num_particles=2).init(jax.random.key(0))
+    assert state.particles.shape == (2, 3, 1)
+
+
+def test_bad_action_is_named_in_the_error():
+    with pytest.raises(ValueError, match=r"action must be one of .*'greedy'"):
+        svmpc(horizon=3, action_dim=1, action="greedy")
