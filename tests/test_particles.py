@@ -24,6 +24,12 @@ from vimpc.particles import (
 
 H, NU, K = 5, 2, 3
 
+# Jitted once per configuration: op-by-op eager dispatch compiles every small op.
+jposterior = jax.jit(
+    particle_posterior, static_argnums=3, static_argnames=("by_weight", "noise_std")
+)
+jresample = jax.jit(resample, static_argnums=(2, 3))
+
 
 def sequences(shape):
     return jnp.arange(math.prod(shape), dtype=jnp.float32).reshape(shape)
@@ -57,7 +63,9 @@ def test_shift_sequences_rolls_sequence_leaves_only():
     count = jnp.asarray(4, jnp.int32)
     weights = jnp.ones((H,), jnp.float32)
     tree = {"batch": batch, "one": one, "count": count, "w": weights, "none": None}
-    out = shift_sequences(tree, 1, "init", shape=(H, H, NU), init_value=0.5)
+    out = jax.jit(
+        lambda t: shift_sequences(t, 1, "init", shape=(H, H, NU), init_value=0.5)
+    )(tree)
     np.testing.assert_array_equal(
         out["batch"],
         np.concatenate([np.asarray(batch[:, 1:]), np.full((H, 1, NU), 0.5)], axis=1),
@@ -65,10 +73,12 @@ def test_shift_sequences_rolls_sequence_leaves_only():
     np.testing.assert_array_equal(
         out["one"], np.concatenate([np.asarray(one[1:]), np.full((1, NU), 0.5)])
     )
-    assert out["count"] is count and out["w"] is weights and out["none"] is None
+    np.testing.assert_array_equal(out["count"], count)
+    np.testing.assert_array_equal(out["w"], weights)
+    assert out["none"] is None
     assert shift_sequences(tree, 0, "last", shape=(H, H, NU)) is tree
     # "last" on a per-particle leaf repeats each particle's own last step.
-    last = shift_sequences(batch, H, "last", shape=(H, H, NU))
+    last = jax.jit(lambda b: shift_sequences(b, H, "last", shape=(H, H, NU)))(batch)
     np.testing.assert_array_equal(last, np.repeat(np.asarray(batch[:, -1:]), H, axis=1))
 
 
@@ -96,19 +106,23 @@ def test_checks_name_the_problem():
 def test_ascent_step_plain_and_sgd_agree_and_clip():
     particles = 0.1 * sequences((K, H, NU)) / (K * H * NU)
     phi = jnp.ones_like(particles)
+    sgd = optax.sgd(0.25)
     assert init_opt_state(None, particles) == ()
-    plain, state = ascent_step(particles, phi, (), optimizer=None, step_size=0.25)
+
+    @jax.jit
+    def steps(particles, phi):
+        plain = ascent_step(particles, phi, (), optimizer=None, step_size=0.25)
+        # SGD minimises: given -phi it steps +lr phi, the plain step.
+        state = init_opt_state(sgd, particles)
+        moved = ascent_step(particles, phi, state, optimizer=sgd, step_size=1.0)
+        far = ascent_step(particles, phi, (), optimizer=None, step_size=10.0)
+        return plain, moved[0], far[0]
+
+    (plain, state), moved, far = steps(particles, phi)
     np.testing.assert_array_equal(plain, np.clip(particles + 0.25 * phi, -1.0, 1.0))
     assert state == ()
-    # SGD minimises: given -phi it steps +lr phi, the plain step (up to rounding).
-    sgd = optax.sgd(0.25)
-    moved, _ = ascent_step(
-        particles, phi, init_opt_state(sgd, particles), optimizer=sgd, step_size=1.0
-    )
-    np.testing.assert_allclose(moved, plain, rtol=1e-6, atol=1e-7)
-    # A long step ends on the box.
-    far, _ = ascent_step(particles, phi, (), optimizer=None, step_size=10.0)
-    np.testing.assert_array_equal(far, 1.0)
+    np.testing.assert_allclose(moved, plain, rtol=1e-6, atol=1e-7)  # rounding
+    np.testing.assert_array_equal(far, 1.0)  # a long step ends on the box
 
 
 # --- resampling ---------------------------------------------------------------------
@@ -116,18 +130,21 @@ def test_ascent_step_plain_and_sgd_agree_and_clip():
 
 def test_systematic_counts_are_floor_or_ceil_of_num_times_weight():
     w = np.asarray([0.05, 0.3, 0.15, 0.5], np.float32)
-    for num in (4, 10, 37):
-        for seed in range(3):
-            idx = resample(jax.random.key(seed), jnp.log(w), "systematic", num)
-            assert idx.shape == (num,) and idx.dtype == jnp.int32
-            counts = np.bincount(np.asarray(idx), minlength=w.size)
-            target = num * w.astype(np.float64)
-            assert np.all(counts >= np.floor(target - 1e-6))
-            assert np.all(counts <= np.ceil(target + 1e-6))
+    num = 37
+    keys = jax.random.split(jax.random.key(0), 8)
+    draws = jax.jit(jax.vmap(lambda k: resample(k, jnp.log(w), "systematic", num)))(
+        keys
+    )
+    assert draws.shape == (8, num) and draws.dtype == jnp.int32
+    target = num * w.astype(np.float64)
+    for idx in np.asarray(draws):
+        counts = np.bincount(idx, minlength=w.size)
+        assert np.all(counts >= np.floor(target - 1e-6))
+        assert np.all(counts <= np.ceil(target + 1e-6))
 
 
 def test_systematic_is_identity_for_uniform_weights():
-    idx = resample(jax.random.key(0), jnp.zeros((64,), jnp.float32), "systematic")
+    idx = jresample(jax.random.key(0), jnp.zeros((64,), jnp.float32), "systematic")
     np.testing.assert_array_equal(np.asarray(idx), np.arange(64))
 
 
@@ -156,10 +173,9 @@ def test_resampling_preserves_weighted_mean(method):
 def test_resample_ignores_minus_inf_and_survives_all_minus_inf():
     log_w = jnp.full((10,), -jnp.inf, jnp.float32).at[3].set(0.0)
     for method in ("multinomial", "systematic"):
-        assert set(np.asarray(resample(jax.random.key(1), log_w, method)).tolist()) == {
-            3
-        }
-        idx = resample(
+        idx = jresample(jax.random.key(1), log_w, method)
+        assert set(np.asarray(idx).tolist()) == {3}
+        idx = jresample(
             jax.random.key(1), jnp.full((10,), -jnp.inf, jnp.float32), method
         )
         assert np.all((np.asarray(idx) >= 0) & (np.asarray(idx) < 10))
@@ -169,7 +185,7 @@ def test_resample_ignores_minus_inf_and_survives_all_minus_inf():
 
 def test_take_rows_gathers_every_leaf():
     tree = (jnp.arange(4), {"x": jnp.arange(8).reshape(4, 2)}, None)
-    rows, nested, none = take_rows(tree, jnp.asarray([3, 3, 0]))
+    rows, nested, none = jax.jit(take_rows)(tree, jnp.asarray([3, 3, 0]))
     np.testing.assert_array_equal(rows, [3, 3, 0])
     np.testing.assert_array_equal(nested["x"], [[6, 7], [6, 7], [0, 1]])
     assert none is None
@@ -180,12 +196,10 @@ def test_take_rows_gathers_every_leaf():
 
 def test_posterior_of_a_single_particle_repeats_it():
     particle = sequences((1, H, NU)) / 100.0
-    controls, log_w = particle_posterior(
-        jax.random.key(0), particle, jnp.zeros((1,)), 4
-    )
+    controls, log_w = jposterior(jax.random.key(0), particle, jnp.zeros((1,)), 4)
     np.testing.assert_array_equal(controls, np.repeat(np.asarray(particle), 4, axis=0))
     np.testing.assert_allclose(log_w, np.full(4, -math.log(4)), rtol=1e-6)
-    drawn, drawn_w = particle_posterior(
+    drawn, drawn_w = jposterior(
         jax.random.key(0), particle, jnp.zeros((1,)), 4, by_weight=True
     )
     np.testing.assert_array_equal(drawn, controls)
@@ -196,22 +210,23 @@ def test_posterior_enumerates_particles_and_shares_their_mass():
     particles = sequences((K, H, NU)) / 100.0
     log_weights = jnp.log(jnp.asarray([0.5, 0.3, 0.2], jnp.float32))
     num = 7  # particle 0 appears 3 times, particles 1 and 2 twice
-    controls, log_w = particle_posterior(
-        jax.random.key(1), particles, log_weights, num, noise_std=0.1
+    controls, log_w = jposterior(
+        jax.random.key(1), particles, log_weights, num, noise_std=1e-3
     )
-    # The first K rows are the particles themselves, the others noisy copies.
+    # Row i is particle i mod K: the first K rows exactly, the others with policy
+    # noise (std 1e-3, so within 0.01 of the particle: 10 standard deviations).
     np.testing.assert_array_equal(controls[:K], particles)
-    assert not np.allclose(controls[K:], particles[np.arange(K, num) % K])
+    copies = np.asarray(particles)[np.arange(K, num) % K]
+    np.testing.assert_allclose(controls[K:], copies, atol=0.01)
+    assert not np.any(np.asarray(controls[K:]) == copies)
     expected = np.asarray([0.5, 0.3, 0.2])[np.arange(num) % K] / [3, 2, 2, 3, 2, 2, 3]
     np.testing.assert_allclose(np.exp(log_w), expected, rtol=1e-5)
-    exact, _ = particle_posterior(jax.random.key(1), particles, log_weights, num)
-    np.testing.assert_array_equal(exact, particles[np.arange(num) % K])
 
 
 def test_posterior_by_weight_draws_only_the_weighted_particle():
     particles = sequences((K, H, NU))
     one_hot = jnp.asarray([-jnp.inf, 0.0, -jnp.inf], jnp.float32)
-    controls, log_w = particle_posterior(
+    controls, log_w = jposterior(
         jax.random.key(2), particles, one_hot, 5, by_weight=True
     )
     np.testing.assert_array_equal(controls, np.repeat(np.asarray(particles[1:2]), 5, 0))

@@ -16,7 +16,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
+from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PyTree
 
 CostFn = Callable[[Array, Array, Array], Array]
 TerminalFn = Callable[[Array], Array]
@@ -108,12 +108,39 @@ class ModelProblem(eqx.Module):
         """Costs ``[N, P]`` of ``controls[N, H, nu]`` (DESIGN.md section 3)."""
         return self.rollout(key, controls)[1]
 
-    def step(self, key: Key, states: Array, actions: Array) -> tuple[Array, Array]:
-        """One batched transition: ``(next_states[N, nx], costs[N])``."""
+    def init_step(self, key: Key, num_rows: int) -> PyTree:
+        """The model's per-row rollout state for :meth:`step` (DESIGN.md section 3).
+
+        Args:
+            key: randomness of what stays fixed (a TS-infinity member per row).
+            num_rows: N, the rows that will be stepped.
+
+        Returns:
+            ``model.init_step(key, num_rows)``: None, or leaves with the rows on their
+            leading axis, which a planner resamples along with the states.
+        """
+        return self.model.init_step(key, num_rows)
+
+    def step(
+        self, key: Key, step_state: PyTree, states: Array, actions: Array
+    ) -> tuple[Array, Array]:
+        """One batched transition: ``(next_states[N, nx], costs[N])``.
+
+        Args:
+            key: randomness of the model (noise, TS1 assignment).
+            step_state: from :meth:`init_step`, with the rows of ``states``.
+            states: ``[N, nx]``.
+            actions: ``[N, nu]`` normalised; clipped to ``[-1, 1]``.
+
+        Returns:
+            ``(next_states[N, nx], costs[N])``.
+        """
         actions = jnp.clip(actions, CONTROL_LOW, CONTROL_HIGH)
-        key_init, key_step = jax.random.split(key)
-        rollout_state = self.model.init_rollout(key_init, states.shape[0])
-        next_states = self.model.step(key_step, rollout_state, states, actions)
+        # The model steps with the second half, so that a fixed key gives the same
+        # transitions as when the first half drew a rollout state here.
+        key_unused, key_step = jax.random.split(key)
+        del key_unused
+        next_states = self.model.step(key_step, step_state, states, actions)
         return next_states, jax.vmap(self.cost_fn)(states, actions, next_states)
 
     def with_state(self, state: Array) -> ModelProblem:

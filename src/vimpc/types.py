@@ -5,10 +5,14 @@ section 3:
 
 * a **problem** evaluates a batch of control sequences, ``evaluate(key,
   controls[N, H, nu]) -> costs[N, P]`` (P trajectory samples per sequence), and steps a
-  batch of states, ``step(key, states[N, nx], actions[N, nu]) -> (next_states, costs[N])``;
+  batch of states, ``step(key, step_state, states[N, nx], actions[N, nu]) ->
+  (next_states, costs[N])``, after ``init_step(key, num_rows)`` has drawn what stays
+  fixed for each row over the steps;
 * a **model** advances a batch of rows, ``step(key, rollout_state, states[R, nx],
-  actions[R, nu]) -> next_states[R, nx]``, after ``init_rollout(key, num_rows)`` has drawn
-  whatever must stay fixed along one rollout (the member of a TS-infinity ensemble);
+  actions[R, nu]) -> next_states[R, nx]``, after ``init_rollout(key, num_rows)`` (a
+  whole-batch rollout) or ``init_step(key, num_rows)`` (sequential steps whose rows may
+  be resampled) has drawn whatever must stay fixed along one rollout (the member of a
+  TS-infinity ensemble);
 * a **planner** is a NamedTuple of pure functions built by a keyword-only factory.
 
 Controls are always in normalised units, ``[-1, 1]`` per axis; tasks scale them to the
@@ -45,8 +49,23 @@ class Problem(Protocol):
         """Costs ``[N, P]`` of the control sequences ``[N, H, nu]`` from ``state``."""
         ...
 
-    def step(self, key: Key, states: Array, actions: Array) -> tuple[Array, Array]:
-        """One transition of a batch: ``(next_states[N, nx], costs[N])``."""
+    def init_step(self, key: Key, num_rows: int) -> PyTree:
+        """What stays fixed for each of ``num_rows`` rows over sequential steps.
+
+        ``None`` if nothing does. Every leaf has the rows on its leading axis, so a
+        planner that resamples rows takes each row's entry along with its state
+        (:func:`vimpc.particles.take_rows`): a TS-infinity row keeps its member.
+        """
+        ...
+
+    def step(
+        self, key: Key, step_state: PyTree, states: Array, actions: Array
+    ) -> tuple[Array, Array]:
+        """One transition of a batch: ``(next_states[N, nx], costs[N])``.
+
+        ``step_state`` comes from :meth:`init_step`, its rows resampled along with
+        ``states`` where the planner resampled them.
+        """
         ...
 
 
@@ -58,10 +77,17 @@ class Model(Protocol):
         """Per-rollout randomness that stays fixed over time (``None`` if there is none)."""
         ...
 
+    def init_step(self, key: Key, num_rows: int) -> PyTree:
+        """The same randomness per row (leading axis R), for rows that may be resampled."""
+        ...
+
     def step(
         self, key: Key, rollout_state: PyTree, states: Array, actions: Array
     ) -> Array:
-        """Next states ``[R, nx]`` of the rows ``states[R, nx]``, ``actions[R, nu]``."""
+        """Next states ``[R, nx]`` of the rows ``states[R, nx]``, ``actions[R, nu]``.
+
+        ``rollout_state`` is that of :meth:`init_rollout` or :meth:`init_step`.
+        """
         ...
 
 

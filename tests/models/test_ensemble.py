@@ -8,8 +8,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from vimpc.models.ensemble import Member, bound_logvar
+from vimpc.models.ensemble import Member, MemberAssignment, bound_logvar
 from vimpc.models.ensemble import ensemble as _ensemble
+from vimpc.particles import take_rows
 from vimpc.rollout import ModelProblem
 
 # Jitted once per configuration: op-by-op eager dispatch is far slower on 2 cores.
@@ -115,6 +116,30 @@ def test_tsinf_keeps_member_per_row(key):
     for t in range(6):
         np.testing.assert_array_equal(ids[t], ids[0])
     np.testing.assert_array_equal(np.bincount(ids[0], minlength=4), 5)
+
+
+def test_tsinf_init_step_is_the_rollout_assignment_per_row(key):
+    # init_step draws, per row, the members of init_rollout's permutation under the
+    # same key (position i of the blocked layout serves member i // block); the rows
+    # then follow any resampling of them.
+    model = mock_ensemble(key, "tsinf")
+    rows = 22  # not a multiple of E = 4: a padded permutation of 24 positions
+    perm = np.asarray(model.init_rollout(key, rows))
+    ids = np.empty(rows, int)
+    real = perm < rows
+    ids[perm[real]] = np.arange(perm.size)[real] // (perm.size // 4)
+    assignment = model.init_step(key, rows)
+    assert isinstance(assignment, MemberAssignment)
+    assert assignment.members.dtype == jnp.int32
+    np.testing.assert_array_equal(assignment.members, ids)
+    ancestors = jnp.asarray([3, 3, 0, 21, 21, 21] + [5] * 16)
+    states = jnp.zeros((rows, 2), jnp.float32)
+    actions = jnp.zeros((rows, 1), jnp.float32)
+    nxt = jstep(model, key, take_rows(assignment, ancestors), states, actions)
+    np.testing.assert_array_equal(np.asarray(nxt)[:, 0] - 1.0, ids[ancestors])
+    with pytest.raises(ValueError, match="one member per row"):
+        jstep(model, key, take_rows(assignment, ancestors[:5]), states, actions)
+    assert model.with_propagation("ts1").init_step(key, rows) is None
 
 
 def test_expectation_averages_members(key):

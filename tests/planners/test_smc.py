@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 
 from vimpc import optimality as opt
+from vimpc.models.ensemble import ProbabilisticEnsemble
+from vimpc.models.normalizer import Normalizer
 from vimpc.planners import PLANNERS, build_planner
 from vimpc.planners.proposals import (
     FunctionValue,
@@ -26,6 +28,7 @@ from vimpc.planners.smc import (
     smc_sir,
     smc_sis,
 )
+from vimpc.rollout import ModelProblem
 from vimpc.tasks import make_task
 from vimpc.tuning import tuned_settings
 from vimpc.types import PlanInfo
@@ -38,16 +41,19 @@ class LineProblem(eqx.Module):
     target: float = eqx.field(static=True, default=0.3)
     constant: bool = eqx.field(static=True, default=False)
 
-    def step(self, key, states, actions):
-        del key
+    def init_step(self, key, num_rows):
+        return None
+
+    def step(self, key, step_state, states, actions):
+        del key, step_state
         nxt = states + 0.1 * actions
         cost = jnp.sum((nxt - self.target) ** 2, axis=-1)
         return nxt, (jnp.zeros_like(cost) if self.constant else cost)
 
 
 class NaNProblem(LineProblem):
-    def step(self, key, states, actions):
-        nxt, cost = super().step(key, states, actions)
+    def step(self, key, step_state, states, actions):
+        nxt, cost = super().step(key, step_state, states, actions)
         return nxt, jnp.full_like(cost, jnp.nan)
 
 
@@ -275,6 +281,56 @@ def test_ancestry_is_consistent_with_the_model(name):
     if name == "smc_sir":
         # Resampling duplicated ancestries: fewer distinct first actions than particles.
         assert len(np.unique(np.asarray(parts.actions[:, 0, 0]))) < 128
+
+
+class ShiftMember(eqx.Module):
+    """A mock member: ``delta = member_id + 1`` in every state dim, no noise."""
+
+    member_id: jax.Array
+
+    def __call__(self, x):
+        mean = jnp.broadcast_to(self.member_id + 1.0, (x.shape[0], 1))
+        return mean.astype(jnp.float32), jnp.full((x.shape[0], 1), -60.0, jnp.float32)
+
+
+def test_tsinf_particle_keeps_its_member_through_resampling():
+    # Two deterministic members that differ (+1 and +2 per step): under TS-infinity
+    # every SIR particle's traced-back trajectory must move by one member's step at
+    # every depth, however often resampling duplicated or dropped its ancestors.
+    model = ProbabilisticEnsemble(
+        members=ShiftMember(jnp.arange(2, dtype=jnp.float32)),
+        normalizer=Normalizer.identity(2),
+        output_normalizer=Normalizer.identity(1),
+        state_dim=1,
+        action_dim=1,
+        num_members=2,
+        propagation="tsinf",
+        deterministic=True,
+    )
+    problem = ModelProblem(
+        model=model,
+        state=jnp.zeros((1,), jnp.float32),
+        # Costs of the actions alone: neither member is favoured, both survive.
+        cost_fn=lambda s, a, n: jnp.sum(a**2),
+        action_dim=1,
+    )
+    sweep = jax.jit(
+        lambda key: smc_particles(
+            key,
+            problem,
+            proposal=GaussianProposal(0.5),
+            value=ZeroValue(),
+            nominal=jnp.zeros((6, 1), jnp.float32),
+            num_samples=16,
+            resampling="multinomial",
+        )
+    )
+    parts = sweep(jax.random.key(1))
+    steps = np.diff(np.asarray(parts.states)[:, :, 0], axis=1)  # [N, H]
+    np.testing.assert_array_equal(steps, np.repeat(steps[:, :1], 6, axis=1))
+    assert set(np.unique(steps).tolist()) == {1.0, 2.0}
+    # Resampling did act: ancestries were duplicated.
+    assert len(np.unique(np.asarray(parts.actions[:, 0, 0]))) < 16
 
 
 def test_sir_concentrates_sis_degenerates():

@@ -31,8 +31,11 @@ class PlaneProblem(eqx.Module):
 
     state: jax.Array
 
-    def step(self, key, states, actions):
-        del key
+    def init_step(self, key, num_rows):
+        return None
+
+    def step(self, key, step_state, states, actions):
+        del key, step_state
         nxt = states + 0.2 * actions
         return nxt, jnp.sum((nxt - jnp.asarray(GOAL, nxt.dtype)[None]) ** 2, axis=-1)
 

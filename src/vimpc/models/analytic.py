@@ -32,6 +32,9 @@ class AnalyticModel(eqx.Module):
         del key, num_rows
         return None
 
+    # Nothing per row either, for sequential steps.
+    init_step = init_rollout
+
     def step(
         self, key: Key, rollout_state: None, states: Array, actions: Array
     ) -> Array:

@@ -24,7 +24,12 @@ p``):
   block of ``R / E`` rows and every layer is one batched matmul ``[E, R/E, in] x [E,
   in, out]``; no per-row gather of weights.
 * ``"tsinf"``: the same, but the permutation is drawn once per rollout by
-  :meth:`ProbabilisticEnsemble.init_rollout` (member fixed per row).
+  :meth:`ProbabilisticEnsemble.init_rollout` (member fixed per row). For sequential
+  steps whose rows a planner resamples (SMC), :meth:`ProbabilisticEnsemble.init_step`
+  draws the same assignment as one member per row (a :class:`MemberAssignment`) that
+  can be resampled along with the rows; such rows need not fill E equal blocks, so
+  every member predicts every row and each row keeps its own member's prediction
+  (E times the work of a block).
 * ``"expectation"``: every member predicts every row and the mean of their means is
   used (deterministic).
 
@@ -36,6 +41,7 @@ and dropped afterwards, so any R works.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import equinox as eqx
 import jax
@@ -67,6 +73,16 @@ def bound_logvar(raw: Array, max_logvar: Array, min_logvar: Array) -> Array:
     hi, lo = max_logvar.reshape(shape), min_logvar.reshape(shape)
     logvar = hi - jax.nn.softplus(hi - raw)
     return lo + jax.nn.softplus(logvar - lo)
+
+
+class MemberAssignment(NamedTuple):
+    """The TS∞ member of each row, the per-row rollout state of sequential steps.
+
+    Attributes:
+        members: ``[R]`` int32, the member index of each row.
+    """
+
+    members: Array
 
 
 class Member(eqx.Module):
@@ -221,14 +237,45 @@ class ProbabilisticEnsemble(eqx.Module):
             jnp.int32
         )
 
+    def init_step(self, key: Key, num_rows: int) -> MemberAssignment | None:
+        """TS∞: each row's member, the assignment :meth:`init_rollout` draws.
+
+        Args:
+            key: randomness of the assignment (the same key gives the members of
+                :meth:`init_rollout`'s permutation).
+            num_rows: R, rows of the sequential steps.
+
+        Returns:
+            The :class:`MemberAssignment` for ``"tsinf"``, else None.
+        """
+        if self.propagation != "tsinf":
+            return None
+        perm = self.init_rollout(key, num_rows)
+        # Row r sits at position argsort(perm)[r] of the blocked layout.
+        position = jnp.argsort(perm)[:num_rows]
+        block = perm.shape[0] // self.num_members
+        return MemberAssignment((position // block).astype(jnp.int32))
+
+    def _sample(self, key: Key, mean: Array, logvar: Array) -> Array:
+        if self.deterministic:
+            return mean
+        noise = jax.random.normal(key, mean.shape, mean.dtype)
+        return mean + jnp.exp(0.5 * logvar) * noise
+
     def step(
-        self, key: Key, rollout_state: Array | None, states: Array, actions: Array
+        self,
+        key: Key,
+        rollout_state: Array | MemberAssignment | None,
+        states: Array,
+        actions: Array,
     ) -> Array:
         """Next states ``[R, nx]`` of ``states[R, nx]`` under ``actions[R, nu]``.
 
         Args:
             key: randomness (TS1 permutation, aleatoric noise).
-            rollout_state: the TS∞ permutation from :meth:`init_rollout` (else None).
+            rollout_state: for TS∞, the permutation from :meth:`init_rollout` or the
+                (possibly resampled) :class:`MemberAssignment` from
+                :meth:`init_step`; else None.
             states: ``[R, nx]``.
             actions: ``[R, nu]`` normalised.
 
@@ -241,6 +288,16 @@ class ProbabilisticEnsemble(eqx.Module):
             mean, _ = self.predict_all(states, actions)
             return states + mean.mean(axis=0)
         key_perm, key_noise = jax.random.split(key)
+        if self.propagation == "tsinf" and isinstance(rollout_state, MemberAssignment):
+            if rollout_state.members.shape != (rows,):
+                raise ValueError(
+                    f"tsinf needs one member per row [{rows}], got "
+                    f"{tuple(rollout_state.members.shape)}"
+                )
+            # Every member predicts every row; each row keeps its own member's.
+            mean, logvar = self.predict_all(states, actions)
+            own = (rollout_state.members, jnp.arange(rows))
+            return states + self._sample(key_noise, mean[own], logvar[own])
         padded = self._padded_rows(rows)
         if self.propagation == "tsinf":
             if rollout_state is None or rollout_state.shape != (padded,):
@@ -257,11 +314,7 @@ class ProbabilisticEnsemble(eqx.Module):
         block = padded // self.num_members
         x = self.inputs(states[source], actions[source])
         mean, logvar = self.predict_members(x.reshape(self.num_members, block, -1))
-        delta = mean
-        if not self.deterministic:
-            noise = jax.random.normal(key_noise, mean.shape, mean.dtype)
-            delta = mean + jnp.exp(0.5 * logvar) * noise
-        delta = delta.reshape(padded, self.state_dim)
+        delta = self._sample(key_noise, mean, logvar).reshape(padded, self.state_dim)
         # Scatter back to row order; padded positions (perm >= R) fall off the end.
         out = jnp.zeros((padded, self.state_dim), delta.dtype).at[perm].set(delta)
         return states + out[:rows]

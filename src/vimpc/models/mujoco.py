@@ -180,6 +180,9 @@ class MujocoModel(eqx.Module):
         del key, num_rows
         return None
 
+    # Nothing per row either, for sequential steps.
+    init_step = init_rollout
+
     def step(
         self, key: Key, rollout_state: None, states: Array, actions: Array
     ) -> Array:

@@ -48,6 +48,7 @@ from vimpc.particles import (
     particle_posterior,
     resample,
     shift_sequences,
+    take_rows,
     uniform_log_weights,
 )
 from vimpc.planners._info import plan_info
@@ -175,9 +176,11 @@ def smc_particles(
 
     Args:
         key: randomness (proposal, model, resampling, final draw).
-        problem: offers ``state[nx]`` and ``step(key, states[N, nx], actions[N, nu])
-            -> (next_states, costs[N])`` (DESIGN.md section 3); an optional
-            ``terminal_fn(state) -> cost`` is added at the last depth.
+        problem: offers ``state[nx]``, ``init_step(key, N) -> step_state`` and
+            ``step(key, step_state, states[N, nx], actions[N, nu]) -> (next_states,
+            costs[N])`` (DESIGN.md section 3); the step state is resampled with the
+            particles, so a TS-infinity particle keeps its ensemble member. An
+            optional ``terminal_fn(state) -> cost`` is added at the last depth.
         proposal: ``pi(a | s)``.
         value: ``V(s)``.
         nominal: ``[H, nu]`` the previous plan, passed to the proposal depth by depth.
@@ -200,7 +203,7 @@ def smc_particles(
     identity = jnp.arange(num_samples, dtype=jnp.int32)
 
     def depth(carry, inputs):
-        states, log_w, cum_cost, v_now, min_finite = carry
+        states, step_state, log_w, cum_cost, v_now, min_finite = carry
         key_t, nominal_t, t = inputs
         key_prop, key_step, key_res = jax.random.split(key_t, 3)
         actions, log_q = proposal.sample(key_prop, states, nominal_t)
@@ -210,7 +213,7 @@ def smc_particles(
         actions = jnp.where(
             jnp.isfinite(actions), jnp.clip(actions, CONTROL_LOW, CONTROL_HIGH), 0.0
         )
-        next_states, costs = problem.step(key_step, states, actions)
+        next_states, costs = problem.step(key_step, step_state, states, actions)
         costs = costs.astype(dtype)
         if terminal_fn is not None:
             terminal = jax.vmap(terminal_fn)(next_states).astype(dtype)
@@ -236,6 +239,7 @@ def smc_particles(
                 is_inner, resample(key_res, log_w, resampling), identity
             )
             states_out = next_states[ancestors]
+            step_state = take_rows(step_state, ancestors)
             cum_cost = cum_cost[ancestors]
             v_next = v_next[ancestors]
             log_w = jnp.where(is_inner, uniform, log_w)
@@ -244,6 +248,7 @@ def smc_particles(
             states_out = next_states
         carry = (
             states_out,
+            step_state,
             log_w,
             cum_cost,
             v_next,
@@ -252,16 +257,19 @@ def smc_particles(
         return carry, (actions, next_states, ancestors, ess)
 
     key_steps, key_draw = jax.random.split(key)
+    # One key per depth, and one more for what stays fixed along each particle.
+    keys = jax.random.split(key_steps, horizon + 1)
     v0 = value.value(states0).astype(dtype)
     init = (
         states0,
+        problem.init_step(keys[horizon], num_samples),
         uniform,
         jnp.zeros((num_samples,), dtype),
         v0,
         jnp.asarray(num_samples, jnp.int32),
     )
-    inputs = (jax.random.split(key_steps, horizon), nominal, jnp.arange(horizon))
-    (_, log_w, cum_cost, _, min_finite), (actions, states, ancestors, ess) = (
+    inputs = (keys[:horizon], nominal, jnp.arange(horizon))
+    (_, _, log_w, cum_cost, _, min_finite), (actions, states, ancestors, ess) = (
         jax.lax.scan(depth, init, inputs)
     )
 
