@@ -155,7 +155,7 @@ TUNING: dict[str, dict[str, Mapping[str, Any]]] = {
             "init_std": _PLANAR_NAV_SIGMA,
             "temperature": 1e3,
             "normalize": False,
-            "alpha": 0.0,
+            "smoothing": 0.0,
         },
         # Table 3 as for MPPI, fixed sigma; the elite fraction is not in table 3
         # and is 10 %.
@@ -165,7 +165,7 @@ TUNING: dict[str, dict[str, Mapping[str, Any]]] = {
             "init_std": _PLANAR_NAV_SIGMA,
             "elite_fraction": 0.1,
             "update_std": False,
-            "alpha": 0.0,
+            "smoothing": 0.0,
         },
         # 256 samples, one iteration per step, table 3's sigma.
         "prop_cem": _NAV_OTHERS,

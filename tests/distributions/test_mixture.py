@@ -66,8 +66,8 @@ def test_dead_component_keeps_parameters(key):
 
 
 def test_one_component_equals_gaussian(key):
-    g = gaussian(horizon=H, action_dim=NU, init_std=0.4, alpha=0.2)
-    m = mixture(horizon=H, action_dim=NU, num_components=1, init_std=0.4, alpha=0.2)
+    g = gaussian(horizon=H, action_dim=NU, init_std=0.4, smoothing=0.2)
+    m = mixture(horizon=H, action_dim=NU, num_components=1, init_std=0.4, smoothing=0.2)
     k1, k2, k3 = jax.random.split(key, 3)
     gp, mp = g.init(k1), m.init(k1)
     noise = jax.random.normal(k2, (32, H, NU))
@@ -113,7 +113,7 @@ def test_gaussian_update_moments_and_smoothing(key):
     p = g.update(g.init(key), a, log_w)
     np.testing.assert_allclose(p.mean, mu, rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(p.std, np.sqrt(var), rtol=1e-4, atol=1e-5)
-    frozen = gaussian(horizon=H, action_dim=NU, init_std=1.0, alpha=1.0)
+    frozen = gaussian(horizon=H, action_dim=NU, init_std=1.0, smoothing=1.0)
     p0 = frozen.init(key)
     p1 = frozen.update(p0, a, log_w)
     np.testing.assert_allclose(p1.mean, p0.mean)

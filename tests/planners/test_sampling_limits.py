@@ -80,7 +80,7 @@ def test_cem_all_elites_gives_sample_moments(key):
         action_dim=NU,
         num_samples=n,
         num_elites=n,
-        alpha=0.0,
+        smoothing=0.0,
         num_iterations=1,
         std_min=0.0,
     )
@@ -89,7 +89,7 @@ def test_cem_all_elites_gives_sample_moments(key):
     np.testing.assert_allclose(controls, samples.mean(0), atol=1e-5)
     np.testing.assert_allclose(new_state.dist.std, samples.std(0), atol=1e-5)
     frozen = presets.cem(
-        horizon=H, action_dim=NU, num_samples=n, alpha=1.0, num_iterations=1
+        horizon=H, action_dim=NU, num_samples=n, smoothing=1.0, num_iterations=1
     )
     (_, frozen_state, _), state = one_plan(frozen, key)
     np.testing.assert_allclose(frozen_state.dist.mean, state.dist.mean)
@@ -97,7 +97,9 @@ def test_cem_all_elites_gives_sample_moments(key):
 
 
 def test_pets_equals_gmm1_and_one_component_mixture_equals_gaussian(key):
-    kwargs = dict(horizon=H, action_dim=NU, num_samples=40, num_iterations=3, alpha=0.1)
+    kwargs = dict(
+        horizon=H, action_dim=NU, num_samples=40, num_iterations=3, smoothing=0.1
+    )
     gauss = presets.vimpc("CEM", "Gaussian", False, **kwargs)
     gmm1 = presets.vimpc("CEM", "GMM(M=1)", False, **kwargs)
     (cg, sg, ig), _ = one_plan(gauss, key)
@@ -203,13 +205,13 @@ def test_best_component_selection_executes_the_best_mean(key):
         action_dim=NU,
         num_samples=30,
         num_iterations=1,
-        alpha=1.0,
+        smoothing=1.0,
         selection="best",
     )
     state = planner.init(jax.random.key(1))
     controls, new_state, info = jax.jit(planner.plan)(key, state, problem())
     means = jnp.clip(state.dist.means, -1.0, 1.0)
-    # The means were evaluated as samples 0..2 (alpha = 1 keeps them unchanged).
+    # The means were evaluated as samples 0..2 (smoothing = 1 keeps them unchanged).
     want = problem().evaluate(key, means)[:, 0]
     np.testing.assert_allclose(info.costs[:3], want, rtol=1e-5)
     np.testing.assert_allclose(controls, means[int(jnp.argmin(want))], atol=1e-6)

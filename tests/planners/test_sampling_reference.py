@@ -87,7 +87,9 @@ def _mixture_params():
     return log_pi, means, stds
 
 
-def np_paets_iteration(key, log_pi, means, stds, *, kappa, num_elites, alpha, std_min):
+def np_paets_iteration(
+    key, log_pi, means, stds, *, kappa, num_elites, smoothing, std_min
+):
     key_sample, key_assign, _, _ = iteration_keys(key)
     noise = np.asarray(jax.random.normal(key_sample, (N, H, NU)), np.float64)
     offset = float(jax.random.uniform(key_assign, ()))
@@ -124,8 +126,10 @@ def np_paets_iteration(key, log_pi, means, stds, *, kappa, num_elites, alpha, st
         new_means[m] = np.einsum("k,khu->hu", omega, controls)
         new_var[m] = np.einsum("k,khu->hu", omega, (controls - new_means[m]) ** 2)
         new_log_pi[m] = math.log(n_m[m] / n_m.sum())
-    new_means = alpha * means + (1 - alpha) * new_means
-    new_std = np.maximum(np.sqrt(alpha * stds**2 + (1 - alpha) * new_var), std_min)
+    new_means = smoothing * means + (1 - smoothing) * new_means
+    new_std = np.maximum(
+        np.sqrt(smoothing * stds**2 + (1 - smoothing) * new_var), std_min
+    )
     return dict(
         controls=controls,
         comps=comps,
@@ -137,7 +141,7 @@ def np_paets_iteration(key, log_pi, means, stds, *, kappa, num_elites, alpha, st
     )
 
 
-def _paets(kappa, alpha=0.1, **kw):
+def _paets(kappa, smoothing=0.1, **kw):
     return presets.paets(
         horizon=H,
         action_dim=NU,
@@ -145,7 +149,7 @@ def _paets(kappa, alpha=0.1, **kw):
         num_iterations=1,
         num_components=M,
         kappa=kappa,
-        alpha=alpha,
+        smoothing=smoothing,
         num_elites=12,
         std_min=1e-3,
         **kw,
@@ -172,7 +176,14 @@ def test_paets_iteration_with_entropy_bonus_matches_numpy(kappa):
             key, _mixture_state(log_pi, means, stds), Quad()
         )
     ref = np_paets_iteration(
-        key, log_pi, means, stds, kappa=kappa, num_elites=12, alpha=0.1, std_min=1e-3
+        key,
+        log_pi,
+        means,
+        stds,
+        kappa=kappa,
+        num_elites=12,
+        smoothing=0.1,
+        std_min=1e-3,
     )
     if kappa > 0:
         # The bonus spreads the elites' weights: not one of them keeps 1/12.
@@ -198,9 +209,9 @@ def test_entropy_bonus_favours_improbable_elites():
     log_pi, means, stds = _mixture_params()
     key = jax.random.key(13)
     ref = np_paets_iteration(
-        key, log_pi, means, stds, kappa=2.0, num_elites=12, alpha=0.0, std_min=1e-3
+        key, log_pi, means, stds, kappa=2.0, num_elites=12, smoothing=0.0, std_min=1e-3
     )
-    planner = _paets(2.0, alpha=0.0)
+    planner = _paets(2.0, smoothing=0.0)
     r1, r2 = _standard()
     with r1, r2:
         _, _, info = jax.jit(planner.plan)(
@@ -278,7 +289,7 @@ def test_mppi_with_update_std_matches_weighted_moments():
         num_iterations=1,
         temperature=temperature,
         update_std=True,
-        alpha=0.2,
+        smoothing=0.2,
         init_std=0.4,
         std_min=0.05,
     )

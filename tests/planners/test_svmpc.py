@@ -68,7 +68,7 @@ def test_one_particle_eu_equals_mppi(num_iterations):
         init_std=sigma,
         temperature=temperature,
         normalize=False,
-        alpha=0.0,
+        smoothing=0.0,
         num_iterations=num_iterations,
     )
     key, problem = jax.random.key(7), _problem()
@@ -105,7 +105,7 @@ def test_one_particle_plc_equals_cem():
         action_dim=NU,
         num_samples=50,
         init_std=sigma,
-        alpha=0.0,
+        smoothing=0.0,
         elite_fraction=0.1,
         num_iterations=1,
     )

@@ -52,7 +52,7 @@ def check_common(
     action_dim: int,
     init_std: float,
     std_min: float,
-    alpha: float,
+    smoothing: float,
     fill: str,
 ) -> None:
     """Validate the arguments shared by the distribution factories."""
@@ -64,6 +64,6 @@ def check_common(
         raise ValueError(f"init_std must be > 0, got {init_std}")
     if not 0 <= std_min <= init_std:
         raise ValueError(f"std_min must be in [0, init_std={init_std}], got {std_min}")
-    if not 0 <= alpha <= 1:
-        raise ValueError(f"alpha must be in [0, 1], got {alpha}")
+    if not 0 <= smoothing <= 1:
+        raise ValueError(f"smoothing must be in [0, 1], got {smoothing}")
     check_fill(fill)

@@ -2,8 +2,8 @@
 
 Okada & Taniguchi 2019, eq. (4) and the variance update after eq. (3)
 (https://arxiv.org/abs/1907.04202): ``mu <- sum_k w_k a_k``,
-``Sigma <- sum_k w_k (a_k - mu)^2``, optionally smoothed, ``new = alpha * old +
-(1 - alpha) * matched`` (the CEM smoothing of PETS), and floored at ``std_min``.
+``Sigma <- sum_k w_k (a_k - mu)^2``, optionally smoothed, ``new = smoothing * old +
+(1 - smoothing) * matched`` (the CEM smoothing of PETS), and floored at ``std_min``.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def gaussian(
     action_dim: int,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    alpha: float = 0.0,
+    smoothing: float = 0.0,
     update_std: bool = True,
     fill: str = "last",
     init_mean: float = 0.0,
@@ -60,8 +60,9 @@ def gaussian(
         action_dim: nu.
         init_std: standard deviation at init and of the steps filled by ``shift``.
         std_min: floor of the updated standard deviation.
-        alpha: smoothing, ``new = alpha * old + (1 - alpha) * matched``; 0 is plain
-            moment matching, 1 leaves the distribution unchanged.
+        smoothing: share of the old parameters kept, ``new = smoothing * old +
+            (1 - smoothing) * matched``; 0 is plain moment matching, 1 leaves the
+            distribution unchanged.
         update_std: match the variance too (False keeps it fixed, as classic MPPI).
         fill: ``"last"`` repeats the last mean when shifting, ``"init"`` uses
             ``init_mean``.
@@ -70,7 +71,7 @@ def gaussian(
     Returns:
         The distribution.
     """
-    check_common(horizon, action_dim, init_std, std_min, alpha, fill)
+    check_common(horizon, action_dim, init_std, std_min, smoothing, fill)
     shape = (horizon, action_dim)
 
     def init(key: Key, nominal: Array | None = None) -> GaussianParams:
@@ -93,10 +94,10 @@ def gaussian(
         w = jnp.exp(log_weights)[:, None, None]
         mean = jnp.sum(w * controls, axis=0)
         var = jnp.sum(w * (controls - mean[None]) ** 2, axis=0)
-        mean = alpha * params.mean + (1 - alpha) * mean
+        mean = smoothing * params.mean + (1 - smoothing) * mean
         if not update_std:
             return GaussianParams(mean=mean, std=params.std)
-        var = alpha * params.std**2 + (1 - alpha) * var
+        var = smoothing * params.std**2 + (1 - smoothing) * var
         return GaussianParams(mean=mean, std=jnp.maximum(jnp.sqrt(var), std_min))
 
     def mean_fn(key: Key, params: GaussianParams) -> Array:

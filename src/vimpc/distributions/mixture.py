@@ -87,7 +87,7 @@ def mixture(
     num_components: int = 5,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    alpha: float = 0.0,
+    smoothing: float = 0.0,
     fill: str = "last",
     init_mean: float = 0.0,
     random_init: bool | str | None = None,
@@ -102,7 +102,7 @@ def mixture(
         num_components: M >= 1.
         init_std: standard deviation at init and after every shift (Alg. 2, l. 12).
         std_min: floor of the updated standard deviations.
-        alpha: smoothing of means and variances, as in :func:`gaussian`.
+        smoothing: share of the old means and variances kept, as in :func:`gaussian`.
         fill: ``"last"`` or ``"init"`` for the steps filled by ``shift``.
         init_mean: the mean at init (M = 1) and the fill value for ``"init"``.
         random_init: draw each component's mean at random (default: when M > 1).
@@ -118,7 +118,7 @@ def mixture(
     Returns:
         The distribution.
     """
-    check_common(horizon, action_dim, init_std, std_min, alpha, fill)
+    check_common(horizon, action_dim, init_std, std_min, smoothing, fill)
     if num_components < 1:
         raise ValueError(f"num_components must be >= 1, got {num_components}")
     if component_sampling not in ("systematic", "categorical"):
@@ -165,8 +165,8 @@ def mixture(
         params: MixtureParams, controls: Array, log_weights: Array
     ) -> MixtureParams:
         log_pi, means, var = em_step(params, controls, log_weights)
-        means = alpha * params.means + (1 - alpha) * means
-        var = alpha * params.stds**2 + (1 - alpha) * var
+        means = smoothing * params.means + (1 - smoothing) * means
+        var = smoothing * params.stds**2 + (1 - smoothing) * var
         return MixtureParams(log_pi, means, jnp.maximum(jnp.sqrt(var), std_min))
 
     def mean_fn(key: Key, params: MixtureParams) -> Array:

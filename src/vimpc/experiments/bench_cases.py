@@ -49,7 +49,7 @@ def _mppi_case(num_samples: int, horizon: int) -> Case:
         temperature=1.0,
         normalize=False,
         init_std=1.0 / U_MAX,
-        alpha=0.0,
+        smoothing=0.0,
     )
     problem = ModelProblem(
         model=AnalyticModel(double_integrator),

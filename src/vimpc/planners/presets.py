@@ -92,7 +92,7 @@ def vimpc(
     num_parents: int | None = None,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    alpha: float = 0.0,
+    smoothing: float = 0.0,
     update_std: bool = True,
     fill: str = "last",
     selection: str = "heaviest",
@@ -117,7 +117,7 @@ def vimpc(
         num_parents: CMA-ES's μ.
         init_std: initial (and reset) standard deviation, normalised units.
         std_min: variance floor.
-        alpha: smoothing of the moment update (PETS uses 0.1).
+        smoothing: share of the old parameters kept in the moment update (PETS uses 0.1).
         update_std: match the variance (Gaussian only; a mixture always does).
         fill: shift fill, ``"last"`` or ``"init"``.
         selection: mixture action selection: ``"heaviest"``, ``"weighted"``,
@@ -144,7 +144,7 @@ def vimpc(
             action_dim=action_dim,
             init_std=init_std,
             std_min=std_min,
-            alpha=alpha,
+            smoothing=smoothing,
             update_std=update_std,
             fill=fill,
         )
@@ -155,7 +155,7 @@ def vimpc(
             num_components=num_components,
             init_std=init_std,
             std_min=std_min,
-            alpha=alpha,
+            smoothing=smoothing,
             fill=fill,
             selection=selection,
         )
@@ -180,7 +180,7 @@ def _gaussian_planner(
     num_iterations: int,
     init_std: float,
     std_min: float,
-    alpha: float,
+    smoothing: float,
     update_std: bool,
     fill: str,
     likelihood: str,
@@ -193,7 +193,7 @@ def _gaussian_planner(
             action_dim=action_dim,
             init_std=init_std,
             std_min=std_min,
-            alpha=alpha,
+            smoothing=smoothing,
             update_std=update_std,
             fill=fill,
         ),
@@ -215,7 +215,7 @@ def cem(
     num_elites: int | None = None,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    alpha: float = 0.1,
+    smoothing: float = 0.1,
     update_std: bool = True,
     fill: str = "last",
     likelihood: str = "mean_cost",
@@ -232,7 +232,7 @@ def cem(
         num_elites: the elite count (overrides ``elite_fraction``).
         init_std: initial standard deviation (normalised units).
         std_min: floor of the updated standard deviation.
-        alpha: smoothing of the moment update.
+        smoothing: share of the old parameters kept in the moment update.
         update_std: match the variance (False keeps the sampling spread fixed, as
             the CEM baseline of SV-MPC's table 6 does).
         fill: shift fill, ``"last"`` or ``"init"``.
@@ -250,7 +250,7 @@ def cem(
         num_iterations=num_iterations,
         init_std=init_std,
         std_min=std_min,
-        alpha=alpha,
+        smoothing=smoothing,
         update_std=update_std,
         fill=fill,
         likelihood=likelihood,
@@ -268,7 +268,7 @@ def mppi(
     normalize: bool = True,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    alpha: float = 0.0,
+    smoothing: float = 0.0,
     update_std: bool = False,
     fill: str = "last",
     likelihood: str = "mean_cost",
@@ -288,7 +288,7 @@ def mppi(
         normalize: the min-max cost normalisation of eq. (34).
         init_std: the sampling standard deviation (normalised units).
         std_min: floor of the updated standard deviation (with ``update_std``).
-        alpha: smoothing of the moment update.
+        smoothing: share of the old parameters kept in the moment update.
         update_std: match the variance too.
         fill: shift fill, ``"last"`` or ``"init"``.
         likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
@@ -305,7 +305,7 @@ def mppi(
         num_iterations=num_iterations,
         init_std=init_std,
         std_min=std_min,
-        alpha=alpha,
+        smoothing=smoothing,
         update_std=update_std,
         fill=fill,
         likelihood=likelihood,
@@ -321,7 +321,7 @@ def prop_cem(
     num_iterations: int = 5,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    alpha: float = 0.0,
+    smoothing: float = 0.0,
     fill: str = "last",
     likelihood: str = "mean_cost",
     include_nominal: bool = False,
@@ -335,7 +335,7 @@ def prop_cem(
         num_iterations: U, iterations per MPC step.
         init_std: initial standard deviation (normalised units).
         std_min: floor of the updated standard deviation.
-        alpha: smoothing of the moment update.
+        smoothing: share of the old parameters kept in the moment update.
         fill: shift fill, ``"last"`` or ``"init"``.
         likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
@@ -351,7 +351,7 @@ def prop_cem(
         num_iterations=num_iterations,
         init_std=init_std,
         std_min=std_min,
-        alpha=alpha,
+        smoothing=smoothing,
         update_std=True,
         fill=fill,
         likelihood=likelihood,
@@ -368,7 +368,7 @@ def cmaes(
     num_parents: int | None = None,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    alpha: float = 0.0,
+    smoothing: float = 0.0,
     fill: str = "last",
     likelihood: str = "mean_cost",
     include_nominal: bool = False,
@@ -383,7 +383,7 @@ def cmaes(
         num_parents: μ, the ranked samples kept (default half).
         init_std: initial standard deviation (normalised units).
         std_min: floor of the updated standard deviation.
-        alpha: smoothing of the moment update.
+        smoothing: share of the old parameters kept in the moment update.
         fill: shift fill, ``"last"`` or ``"init"``.
         likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
@@ -399,7 +399,7 @@ def cmaes(
         num_iterations=num_iterations,
         init_std=init_std,
         std_min=std_min,
-        alpha=alpha,
+        smoothing=smoothing,
         update_std=True,
         fill=fill,
         likelihood=likelihood,
@@ -419,7 +419,7 @@ def paets(
     num_elites: int | None = None,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    alpha: float = 0.1,
+    smoothing: float = 0.1,
     fill: str = "last",
     selection: str = "heaviest",
     likelihood: str = "mean_cost",
@@ -438,7 +438,7 @@ def paets(
         num_elites: the elite count (overrides ``elite_fraction``).
         init_std: initial (and reset) standard deviation (normalised units).
         std_min: floor of the updated standard deviations.
-        alpha: smoothing of the EM update.
+        smoothing: share of the old parameters kept in the EM update.
         fill: shift fill, ``"last"`` or ``"init"``.
         selection: the executed sequence: ``"heaviest"``, ``"weighted"``,
             ``"sample"`` (see :func:`vimpc.distributions.mixture`) or ``"best"``,
@@ -457,7 +457,7 @@ def paets(
             num_components=num_components,
             init_std=init_std,
             std_min=std_min,
-            alpha=alpha,
+            smoothing=smoothing,
             fill=fill,
             selection=selection,
         ),
@@ -481,7 +481,7 @@ def pets(
     num_elites: int | None = None,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    alpha: float = 0.1,
+    smoothing: float = 0.1,
     fill: str = "last",
     likelihood: str = "mean_cost",
     include_nominal: bool = False,
@@ -497,7 +497,7 @@ def pets(
         num_elites: the elite count (overrides ``elite_fraction``).
         init_std: initial (and reset) standard deviation (normalised units).
         std_min: floor of the updated standard deviation.
-        alpha: smoothing of the EM update.
+        smoothing: share of the old parameters kept in the EM update.
         fill: shift fill, ``"last"`` or ``"init"``.
         likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
@@ -516,7 +516,7 @@ def pets(
         num_elites=num_elites,
         init_std=init_std,
         std_min=std_min,
-        alpha=alpha,
+        smoothing=smoothing,
         fill=fill,
         likelihood=likelihood,
         include_nominal=include_nominal,

@@ -120,8 +120,7 @@ def svmpc(
     num_samples: int = 32,
     noise_std: float = 0.2,
     step_size: float | None = None,
-    temperature: float | None = None,
-    alpha: float | None = None,
+    temperature: float = 1.0,
     likelihood: str = "eu",
     elite_fraction: float = 0.1,
     num_elites: int | None = None,
@@ -148,8 +147,8 @@ def svmpc(
         num_samples: control sequences sampled per particle (N = m * num_samples).
         noise_std: sigma > 0 of each particle's Gaussian policy (normalised units).
         step_size: epsilon > 0 of eq. (15); default ``noise_std**2``, the MPPI limit.
-        temperature: EU temperature ``1 / alpha`` on raw costs (default 1).
-        alpha: EU inverse temperature (eq. 18); give this or ``temperature``.
+        temperature: EU temperature on raw costs, ``log L = -C / temperature``;
+            eq. (18)'s inverse temperature alpha is ``1 / temperature``.
         likelihood: ``"eu"`` (eq. 18) or ``"plc"`` (eq. 19).
         elite_fraction: PLC's elite fraction that sets ``C_max``.
         num_elites: PLC's elite count over the batch (overrides the fraction).
@@ -193,15 +192,6 @@ def svmpc(
         step_size = noise_std**2
     if not step_size > 0:
         raise ValueError(f"step_size (epsilon) must be > 0, got {step_size}")
-    if temperature is not None and alpha is not None:
-        raise ValueError(
-            f"give temperature or alpha, not both (got {temperature}, {alpha})"
-        )
-    if alpha is not None:
-        if not alpha > 0:
-            raise ValueError(f"alpha must be > 0, got {alpha}")
-        temperature = 1.0 / alpha
-    temperature = 1.0 if temperature is None else temperature
     if not temperature > 0:
         raise ValueError(f"temperature must be > 0, got {temperature}")
     _check("likelihood", likelihood, LIKELIHOODS)
