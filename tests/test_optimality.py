@@ -96,14 +96,14 @@ def test_mean_likelihood_dominates_mean_cost(key):
     def f(c):
         return -c / lam  # log f for f(r) = exp(r / lam), r = -c
 
-    log_w = opt.log_likelihood(costs, f, likelihood="mean_likelihood")
-    log_w_prime = opt.log_likelihood(costs, f, likelihood="mean_cost")
+    log_w = opt.log_likelihood(costs, f, aggregation="mean_likelihood")
+    log_w_prime = opt.log_likelihood(costs, f, aggregation="mean_cost")
     assert np.all(np.asarray(log_w) >= np.asarray(log_w_prime) - 1e-5)
     # Equality for zero-variance returns.
     flat = jnp.broadcast_to(costs[:, :1], costs.shape)
     np.testing.assert_allclose(
-        opt.log_likelihood(flat, f, likelihood="mean_likelihood"),
-        opt.log_likelihood(flat, f, likelihood="mean_cost"),
+        opt.log_likelihood(flat, f, aggregation="mean_likelihood"),
+        opt.log_likelihood(flat, f, aggregation="mean_cost"),
         atol=1e-5,
     )
     # The library's transform differs from f only by a constant shift per call.
@@ -138,8 +138,8 @@ def test_bad_arguments():
         opt.exponential(temperature=0.0)
     with pytest.raises(ValueError, match="elite_fraction"):
         opt.elites(elite_fraction=1.5)
-    with pytest.raises(ValueError, match="likelihood"):
-        opt.log_likelihood(jnp.zeros((2, 2)), opt.proportional(), likelihood="bogus")
+    with pytest.raises(ValueError, match="aggregation"):
+        opt.log_likelihood(jnp.zeros((2, 2)), opt.proportional(), aggregation="bogus")
 
 
 def _np_log(values):
@@ -222,7 +222,7 @@ def test_mean_likelihood_is_log_mean_of_f():
     def f(c):
         return -2.0 * c
 
-    got = np.asarray(opt.log_likelihood(costs, f, likelihood="mean_likelihood"))
+    got = np.asarray(opt.log_likelihood(costs, f, aggregation="mean_likelihood"))
     c = np.asarray(costs, np.float64)
     np.testing.assert_allclose(
         got, np.log(np.mean(np.exp(-2.0 * c), axis=1)), rtol=1e-6

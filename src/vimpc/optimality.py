@@ -29,7 +29,7 @@ from vimpc.types import Array
 Transform = Callable[[Array], Array]
 """``costs[...] -> log_f[...]``, the entries ranked or normalised jointly."""
 
-LIKELIHOODS = ("mean_cost", "mean_likelihood")
+AGGREGATIONS = ("mean_cost", "mean_likelihood")
 
 
 def sanitize(costs: Array) -> Array:
@@ -188,24 +188,24 @@ def rank_weights(*, num_parents: int | None = None) -> Transform:
 
 
 def log_likelihood(
-    costs: Array, transform: Transform, *, likelihood: str = "mean_cost"
+    costs: Array, transform: Transform, *, aggregation: str = "mean_cost"
 ) -> Array:
     """Log optimality likelihood of each sequence from its P trajectory costs.
 
     Args:
         costs: ``[N, P]`` sanitised costs.
         transform: the optimality transform.
-        likelihood: ``"mean_cost"`` for ``W' = f(E[r])`` (default), or
+        aggregation: ``"mean_cost"`` for ``W' = f(E[r])`` (default), or
             ``"mean_likelihood"`` for ``W = E[f(r)]`` (Okada & Taniguchi, sec. 2.2).
 
     Returns:
         ``[N]`` log W' or log W.
     """
-    if likelihood == "mean_cost":
+    if aggregation == "mean_cost":
         return transform(costs.mean(axis=1))
-    if likelihood == "mean_likelihood":
+    if aggregation == "mean_likelihood":
         return jax.nn.logsumexp(transform(costs), axis=1) - math.log(costs.shape[1])
-    raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got {likelihood!r}")
+    raise ValueError(f"aggregation must be one of {AGGREGATIONS}, got {aggregation!r}")
 
 
 def minmax(values: Array) -> Array:

@@ -404,8 +404,8 @@ class TwoParticles(eqx.Module):
         return jnp.stack([cost, 3.0 * cost], axis=1)
 
 
-@pytest.mark.parametrize("likelihood", ["mean_cost", "mean_likelihood"])
-def test_w_and_w_prime_inside_the_planner(likelihood):
+@pytest.mark.parametrize("aggregation", ["mean_cost", "mean_likelihood"])
+def test_w_and_w_prime_inside_the_planner(aggregation):
     # Okada & Taniguchi sec. 2.2 / app. B: W' = f(E[r]) or W = E[f(r)] over the P
     # trajectory samples of each sequence; MPPI on raw costs, f = exp(-c / lambda).
     key, temperature = jax.random.key(14), 0.5
@@ -416,7 +416,7 @@ def test_w_and_w_prime_inside_the_planner(likelihood):
         num_iterations=1,
         temperature=temperature,
         normalize=False,
-        likelihood=likelihood,
+        aggregation=aggregation,
     )
     r1, r2 = _standard()
     with r1, r2:
@@ -426,7 +426,7 @@ def test_w_and_w_prime_inside_the_planner(likelihood):
     )
     cost = np_cost(np.clip(0.5 * noise, -1.0, 1.0))
     costs = np.stack([cost, 3.0 * cost], axis=1)
-    if likelihood == "mean_cost":
+    if aggregation == "mean_cost":
         log_lik = -costs.mean(axis=1) / temperature
     else:
         log_lik = np.log(np.mean(np.exp(-costs / temperature), axis=1))

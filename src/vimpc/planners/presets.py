@@ -96,7 +96,7 @@ def vimpc(
     update_std: bool = True,
     fill: str = "last",
     selection: str = "heaviest",
-    likelihood: str = "mean_cost",
+    aggregation: str = "mean_cost",
     include_nominal: bool = False,
 ) -> Planner:
     """``VIMPC(<optimality>, <distribution>, <max_ent>)`` of Okada & Taniguchi 2019.
@@ -123,7 +123,7 @@ def vimpc(
         selection: mixture action selection: ``"heaviest"``, ``"weighted"``,
             ``"sample"`` (see :func:`vimpc.distributions.mixture`) or ``"best"``, the
             component whose mean scored best (the means are evaluated as samples).
-        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
 
     Returns:
@@ -165,7 +165,7 @@ def vimpc(
         num_samples=num_samples,
         num_iterations=num_iterations,
         kappa=kappa if max_ent else 0.0,
-        likelihood=likelihood,
+        aggregation=aggregation,
         include_nominal=include_nominal,
         select_best_component=selection == "best",
     )
@@ -183,7 +183,7 @@ def _gaussian_planner(
     smoothing: float,
     update_std: bool,
     fill: str,
-    likelihood: str,
+    aggregation: str,
     include_nominal: bool,
 ) -> Planner:
     """``sampling_planner`` with a diagonal Gaussian: the body of the Gaussian presets."""
@@ -200,7 +200,7 @@ def _gaussian_planner(
         transform=transform,
         num_samples=num_samples,
         num_iterations=num_iterations,
-        likelihood=likelihood,
+        aggregation=aggregation,
         include_nominal=include_nominal,
     )
 
@@ -218,7 +218,7 @@ def cem(
     smoothing: float = 0.1,
     update_std: bool = True,
     fill: str = "last",
-    likelihood: str = "mean_cost",
+    aggregation: str = "mean_cost",
     include_nominal: bool = False,
 ) -> Planner:
     """CEM: VIMPC('CEM', 'Gaussian', False); top 10 % elites, smoothing 0.1.
@@ -236,7 +236,7 @@ def cem(
         update_std: match the variance (False keeps the sampling spread fixed, as
             the CEM baseline of SV-MPC's table 6 does).
         fill: shift fill, ``"last"`` or ``"init"``.
-        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
 
     Returns:
@@ -253,7 +253,7 @@ def cem(
         smoothing=smoothing,
         update_std=update_std,
         fill=fill,
-        likelihood=likelihood,
+        aggregation=aggregation,
         include_nominal=include_nominal,
     )
 
@@ -271,7 +271,7 @@ def mppi(
     smoothing: float = 0.0,
     update_std: bool = False,
     fill: str = "last",
-    likelihood: str = "mean_cost",
+    aggregation: str = "mean_cost",
     include_nominal: bool = False,
 ) -> Planner:
     """MPPI: VIMPC('MPPI', 'Gaussian', False); λ = 0.1 on normalised costs (app. G).
@@ -291,7 +291,7 @@ def mppi(
         smoothing: share of the old parameters kept in the moment update.
         update_std: match the variance too.
         fill: shift fill, ``"last"`` or ``"init"``.
-        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
 
     Returns:
@@ -308,7 +308,7 @@ def mppi(
         smoothing=smoothing,
         update_std=update_std,
         fill=fill,
-        likelihood=likelihood,
+        aggregation=aggregation,
         include_nominal=include_nominal,
     )
 
@@ -323,7 +323,7 @@ def prop_cem(
     std_min: float = 1e-3,
     smoothing: float = 0.0,
     fill: str = "last",
-    likelihood: str = "mean_cost",
+    aggregation: str = "mean_cost",
     include_nominal: bool = False,
 ) -> Planner:
     """Prop-CEM: VIMPC('PROP', 'Gaussian', False) (Goschin et al. 2013).
@@ -337,7 +337,7 @@ def prop_cem(
         std_min: floor of the updated standard deviation.
         smoothing: share of the old parameters kept in the moment update.
         fill: shift fill, ``"last"`` or ``"init"``.
-        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
 
     Returns:
@@ -354,7 +354,7 @@ def prop_cem(
         smoothing=smoothing,
         update_std=True,
         fill=fill,
-        likelihood=likelihood,
+        aggregation=aggregation,
         include_nominal=include_nominal,
     )
 
@@ -370,7 +370,7 @@ def cmaes(
     std_min: float = 1e-3,
     smoothing: float = 0.0,
     fill: str = "last",
-    likelihood: str = "mean_cost",
+    aggregation: str = "mean_cost",
     include_nominal: bool = False,
 ) -> Planner:
     """CMA-ES-style rank weights: VIMPC('CMAES', 'Gaussian', False), diagonal covariance.
@@ -385,7 +385,7 @@ def cmaes(
         std_min: floor of the updated standard deviation.
         smoothing: share of the old parameters kept in the moment update.
         fill: shift fill, ``"last"`` or ``"init"``.
-        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
 
     Returns:
@@ -402,7 +402,7 @@ def cmaes(
         smoothing=smoothing,
         update_std=True,
         fill=fill,
-        likelihood=likelihood,
+        aggregation=aggregation,
         include_nominal=include_nominal,
     )
 
@@ -422,7 +422,7 @@ def paets(
     smoothing: float = 0.1,
     fill: str = "last",
     selection: str = "heaviest",
-    likelihood: str = "mean_cost",
+    aggregation: str = "mean_cost",
     include_nominal: bool = False,
 ) -> Planner:
     """PaETS: VIMPC('CEM', 'GMM(M=5)', True), κ = 0.5 (table 4).
@@ -444,7 +444,7 @@ def paets(
             ``"sample"`` (see :func:`vimpc.distributions.mixture`) or ``"best"``,
             the component whose mean scored best (the means are evaluated as
             samples).
-        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the executed sequence as sample 0.
 
     Returns:
@@ -465,7 +465,7 @@ def paets(
         num_samples=num_samples,
         num_iterations=num_iterations,
         kappa=kappa,
-        likelihood=likelihood,
+        aggregation=aggregation,
         include_nominal=include_nominal,
         select_best_component=selection == "best",
     )
@@ -483,7 +483,7 @@ def pets(
     std_min: float = 1e-3,
     smoothing: float = 0.1,
     fill: str = "last",
-    likelihood: str = "mean_cost",
+    aggregation: str = "mean_cost",
     include_nominal: bool = False,
 ) -> Planner:
     """PETS's CEM: VIMPC('CEM', 'GMM(M=1)', False) (Chua et al. 2018).
@@ -499,7 +499,7 @@ def pets(
         std_min: floor of the updated standard deviation.
         smoothing: share of the old parameters kept in the EM update.
         fill: shift fill, ``"last"`` or ``"init"``.
-        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
 
     Returns:
@@ -518,7 +518,7 @@ def pets(
         std_min=std_min,
         smoothing=smoothing,
         fill=fill,
-        likelihood=likelihood,
+        aggregation=aggregation,
         include_nominal=include_nominal,
     )
 

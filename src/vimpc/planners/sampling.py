@@ -54,7 +54,7 @@ def sampling_planner(
     num_samples: int,
     num_iterations: int = 1,
     kappa: float = 0.0,
-    likelihood: str = "mean_cost",
+    aggregation: str = "mean_cost",
     include_nominal: bool = False,
     select_best_component: bool = False,
 ) -> Planner:
@@ -66,7 +66,7 @@ def sampling_planner(
         num_samples: N (K in the paper), sequences per iteration.
         num_iterations: U, optimisation iterations per MPC step.
         kappa: κ >= 0, weight of the normalised entropy bonus (eq. 35-36).
-        likelihood: ``"mean_cost"`` (W', default) or ``"mean_likelihood"`` (W).
+        aggregation: ``"mean_cost"`` (W', default) or ``"mean_likelihood"`` (W).
         include_nominal: replace sample 0 by the current mean (MJPC).
         select_best_component: evaluate every component's mean as one of the
             samples and execute the (updated) mean of the component whose mean
@@ -88,9 +88,9 @@ def sampling_planner(
             f"select_best_component needs num_samples >= {distribution.num_components}, "
             f"got {num_samples}"
         )
-    if likelihood not in opt.LIKELIHOODS:
+    if aggregation not in opt.AGGREGATIONS:
         raise ValueError(
-            f"likelihood must be one of {opt.LIKELIHOODS}, got {likelihood!r}"
+            f"aggregation must be one of {opt.AGGREGATIONS}, got {aggregation!r}"
         )
     dist_fns = distribution
     shape = (num_samples, dist_fns.horizon, dist_fns.action_dim)
@@ -118,7 +118,7 @@ def sampling_planner(
         costs = problem.evaluate(key_eval, controls)
         check_costs(costs, num_samples)
         costs = opt.sanitize(costs)
-        log_lik = opt.log_likelihood(costs, transform, likelihood=likelihood)
+        log_lik = opt.log_likelihood(costs, transform, aggregation=aggregation)
         if not (isinstance(kappa, int | float) and kappa == 0):
             log_lik = log_lik + opt.entropy_bonus(
                 -dist_fns.log_prob(params, controls), kappa
