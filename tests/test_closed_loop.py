@@ -109,7 +109,7 @@ def _budget(name: str, settings: dict[str, Any]) -> int:
         # m particles x samples per particle, per SVGD iteration (factory default 1).
         return (
             settings["num_particles"]
-            * settings["num_samples"]
+            * settings["samples_per_particle"]
             * settings.get("num_iterations", 1)
         )
     return settings["num_samples"] * settings["num_iterations"]

@@ -139,7 +139,7 @@ def test_cli_text_and_json(capsys):
     )
     assert lines[-1].startswith("tuned for tasks (vimpc.tuning): ant,")
     code, out, _ = run(capsys, "describe", "planar_nav")
-    assert code == 0 and "  svmpc: num_particles=32, num_samples=8" in out
+    assert code == 0 and "  svmpc: num_particles=32, samples_per_particle=8" in out
     code, out, _ = run(capsys, "describe", "planar_nav", "--json")
     assert code == 0 and json.loads(out)["tuning"]["mppi"]["temperature"] == 1e3
     code, out, _ = run(capsys, "describe", "svmpc-table6", "--json")

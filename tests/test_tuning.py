@@ -79,7 +79,7 @@ def test_planar_nav_keeps_the_table3_ratios():
     # sigma^2 = 100 in units of max_accel = 50 m/s^2; epsilon = sigma^2.
     np.testing.assert_allclose((sv["noise_std"] * max_accel) ** 2, 100.0)
     np.testing.assert_allclose(sv["step_size"], sv["noise_std"] ** 2)
-    assert (sv["num_samples"], sv["warmstart_iterations"], sv["num_iterations"]) == (
+    assert (sv["samples_per_particle"], sv["warmstart_iterations"], sv["num_iterations"]) == (
         8,
         30,
         1,

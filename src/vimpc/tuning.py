@@ -32,6 +32,8 @@ _TABLE4 = {"num_samples": 500, "num_iterations": 5, "init_std": 0.5}
 _TABLE4_UNIFORM = {"num_samples": 500, "num_iterations": 5}
 _TABLE4_SMC = {"num_samples": 500}
 _TABLE4_SVTRAJOPT = {"num_iterations": 5}
+# SV-MPC counts its samples per particle.
+_TABLE4_SVMPC = {"samples_per_particle": 500, "num_iterations": 5, "init_std": 0.5}
 
 
 def _locomotion() -> dict[str, dict[str, Any]]:
@@ -45,8 +47,8 @@ def _locomotion() -> dict[str, dict[str, Any]]:
         "pets": _TABLE4,
         "paets": _TABLE4,
         # 500 samples per particle, 5 SVGD iterations per step, initial spread 0.5.
-        "svmpc": _TABLE4,
-        "svmpc_plc": _TABLE4,
+        "svmpc": _TABLE4_SVMPC,
+        "svmpc_plc": _TABLE4_SVMPC,
         # The table 4 sample budget (the uniform has no std).
         "random_shooting": _TABLE4_UNIFORM,
         # 500 particles (one SMC sweep per step, no iterations).
@@ -58,7 +60,7 @@ def _locomotion() -> dict[str, dict[str, Any]]:
 
 
 _OBSTACLES = {"num_samples": 500, "num_iterations": 5, "init_std": 0.5}
-_OBSTACLES_SVMPC = {"num_particles": 8, "num_samples": 64, "noise_std": 0.5}
+_OBSTACLES_SVMPC = {"num_particles": 8, "samples_per_particle": 64, "noise_std": 0.5}
 _WALL_SMC = {
     "num_samples": 1500,
     "noise_std": 1.0,
@@ -69,7 +71,7 @@ _WALL_SMC = {
 _NAV_OTHERS = {"num_samples": 256, "num_iterations": 1, "init_std": _PLANAR_NAV_SIGMA}
 _NAV_SVMPC = {
     "num_particles": 32,
-    "num_samples": 8,
+    "samples_per_particle": 8,
     "noise_std": _PLANAR_NAV_SIGMA,
     "step_size": _PLANAR_NAV_SIGMA**2,
     "kernel_normalisation": "kernel_sum",
@@ -81,8 +83,9 @@ _NAV_SVMPC = {
     "init_std": _PLANAR_NAV_SIGMA,
 }
 _MOTION = {"num_samples": 256, "num_iterations": 5, "init_std": 0.5}
-_MOTION_SVMPC = {"num_particles": 8, "num_samples": 32, "noise_std": 0.3}
+_MOTION_SVMPC = {"num_particles": 8, "samples_per_particle": 32, "noise_std": 0.3}
 _CARTPOLE = {"num_samples": 100, "num_iterations": 5, "init_std": 1.0}
+_CARTPOLE_SVMPC = {"samples_per_particle": 100, "num_iterations": 5, "init_std": 1.0}
 
 TUNING: dict[str, dict[str, Mapping[str, Any]]] = {
     "pointmass_obstacles": {
@@ -222,8 +225,8 @@ TUNING: dict[str, dict[str, Mapping[str, Any]]] = {
         "pets": _CARTPOLE,
         "paets": _CARTPOLE,
         # 100 samples per particle, 5 SVGD iterations per step, initial spread 1.
-        "svmpc": _CARTPOLE,
-        "svmpc_plc": _CARTPOLE,
+        "svmpc": _CARTPOLE_SVMPC,
+        "svmpc_plc": _CARTPOLE_SVMPC,
         # The same sample budget, drawn uniformly.
         "random_shooting": {"num_samples": 100, "num_iterations": 5},
         # 100 particles.

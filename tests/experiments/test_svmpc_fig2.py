@@ -12,7 +12,7 @@ from vimpc.experiments import planning, svmpc_fig2
 # does not depend on the batch it is in.
 SETTINGS = (
     "num_particles=4",
-    "num_samples=4",
+    "samples_per_particle=4",
     "warmstart_iterations=2",
     "horizon=8",
     "task.noise_var=0.0",

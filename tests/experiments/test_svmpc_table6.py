@@ -74,7 +74,11 @@ def test_table6_rows_use_table3_sample_counts():
         name, extra = rows[f"svmpc-{m}"]
         assert name == "svmpc" and extra["num_particles"] == m
     sv = tuned_settings(task, "svmpc")
-    assert (sv["num_samples"], sv["warmstart_iterations"], sv["num_iterations"]) == (
+    assert (
+        sv["samples_per_particle"],
+        sv["warmstart_iterations"],
+        sv["num_iterations"],
+    ) == (
         8,
         30,
         1,

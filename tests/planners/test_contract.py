@@ -15,6 +15,7 @@ SMALL = {
     "num_samples": 24,
     "num_iterations": 2,
     "num_particles": 3,
+    "samples_per_particle": 24,
     "warmstart_iterations": 2,
     "num_components": 3,
 }

@@ -53,7 +53,7 @@ def test_one_particle_eu_equals_mppi(num_iterations):
         horizon=H,
         action_dim=NU,
         num_particles=1,
-        num_samples=64,
+        samples_per_particle=64,
         noise_std=sigma,
         step_size=sigma**2,
         temperature=temperature,
@@ -64,7 +64,7 @@ def test_one_particle_eu_equals_mppi(num_iterations):
     mp = mppi(
         horizon=H,
         action_dim=NU,
-        num_samples=64,
+        samples_per_particle=64,
         init_std=sigma,
         temperature=temperature,
         normalize=False,
@@ -93,7 +93,7 @@ def test_one_particle_plc_equals_cem():
         horizon=H,
         action_dim=NU,
         num_particles=1,
-        num_samples=50,
+        samples_per_particle=50,
         noise_std=sigma,
         likelihood="plc",
         elite_fraction=0.1,
@@ -103,7 +103,7 @@ def test_one_particle_plc_equals_cem():
     ce = cem(
         horizon=H,
         action_dim=NU,
-        num_samples=50,
+        samples_per_particle=50,
         init_std=sigma,
         smoothing=0.0,
         elite_fraction=0.1,
@@ -123,7 +123,7 @@ def test_weights_follow_eq_22():
         horizon=H,
         action_dim=NU,
         num_particles=4,
-        num_samples=16,
+        samples_per_particle=16,
         temperature=2.0,
         prior="uniform",
     )
@@ -142,7 +142,11 @@ def test_weights_follow_eq_22():
 
 def test_sampled_action_is_a_particle_and_deterministic():
     sv = svmpc(
-        horizon=H, action_dim=NU, num_particles=5, num_samples=8, action="sample"
+        horizon=H,
+        action_dim=NU,
+        num_particles=5,
+        samples_per_particle=8,
+        action="sample",
     )
     key, problem = jax.random.key(10), _problem()
     state0 = sv.init(jax.random.key(2))
@@ -155,7 +159,7 @@ def test_sampled_action_is_a_particle_and_deterministic():
 
 
 def test_chained_iterations_and_warm_start():
-    kwargs = dict(horizon=H, action_dim=NU, num_particles=3, num_samples=8)
+    kwargs = dict(horizon=H, action_dim=NU, num_particles=3, samples_per_particle=8)
     problem, key = _problem(), jax.random.key(11)
     state0 = svmpc(**kwargs).init(jax.random.key(3))
     two = svmpc(num_iterations=2, **kwargs)
@@ -177,7 +181,7 @@ def test_chained_iterations_and_warm_start():
 
 
 def test_shift_rolls_particles_and_makes_them_the_prior():
-    sv = svmpc(horizon=H, action_dim=NU, num_particles=3, num_samples=8)
+    sv = svmpc(horizon=H, action_dim=NU, num_particles=3, samples_per_particle=8)
     _, state, _ = jax.jit(sv.plan)(
         jax.random.key(12), sv.init(jax.random.key(4)), _problem()
     )
@@ -271,7 +275,7 @@ def test_time_factorised_kernel_and_optax_optimiser_run():
         horizon=H,
         action_dim=NU,
         num_particles=4,
-        num_samples=8,
+        samples_per_particle=8,
         kernel="time_factorised",
         optimizer=optax.adam(0.05),
     )
@@ -284,7 +288,7 @@ def test_time_factorised_kernel_and_optax_optimiser_run():
 
 
 def test_posterior_returns_particles_with_their_weights():
-    sv = svmpc(horizon=H, action_dim=NU, num_particles=3, num_samples=8)
+    sv = svmpc(horizon=H, action_dim=NU, num_particles=3, samples_per_particle=8)
     _, state, _ = jax.jit(sv.plan)(
         jax.random.key(16), sv.init(jax.random.key(7)), _problem()
     )
@@ -298,7 +302,7 @@ def test_posterior_returns_particles_with_their_weights():
 
 
 def test_same_key_same_output_and_jit_matches_eager():
-    sv = svmpc(horizon=H, action_dim=NU, num_particles=4, num_samples=8)
+    sv = svmpc(horizon=H, action_dim=NU, num_particles=4, samples_per_particle=8)
     state, problem, key = sv.init(jax.random.key(8)), _problem(), jax.random.key(17)
     c1, _, _ = jax.jit(sv.plan)(key, state, problem)
     c2, _, _ = jax.jit(sv.plan)(key, state, problem)
@@ -336,7 +340,7 @@ def test_registered():
         "svmpc_plc",
         horizon=H,
         action_dim=NU,
-        defaults={"num_particles": 2, "num_samples": 4},
+        defaults={"num_particles": 2, "samples_per_particle": 4},
     )
     state = planner.init(jax.random.key(0))
     assert isinstance(state, SVMPCState) and state.particles.shape == (2, H, NU)

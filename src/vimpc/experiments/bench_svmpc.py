@@ -38,7 +38,7 @@ def _case(name: str, horizon: int, overrides: dict) -> Case:
         return planner.shift(state, 1), problem
 
     settings = {**defaults, **overrides}
-    samples = settings["num_particles"] * settings["num_samples"]
+    samples = settings["num_particles"] * settings["samples_per_particle"]
 
     def quality(carry):
         state, _ = carry
@@ -66,7 +66,9 @@ def svmpc_planar_nav(*, repeats: int = 20) -> Case:
     """Table 3: m = 32, 8 samples each, H = 64, 1 iteration per step."""
     del repeats
     return _case(
-        "table3", 64, {"num_particles": 32, "num_samples": 8, "num_iterations": 1}
+        "table3",
+        64,
+        {"num_particles": 32, "samples_per_particle": 8, "num_iterations": 1},
     )
 
 
@@ -74,5 +76,7 @@ def svmpc_planar_nav_peer_setting(*, repeats: int = 20) -> Case:
     """The peer's setting: 500 samples (4 x 125), 3 SVGD iterations, H = 15."""
     del repeats
     return _case(
-        "peer", 15, {"num_particles": 4, "num_samples": 125, "num_iterations": 3}
+        "peer",
+        15,
+        {"num_particles": 4, "samples_per_particle": 125, "num_iterations": 3},
     )

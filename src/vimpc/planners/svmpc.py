@@ -7,8 +7,9 @@ The posterior over control sequences is approximated by m weighted particles
 ``theta^i[H, nu]``, each the mean of a Gaussian policy with fixed covariance
 ``sigma^2 I``. One SVGD iteration:
 
-1. draws ``num_samples`` sequences per particle, ``u = clip(theta^i + sigma eps)``
-   (one batch of ``N = m * num_samples`` rows, ``row = i * num_samples + s``, from
+1. draws ``samples_per_particle`` sequences per particle,
+   ``u = clip(theta^i + sigma eps)`` (one batch of ``N = m * samples_per_particle``
+   rows, ``row = i * samples_per_particle + s``, from
    standard-normal base noise drawn first from ``key_sample``, exactly as the
    sampling planners do, so the same key gives the same noise);
 2. evaluates them with ``problem.evaluate`` and maps the costs to log cost-likelihoods,
@@ -117,7 +118,7 @@ def svmpc(
     horizon: int,
     action_dim: int,
     num_particles: int = 8,
-    num_samples: int = 32,
+    samples_per_particle: int = 32,
     noise_std: float = 0.2,
     step_size: float | None = None,
     temperature: float = 1.0,
@@ -144,7 +145,8 @@ def svmpc(
         horizon: H.
         action_dim: nu.
         num_particles: m >= 1, Stein particles.
-        num_samples: control sequences sampled per particle (N = m * num_samples).
+        samples_per_particle: control sequences sampled per particle (N = m *
+            samples_per_particle in all).
         noise_std: sigma > 0 of each particle's Gaussian policy (normalised units).
         step_size: epsilon > 0 of eq. (15); default ``noise_std**2``, the MPPI limit.
         temperature: EU temperature on raw costs, ``log L = -C / temperature``;
@@ -180,8 +182,10 @@ def svmpc(
     """
     if num_particles < 1:
         raise ValueError(f"num_particles must be >= 1, got {num_particles}")
-    if num_samples < 1:
-        raise ValueError(f"num_samples must be >= 1, got {num_samples}")
+    if samples_per_particle < 1:
+        raise ValueError(
+            f"samples_per_particle must be >= 1, got {samples_per_particle}"
+        )
     if horizon < 1 or action_dim < 1:
         raise ValueError(
             f"horizon and action_dim must be >= 1, got {horizon}, {action_dim}"
@@ -220,7 +224,9 @@ def svmpc(
     if control_cost < 0:
         raise ValueError(f"control_cost must be >= 0, got {control_cost}")
 
-    num_rows = num_particles * num_samples if gradient == "score" else num_particles
+    num_rows = (
+        num_particles * samples_per_particle if gradient == "score" else num_particles
+    )
     shape = (num_particles, horizon, action_dim)
     if likelihood == "eu":
         transform = opt.exponential(temperature=temperature, normalize=False)
@@ -265,23 +271,23 @@ def svmpc(
         key_sample, key_assign, key_eval, key_mean = jax.random.split(key, 4)
         del key_assign, key_mean  # kept so the key path equals the sampling planners'
         noise = jax.random.normal(key_sample, (num_rows,) + shape[1:], particles.dtype)
-        means = jnp.repeat(particles, num_samples, axis=0)
+        means = jnp.repeat(particles, samples_per_particle, axis=0)
         samples = jnp.clip(means + noise_std * noise, CONTROL_LOW, CONTROL_HIGH)
         costs = problem.evaluate(key_eval, samples)
         check_costs(costs, num_rows)
         costs = opt.sanitize(costs)
         log_lik = opt.log_likelihood(costs, transform).reshape(
-            num_particles, num_samples
+            num_particles, samples_per_particle
         )
         log_evidence = jax.nn.logsumexp(log_lik, axis=1)  # [m], up to a constant
         has_finite = jnp.isfinite(log_evidence)
         within = jax.vmap(opt.normalize)(log_lik)  # [m, S], softmax per particle
         w = jnp.exp(within)[..., None, None]
         # The score of N(theta, sigma^2) at the (clipped) sample that was evaluated.
-        u = samples.reshape((num_particles, num_samples) + shape[1:])
+        u = samples.reshape((num_particles, samples_per_particle) + shape[1:])
         grad = jnp.sum(w * (u - particles[:, None]), axis=1) / noise_std**2
         grad = jnp.where(has_finite[:, None, None], grad, 0.0)
-        log_evidence = log_evidence - math.log(num_samples)
+        log_evidence = log_evidence - math.log(samples_per_particle)
         return grad, log_evidence, costs.mean(axis=1), within
 
     def autodiff_likelihood(key: Key, particles: Array, problem) -> tuple:
