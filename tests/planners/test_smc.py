@@ -506,3 +506,20 @@ def test_presets_keep_the_value_they_are_given(factory):
     value = FunctionValue(lambda states: -jnp.sum(states**2, axis=-1))
     planner = PLANNERS[factory](horizon=4, action_dim=2, num_samples=8, value=value)
     assert planner.init(jax.random.key(0)).value is value
+
+
+def test_init_mean_is_the_nominal_of_init_and_the_fill_of_init():
+    # The same meaning as in svmpc and the distributions: init without a nominal
+    # starts from init_mean, and fill="init" appends it (exact: set, not sampled).
+    for factory in (smc, smc_sir, smc_sis):
+        planner = factory(
+            horizon=4, action_dim=2, num_samples=5, init_mean=-0.25, fill="init"
+        )
+        state = planner.init(jax.random.key(0))
+        np.testing.assert_array_equal(state.controls, -0.25)
+        shifted = planner.shift(state._replace(controls=state.controls + 0.5), 1)
+        np.testing.assert_array_equal(shifted.controls[:-1], 0.25)
+        np.testing.assert_array_equal(shifted.controls[-1], -0.25)
+        np.testing.assert_array_equal(shifted.particles[:, -1], -0.25)
+        zero = factory(horizon=4, action_dim=2, num_samples=5, fill="init")
+        np.testing.assert_array_equal(zero.init(jax.random.key(0)).controls, 0.0)

@@ -140,3 +140,30 @@ def test_fig5_two_routes_and_feasible_best(tmp_path):
     row = run_fig5(quick=True, out_dir=tmp_path, seed=0)["rows"][0]
     assert row["routes"] >= 2
     assert row["best_collision_free"] and row["best_final_dist"] < 1.0
+
+
+def test_init_mean_is_the_nominal_of_init_and_the_fill_of_init():
+    # init_mean plays the role it has in svmpc and the distributions: the constant
+    # control of init without a nominal, and what fill="init" appends. The shifted
+    # tail is set, not sampled, so it is checked exactly.
+    sv = svtrajopt(
+        horizon=H, action_dim=NU, num_particles=3, init_mean=0.25, fill="init"
+    )
+    state = sv.init(jax.random.key(0))
+    shifted = sv.shift(state, 2)
+    np.testing.assert_array_equal(shifted.particles[:, -2:], 0.25)
+    np.testing.assert_array_equal(shifted.refined[:, -2:], 0.25)
+    np.testing.assert_array_equal(shifted.particles[:, :-2], state.particles[:, 2:])
+    # The default 0 keeps the old zeros.
+    zero = svtrajopt(horizon=H, action_dim=NU, num_particles=3, fill="init")
+    np.testing.assert_array_equal(
+        zero.shift(zero.init(jax.random.key(0)), 2).particles[:, -2:], 0.0
+    )
+    # The initial particles are N(init_mean, Q^-1): the same draw moved by 0.25
+    # where neither is clipped (float32 addition: 1e-6).
+    base = zero.init(jax.random.key(0)).particles
+    moved = state.particles
+    inside = (jnp.abs(base + 0.25) < 1.0) & (jnp.abs(base) < 1.0)
+    np.testing.assert_allclose(
+        np.where(inside, moved, 0.0), np.where(inside, base + 0.25, 0.0), atol=1e-6
+    )

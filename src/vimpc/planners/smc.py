@@ -331,6 +331,7 @@ def smc(
     proposal: str | Proposal = "plan",
     value: Value | None = None,
     plan_fraction: float = 0.5,
+    init_mean: float = 0.0,
     fill: str = "last",
     ess_threshold: float | None = None,
 ) -> Planner:
@@ -350,7 +351,11 @@ def smc(
             any :class:`~vimpc.planners.proposals.Proposal`.
         value: ``V(s)``; default :class:`~vimpc.planners.proposals.ZeroValue`.
         plan_fraction: in ``[0, 1]``, the previous plan's share in ``"mixture"``.
-        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"`` (0).
+        init_mean: the constant control of ``init`` when it gets no nominal, and
+            what ``fill="init"`` appends (default 0, the mean of the built-in
+            proposals).
+        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"``
+            (``init_mean``).
         ess_threshold: ``None`` (alg. 1) resamples after every depth; a value in
             ``(0, 1]`` resamples only when ``ESS < ess_threshold * N`` (adaptive
             resampling; ignored by SIS).
@@ -393,7 +398,7 @@ def smc(
         del key
         check_nominal(nominal, horizon, action_dim)
         if nominal is None:
-            nominal = jnp.zeros(shape, jnp.float32)
+            nominal = jnp.full(shape, init_mean, jnp.float32)
         nominal = jnp.clip(jnp.asarray(nominal), CONTROL_LOW, CONTROL_HIGH)
         return SMCState(
             controls=nominal,
@@ -442,12 +447,12 @@ def smc(
         return controls, new_state, info
 
     def shift(state: SMCState, num_steps: int) -> SMCState:
-        # "init" fills with zeros, the mean of the built-in proposals.
         controls, particles = shift_sequences(
             (state.controls, state.particles),
             num_steps,
             fill,
             shape=(num_samples,) + shape,
+            init_value=init_mean,
         )
         return state._replace(controls=controls, particles=particles)
 
@@ -475,6 +480,7 @@ def smc_sir(
     proposal: str | Proposal = "plan",
     value: Value | None = None,
     plan_fraction: float = 0.5,
+    init_mean: float = 0.0,
     fill: str = "last",
     ess_threshold: float | None = None,
 ) -> Planner:
@@ -492,7 +498,11 @@ def smc_sir(
             :class:`~vimpc.planners.proposals.Proposal`.
         value: ``V(s)``; default :class:`~vimpc.planners.proposals.ZeroValue`.
         plan_fraction: in ``[0, 1]``, the previous plan's share in ``"mixture"``.
-        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"`` (0).
+        init_mean: the constant control of ``init`` when it gets no nominal, and
+            what ``fill="init"`` appends (default 0, the mean of the built-in
+            proposals).
+        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"``
+            (``init_mean``).
         ess_threshold: ``None`` resamples after every depth; a value in ``(0, 1]``
             resamples only when ``ESS < ess_threshold * N``.
 
@@ -513,6 +523,7 @@ def smc_sir(
         proposal=proposal,
         value=value,
         plan_fraction=plan_fraction,
+        init_mean=init_mean,
         fill=fill,
         ess_threshold=ess_threshold,
     )
@@ -528,6 +539,7 @@ def smc_sis(
     proposal: str | Proposal = "plan",
     value: Value | None = None,
     plan_fraction: float = 0.5,
+    init_mean: float = 0.0,
     fill: str = "last",
 ) -> Planner:
     """SMCP with Sequential Importance Sampling, never resampling (alg. 2); see smc.
@@ -543,7 +555,11 @@ def smc_sis(
             :class:`~vimpc.planners.proposals.Proposal`.
         value: ``V(s)``; default :class:`~vimpc.planners.proposals.ZeroValue`.
         plan_fraction: in ``[0, 1]``, the previous plan's share in ``"mixture"``.
-        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"`` (0).
+        init_mean: the constant control of ``init`` when it gets no nominal, and
+            what ``fill="init"`` appends (default 0, the mean of the built-in
+            proposals).
+        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"``
+            (``init_mean``).
 
     Returns:
         The planner.
@@ -558,6 +574,7 @@ def smc_sis(
         proposal=proposal,
         value=value,
         plan_fraction=plan_fraction,
+        init_mean=init_mean,
         fill=fill,
     )
 

@@ -93,6 +93,7 @@ def svtrajopt(
     smoothness_std: float = 0.1,
     kernel: str = "rbf",
     optimizer: Any = None,
+    init_mean: float = 0.0,
     fill: str = "last",
 ) -> Planner:
     """SV-TrajOpt (alg. 2 of Lambert et al. 2020).
@@ -111,7 +112,11 @@ def svtrajopt(
         smoothness_std: scale of step-to-step control changes under the prior.
         kernel: ``"rbf"`` or ``"time_factorised"``.
         optimizer: optax transformation for the SVGD steps instead of plain steps.
-        fill: shift fill, ``"last"`` or ``"init"`` (zeros).
+        init_mean: the constant control of ``init`` when it gets no nominal (the
+            mean of the initial particles), and what ``fill="init"`` appends
+            (default 0, the mean of the smoothness prior).
+        fill: shift fill, ``"last"`` repeats the last control, ``"init"`` appends
+            ``init_mean``.
 
     Returns:
         The planner.
@@ -151,7 +156,10 @@ def svtrajopt(
 
     def init(key: Key, nominal: Array | None = None) -> SVTrajOptState:
         check_nominal(nominal, horizon, action_dim)
-        mean = jnp.zeros(shape[1:], jnp.float32) if nominal is None else nominal
+        if nominal is None:
+            mean = jnp.full(shape[1:], init_mean, jnp.float32)
+        else:
+            mean = nominal
         L = jnp.asarray(chol_cov, mean.dtype)
         noise = jax.random.normal(key, shape, mean.dtype)
         # theta^i ~ N(nominal, Q^-1) per action dimension (app. K, "Motion Planning").
@@ -247,12 +255,12 @@ def svtrajopt(
         return jnp.clip(refined[index], CONTROL_LOW, CONTROL_HIGH), new_state, info
 
     def shift(state: SVTrajOptState, num_steps: int) -> SVTrajOptState:
-        # "init" fills with zeros, the mean of the smoothness prior.
         particles, refined, opt_state = shift_sequences(
             (state.particles, state.refined, state.opt_state),
             num_steps,
             fill,
             shape=shape,
+            init_value=init_mean,
         )
         return state._replace(particles=particles, refined=refined, opt_state=opt_state)
 
