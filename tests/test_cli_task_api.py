@@ -217,7 +217,7 @@ def test_train_accepts_a_module_reference(capsys, modules, monkeypatch):
     settings = (
         "hidden=8",
         "num_members=2",
-        "num_particles=2",
+        "rollouts_per_sample=2",
         "train.max_epochs=1",
         "planner.num_samples=8",
         "planner.num_iterations=1",
@@ -247,7 +247,12 @@ def test_train_with_zero_mpc_episodes_writes_its_figure(capsys, modules, monkeyp
     # Only the random episode: the learning-curve figure has no curve to label and
     # must not warn (warnings are errors here).
     monkeypatch.chdir(modules)
-    settings = ("hidden=8", "num_members=2", "num_particles=2", "train.max_epochs=1")
+    settings = (
+        "hidden=8",
+        "num_members=2",
+        "rollouts_per_sample=2",
+        "train.max_epochs=1",
+    )
     code, out, err = run(
         capsys,
         "train",

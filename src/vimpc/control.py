@@ -80,7 +80,7 @@ def make_controller(
     planner: Planner,
     task: Task,
     *,
-    num_particles: int = 1,
+    rollouts_per_sample: int = 1,
     shift_steps: int = 1,
     warm_planner: Planner | None = None,
     action_noise_std: float = 0.0,
@@ -90,7 +90,7 @@ def make_controller(
     Args:
         planner: any planner of the registry.
         task: the task; its cost and terminal cost define the problem.
-        num_particles: P, trajectory samples per sequence (for stochastic models).
+        rollouts_per_sample: P, trajectory samples per sequence (for stochastic models).
         shift_steps: how far the plan is shifted after each action.
         warm_planner: plans the first MPC step instead of ``planner`` (a warm
             start: the same factory with more iterations); its state must have the
@@ -121,7 +121,7 @@ def make_controller(
             if action_noise_std:
                 key_plan, key_noise = jax.random.split(key)
             problem = task.problem(
-                observation, model=model, num_particles=num_particles
+                observation, model=model, rollouts_per_sample=rollouts_per_sample
             )
             controls, planner_state, info = plan_with.plan(
                 key_plan, state.planner, problem

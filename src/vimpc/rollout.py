@@ -53,7 +53,7 @@ class ModelProblem(eqx.Module):
         cost_fn: static ``(state[nx], action[nu], next_state[nx]) -> cost`` of one
             transition, action in normalised units.
         terminal_fn: static ``(state[nx]) -> cost`` of the final state.
-        num_particles: static P, trajectory samples per sequence.
+        rollouts_per_sample: static P, trajectory samples per sequence.
         action_dim: static nu.
     """
 
@@ -61,12 +61,14 @@ class ModelProblem(eqx.Module):
     state: Array
     cost_fn: CostFn = eqx.field(static=True)
     terminal_fn: TerminalFn = eqx.field(static=True, default=_zero_terminal)
-    num_particles: int = eqx.field(static=True, default=1)
+    rollouts_per_sample: int = eqx.field(static=True, default=1)
     action_dim: int = eqx.field(static=True, default=1)
 
     def __check_init__(self):
-        if self.num_particles < 1:
-            raise ValueError(f"num_particles must be >= 1, got {self.num_particles}")
+        if self.rollouts_per_sample < 1:
+            raise ValueError(
+                f"rollouts_per_sample must be >= 1, got {self.rollouts_per_sample}"
+            )
 
     def rollout(self, key: Key, controls: Array) -> tuple[Array, Array]:
         """Roll out every sequence P times.
@@ -80,9 +82,9 @@ class ModelProblem(eqx.Module):
         """
         check_controls(controls, None, self.action_dim)
         num, horizon, _ = controls.shape
-        rows = num * self.num_particles
+        rows = num * self.rollouts_per_sample
         controls = jnp.clip(controls, CONTROL_LOW, CONTROL_HIGH)
-        actions = jnp.repeat(controls, self.num_particles, axis=0)  # [R, H, nu]
+        actions = jnp.repeat(controls, self.rollouts_per_sample, axis=0)  # [R, H, nu]
         key_init, key_steps = jax.random.split(key)
         rollout_state = self.model.init_rollout(key_init, rows)
         states0 = jnp.broadcast_to(self.state, (rows,) + self.state.shape)
@@ -100,9 +102,9 @@ class ModelProblem(eqx.Module):
         costs = step_costs.sum(axis=0) + jax.vmap(self.terminal_fn)(final)
         traj = jnp.concatenate([states0[None], traj], axis=0)  # [H + 1, R, nx]
         traj = jnp.swapaxes(traj, 0, 1).reshape(
-            (num, self.num_particles, horizon + 1) + self.state.shape
+            (num, self.rollouts_per_sample, horizon + 1) + self.state.shape
         )
-        return traj, costs.reshape(num, self.num_particles)
+        return traj, costs.reshape(num, self.rollouts_per_sample)
 
     def evaluate(self, key: Key, controls: Array) -> Array:
         """Costs ``[N, P]`` of ``controls[N, H, nu]`` (DESIGN.md section 3)."""

@@ -53,7 +53,7 @@ def test_registered():
 def test_small_toy_runs_and_draws(tmp_path):
     # A small version (64 particles, horizon 12, 1 seed, 3 CEM updates) of the same code
     # path: finite masses in [0, 1] and an ESS within [1, N] for every method.
-    result = smcp_toy.toy(seeds=1, num_particles=64, horizon=12, cem_iterations=3)
+    result = smcp_toy.toy(seeds=1, num_samples=64, horizon=12, cem_iterations=3)
     for label in ("smc-sir", "smc-sis", "cem"):
         (record,) = result["per_seed"][label]
         assert 0.0 <= record["mass_above"] + record["mass_below"] <= 1.0 + 1e-9

@@ -210,7 +210,7 @@ def test_model_problem_costs_shape_with_particles(key):
         model=model,
         state=jnp.zeros(2),
         action_dim=1,
-        num_particles=4,
+        rollouts_per_sample=4,
         cost_fn=lambda s, a, n: jnp.sum(n**2),
     )
     costs = eqx.filter_jit(ModelProblem.evaluate)(problem, key, jnp.zeros((6, 3, 1)))

@@ -9,6 +9,7 @@ import pytest
 from vimpc.io import atomic_write_text
 from vimpc.rl import LoopConfig, ReplayBuffer, apply_overrides
 from vimpc.rl import checkpoint as ckpt
+from vimpc.rl.config import upgrade_keys
 
 
 def test_buffer_add_and_errors():
@@ -27,7 +28,7 @@ def test_overrides_parse_and_roundtrip():
     cfg = apply_overrides(
         LoopConfig(),
         [
-            "num_particles=5",
+            "rollouts_per_sample=5",
             "hidden=64,64",
             "train.max_epochs=7",
             "train.weight_decay=0.0",
@@ -37,7 +38,7 @@ def test_overrides_parse_and_roundtrip():
             "propagation=tsinf",
         ],
     )
-    assert cfg.num_particles == 5 and cfg.hidden == (64, 64)
+    assert cfg.rollouts_per_sample == 5 and cfg.hidden == (64, 64)
     assert cfg.train.max_epochs == 7 and cfg.train.weight_decay == (0.0,)
     assert dict(cfg.planner_overrides) == {"num_samples": 100, "init_std": 0.3}
     assert dict(cfg.task_overrides) == {"episode_length": 50}
@@ -45,7 +46,7 @@ def test_overrides_parse_and_roundtrip():
     with pytest.raises(ValueError, match="unknown setting 'particles'"):
         apply_overrides(cfg, ["particles=3"])
     with pytest.raises(ValueError, match="key=value"):
-        apply_overrides(cfg, ["num_particles"])
+        apply_overrides(cfg, ["rollouts_per_sample"])
     with pytest.raises(ValueError, match="train settings"):
         apply_overrides(cfg, ["train.lr=1"])
 
@@ -88,3 +89,15 @@ def test_checkpoint_roundtrip(tmp_path):
         ckpt.load(
             tmp_path, cfg, {"a": np.zeros(4, np.float32), "b": (np.ones((2, 2)),)}, ()
         )
+
+
+def test_old_num_particles_key_still_loads_and_matches():
+    # Run directories written before the rename store "num_particles" (P); they
+    # must still load (config.json, result.json) and resume (the checkpoint check).
+    config = LoopConfig(rollouts_per_sample=3)
+    old = config.to_dict()
+    old["num_particles"] = old.pop("rollouts_per_sample")
+    assert LoopConfig.from_dict(old) == config
+    assert ckpt.config_differences(upgrade_keys(old), config.to_dict()) == []
+    # Without the upgrade the two names would count as a difference.
+    assert ckpt.config_differences(old, config.to_dict())

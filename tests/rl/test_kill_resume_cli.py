@@ -15,7 +15,7 @@ from vimpc.rl.loop import TIMING_FIELDS
 SETTINGS = [
     "hidden=16",
     "num_members=2",
-    "num_particles=2",
+    "rollouts_per_sample=2",
     "planner.num_samples=64",
     "planner.num_iterations=2",
     "planner.horizon=10",

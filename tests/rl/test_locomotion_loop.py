@@ -56,7 +56,7 @@ def test_tiny_halfcheetah_run_and_oracle(tmp_path, key):
         "episodes=1",
         "hidden=16",
         "num_members=2",
-        "num_particles=2",
+        "rollouts_per_sample=2",
         "planner.num_samples=8",
         "planner.num_iterations=1",
         "planner.horizon=3",
@@ -83,7 +83,7 @@ def test_locomotion_settings_build(planner):
             paets_locomotion.LOCOMOTION_FULL + extra,
         )
         built = setup(full)
-        assert built.length == 1000 and full.num_particles == 20
+        assert built.length == 1000 and full.rollouts_per_sample == 20
         assert (
             built.planner.horizon == paets_locomotion.LOCOMOTION_TABLE4[task]["horizon"]
         )

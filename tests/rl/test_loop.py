@@ -13,7 +13,7 @@ SMALL = (
     "episodes=2",
     "hidden=16",
     "num_members=2",
-    "num_particles=2",
+    "rollouts_per_sample=2",
     "planner.num_samples=16",
     "planner.num_iterations=2",
     "planner.horizon=5",
@@ -78,10 +78,10 @@ def test_kill_mid_episode_and_resume_equals_uninterrupted(tmp_path):
 def test_checkpoint_from_other_config_is_rejected(tmp_path):
     config = apply_overrides(small_config(), ["episodes=0"])
     train(jax.random.key(0), config, out_dir=tmp_path)
-    other = apply_overrides(config, ["num_particles=3"])
+    other = apply_overrides(config, ["rollouts_per_sample=3"])
     with pytest.raises(
         ValueError,
-        match=r"different configuration: num_particles \(2 in the checkpoint, 3 now\)",
+        match=r"different configuration: rollouts_per_sample \(2 in the checkpoint, 3 now\)",
     ):
         train(jax.random.key(0), other, out_dir=tmp_path, resume=True)
     with pytest.raises(ValueError, match="no checkpoint"):

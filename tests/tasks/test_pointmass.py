@@ -53,7 +53,7 @@ def test_success_and_oracle_problem(name):
     task = make_task(name)
     goal = jnp.array([*task.goal, 0.0])
     assert bool(task.success(jnp.stack([task.initial_state(None), goal])))
-    problem = task.problem(task.initial_state(None), num_particles=2)
+    problem = task.problem(task.initial_state(None), rollouts_per_sample=2)
     costs = problem.evaluate(jax.random.key(0), jnp.zeros((3, task.horizon, 2)))
     assert costs.shape == (3, 2) and np.all(np.isfinite(np.asarray(costs)))
 

@@ -63,7 +63,7 @@ def bench_cost(state, action, next_state):
     return -next_state[8] + 0.1 * jnp.sum(action**2)
 
 
-def _case(num_samples: int, num_particles: int, *, planner: str) -> Case:
+def _case(num_samples: int, rollouts_per_sample: int, *, planner: str) -> Case:
     key_model, key_state = jax.random.split(jax.random.key(42))
     model = ensemble(
         key=key_model,
@@ -85,7 +85,7 @@ def _case(num_samples: int, num_particles: int, *, planner: str) -> Case:
         model=model,
         state=0.1 * jax.random.normal(key_state, (STATE_DIM,), jnp.float32),
         cost_fn=bench_cost,
-        num_particles=num_particles,
+        rollouts_per_sample=rollouts_per_sample,
         action_dim=ACTION_DIM,
     )
 
@@ -94,13 +94,13 @@ def _case(num_samples: int, num_particles: int, *, planner: str) -> Case:
         _, state, _ = plan.plan(key, state, prob)
         return plan.shift(state, 1), prob
 
-    rows = num_samples * num_particles
+    rows = num_samples * rollouts_per_sample
     flops = flop_per_row_step() * rows * HORIZON * ITERATIONS
     peak = peak_flops()
     extra = {
         "planner": planner,
         "N": num_samples,
-        "P": num_particles,
+        "P": rollouts_per_sample,
         "H": HORIZON,
         "nu": ACTION_DIM,
         "E": NUM_MEMBERS,

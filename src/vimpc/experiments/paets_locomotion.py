@@ -22,7 +22,7 @@ LOCOMOTION_TABLE4 = {
 }
 LOCOMOTION_FULL = (
     "episodes=100",
-    "num_particles=20",
+    "rollouts_per_sample=20",
     "num_members=5",
     "hidden=200,200,200,200",
     "planner.num_samples=500",
@@ -42,7 +42,7 @@ LOCOMOTION_FULL = (
 LOCOMOTION_QUICK = (
     "episodes=10",
     "random_episodes=5",
-    "num_particles=2",
+    "rollouts_per_sample=2",
     "num_members=5",
     "hidden=200,200,200",
     "planner.num_samples=64",

@@ -17,7 +17,7 @@ from vimpc.experiments._mbrl import PLANNERS, learning_curve_figure, run_one, su
 #: ``--set`` strings of the cart-pole runs (a CPU-sized PETS budget).
 CARTPOLE_SETTINGS = (
     "episodes=10",
-    "num_particles=5",
+    "rollouts_per_sample=5",
     "num_members=5",
     "hidden=128,128,128",
     "task.episode_length=150",

@@ -51,7 +51,7 @@ from vimpc.planners.proposals import GaussianProposal, ZeroValue
 from vimpc.planners.smc import normalized_ess, smc_particles
 from vimpc.tasks import make_task
 
-NUM_PARTICLES = 1500  # sec. 4.1
+NUM_SAMPLES = 1500  # sec. 4.1
 HORIZON = 120
 TEMPERATURE = 0.35
 NOISE_STD = 1.0
@@ -97,7 +97,7 @@ def side_masses(task, states: np.ndarray, weights: np.ndarray) -> dict[str, floa
     }
 
 
-def _smc_plan(task, *, resampling, num_particles, horizon, temperature, noise_std):
+def _smc_plan(task, *, resampling, num_samples, horizon, temperature, noise_std):
     problem = task.problem(task.initial_state(jax.random.key(0)))
     sweep = eqx.filter_jit(
         lambda k: smc_particles(
@@ -106,7 +106,7 @@ def _smc_plan(task, *, resampling, num_particles, horizon, temperature, noise_st
             proposal=GaussianProposal(noise_std),
             value=ZeroValue(),
             nominal=jnp.zeros((horizon, task.action_dim), jnp.float32),
-            num_samples=num_particles,
+            num_samples=num_samples,
             temperature=temperature,
             resampling=resampling,
         )
@@ -114,11 +114,11 @@ def _smc_plan(task, *, resampling, num_particles, horizon, temperature, noise_st
     return sweep
 
 
-def _cem_plan(task, *, num_particles, horizon, noise_std, iterations):
+def _cem_plan(task, *, num_samples, horizon, noise_std, iterations):
     planner = cem(
         horizon=horizon,
         action_dim=task.action_dim,
-        num_samples=num_particles,
+        num_samples=num_samples,
         num_iterations=iterations,
         init_std=noise_std,
     )
@@ -128,7 +128,7 @@ def _cem_plan(task, *, num_particles, horizon, noise_std, iterations):
         key_init, key_plan, key_post, key_roll = jax.random.split(key, 4)
         state = planner.init(key_init)
         _, state, info = planner.plan(key_plan, state, problem)
-        controls, log_w = planner.posterior(key_post, state, num_particles)
+        controls, log_w = planner.posterior(key_post, state, num_samples)
         states, _ = problem.rollout(key_roll, controls)
         return states[:, 0], log_w, info.ess, state.dist.std.mean()
 
@@ -139,7 +139,7 @@ def toy(
     *,
     seeds: int = SEEDS_FULL,
     seed: int = 0,
-    num_particles: int = NUM_PARTICLES,
+    num_samples: int = NUM_SAMPLES,
     horizon: int = HORIZON,
     temperature: float = TEMPERATURE,
     noise_std: float = NOISE_STD,
@@ -151,7 +151,7 @@ def toy(
     Args:
         seeds: independent plans per method.
         seed: base seed; plan ``i`` uses ``seed + i``.
-        num_particles: N for every method.
+        num_samples: N for every method.
         horizon: H.
         temperature: SMC's reward temperature.
         noise_std: spread of the isotropic proposal and of CEM's initial Gaussian.
@@ -163,7 +163,7 @@ def toy(
         weights), ...]}}`` with the paths of the first ``FIGURE_SEEDS`` seeds.
     """
     task = make_task("pointmass_wall")
-    settings = dict(num_particles=num_particles, horizon=horizon, noise_std=noise_std)
+    settings = dict(num_samples=num_samples, horizon=horizon, noise_std=noise_std)
     sweeps = {
         "smc-sir": _smc_plan(
             task, resampling=resampling, temperature=temperature, **settings
@@ -187,7 +187,7 @@ def toy(
             record = side_masses(task, np.asarray(parts.states), weights)
             record["ess"] = float(parts.ess_per_depth[-1])
             record["normalized_ess"] = float(
-                normalized_ess(parts.ess_per_depth, num_particles)
+                normalized_ess(parts.ess_per_depth, num_samples)
             )
             per_seed[label].append(record)
             if i < FIGURE_SEEDS:
@@ -280,7 +280,7 @@ def run(*, quick: bool, out_dir: pathlib.Path, seed: int) -> dict[str, Any]:
         "rows": rows,
         "figures": [str(figure)],
         "settings": {
-            "num_particles": NUM_PARTICLES,
+            "num_samples": NUM_SAMPLES,
             "horizon": HORIZON,
             "temperature": TEMPERATURE,
             "noise_std": NOISE_STD,

@@ -6,7 +6,7 @@ Okada & Taniguchi 2019 (https://arxiv.org/abs/1907.04202), alg. 1 / sec. 5:
                 [--out DIR] [--resume DIR] [--json]
 
 ``T`` is a registered task or ``MODULE:NAME`` (see :func:`vimpc.tasks.make_task`).
-``--set`` takes the keys of :class:`vimpc.rl.config.LoopConfig` (``num_particles=5``,
+``--set`` takes the keys of :class:`vimpc.rl.config.LoopConfig` (``rollouts_per_sample=5``,
 ``hidden=64,64``), ``train.<field>``, ``planner.<field>`` and ``task.<field>``. The run
 directory holds ``config.json``, ``checkpoint.pkl`` (after every episode, written
 atomically), ``metrics.jsonl`` and ``learning_curve.png``; ``--resume DIR`` continues

@@ -19,6 +19,7 @@ import jax
 import numpy as np
 
 from vimpc.io import atomic_write_bytes, json_safe
+from vimpc.rl.config import upgrade_keys
 
 CHECKPOINT = "checkpoint.pkl"
 FORMAT_VERSION = 1
@@ -99,7 +100,7 @@ def load(path: Path, config: dict[str, Any], model_template: Any, opt_template: 
         raise ValueError(
             f"{str(file)!r} is not a vimpc checkpoint of version {FORMAT_VERSION}"
         )
-    diffs = config_differences(record["config"], config)
+    diffs = config_differences(upgrade_keys(record["config"]), config)
     if diffs:
         raise ValueError(
             f"checkpoint in {str(path)!r} is from a different configuration: "

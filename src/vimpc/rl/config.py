@@ -2,7 +2,7 @@
 
 Okada & Taniguchi 2019 (https://arxiv.org/abs/1907.04202), table 4: a nested frozen
 dataclass (loop settings, the model, the training, planner and task overrides) that a
-result directory stores as JSON; ``--set key=value`` edits it (``num_particles=5``,
+result directory stores as JSON; ``--set key=value`` edits it (``rollouts_per_sample=5``,
 ``train.max_epochs=20``, ``planner.num_samples=100``, ``task.episode_length=100``).
 """
 
@@ -15,6 +15,30 @@ from typing import Any
 from vimpc.io import as_tuples, parse_assignment
 from vimpc.models.train import TrainConfig
 
+#: Keys renamed since run directories were first written: old name -> new name.
+RENAMED_KEYS = {"num_particles": "rollouts_per_sample"}
+
+
+def upgrade_keys(data: Mapping[str, Any]) -> dict[str, Any]:
+    """A stored LoopConfig dict with its renamed keys under their current names.
+
+    Old run directories (``config.json``, ``result.json``, checkpoints) keep the
+    names they were written with, so that they still resume and match.
+
+    Args:
+        data: a dict from :meth:`LoopConfig.to_dict`, old or new.
+
+    Returns:
+        A copy with every key of :data:`RENAMED_KEYS` renamed (a new key that is
+        already there wins).
+    """
+    out = dict(data)
+    for old, new in RENAMED_KEYS.items():
+        if old in out:
+            value = out.pop(old)
+            out.setdefault(new, value)
+    return out
+
 
 @dataclasses.dataclass(frozen=True)
 class LoopConfig:
@@ -25,7 +49,7 @@ class LoopConfig:
         planner: a key of ``vimpc.planners.PLANNERS``.
         episodes: MPC episodes after the random ones.
         random_episodes: initial episodes of uniformly random actions.
-        num_particles: P, trajectory samples per sequence.
+        rollouts_per_sample: P, trajectory samples per sequence.
         num_members: E, ensemble members.
         hidden: hidden widths of every member.
         propagation: ``"ts1"``, ``"tsinf"`` or ``"expectation"``.
@@ -38,7 +62,7 @@ class LoopConfig:
     planner: str = "pets"
     episodes: int = 10
     random_episodes: int = 1
-    num_particles: int = 20
+    rollouts_per_sample: int = 20
     num_members: int = 5
     hidden: tuple[int, ...] = (200, 200, 200, 200)
     propagation: str = "ts1"
@@ -53,8 +77,10 @@ class LoopConfig:
             raise ValueError(
                 f"random_episodes must be >= 1, got {self.random_episodes}"
             )
-        if self.num_particles < 1:
-            raise ValueError(f"num_particles must be >= 1, got {self.num_particles}")
+        if self.rollouts_per_sample < 1:
+            raise ValueError(
+                f"rollouts_per_sample must be >= 1, got {self.rollouts_per_sample}"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict (tuples become lists)."""
@@ -65,8 +91,8 @@ class LoopConfig:
 
     @staticmethod
     def from_dict(data: Mapping[str, Any]) -> LoopConfig:
-        """Inverse of :meth:`to_dict`."""
-        data = dict(data)
+        """Inverse of :meth:`to_dict`; old key names are read too (:func:`upgrade_keys`)."""
+        data = upgrade_keys(data)
         train = TrainConfig(
             **{
                 k: tuple(v) if isinstance(v, list) else v
@@ -100,7 +126,7 @@ def apply_overrides(config: LoopConfig, settings: Iterable[str]) -> LoopConfig:
 
     Args:
         config: the base config.
-        settings: strings like ``num_particles=5``, ``train.max_epochs=20``,
+        settings: strings like ``rollouts_per_sample=5``, ``train.max_epochs=20``,
             ``planner.num_samples=100`` or ``task.episode_length=100``.
 
     Returns:

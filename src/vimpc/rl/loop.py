@@ -4,7 +4,7 @@ Okada & Taniguchi 2019 (https://arxiv.org/abs/1907.04202), alg. 1 and sec. 5 (af
 Chua et al. 2018, https://arxiv.org/abs/1805.12114): collect ``random_episodes`` of
 uniformly random actions, then for every episode fit the probabilistic ensemble on
 all data, run one MPC episode in the true environment whose planner sees only the
-learned model (``task.problem(state, model=ensemble, num_particles=P)``), and add the
+learned model (``task.problem(state, model=ensemble, rollouts_per_sample=P)``), and add the
 transitions. Any planner of the registry can be used (``pets``, ``paets``, ``mppi``,
 ``cem``, ...); the oracle baseline is the same planner with the true dynamics.
 
@@ -100,7 +100,9 @@ def setup(config: LoopConfig, *, key: Key | None = None) -> Setup:
         defaults=tuned_settings(task, config.planner),
         overrides=overrides,
     )
-    controller = make_controller(planner, task, num_particles=config.num_particles)
+    controller = make_controller(
+        planner, task, rollouts_per_sample=config.rollouts_per_sample
+    )
     model = ensemble(
         key=jax.random.key(0) if key is None else key,
         state_dim=task.state_dim,
@@ -293,7 +295,7 @@ def oracle_episodes(
     For JAX tasks the oracle model is the task's own dynamics; simulator tasks supply
     theirs through ``task.oracle_model()``.
     """
-    built = setup(dataclasses.replace(config, num_particles=1))
+    built = setup(dataclasses.replace(config, rollouts_per_sample=1))
     env = make_env(built.task)
     act_fn = eqx.filter_jit(built.controller.act)
     return [

@@ -77,7 +77,7 @@ class Task:
         return AnalyticModel(self.model_dynamics)
 
     def problem(
-        self, state: Array, *, model: Any = None, num_particles: int = 1
+        self, state: Array, *, model: Any = None, rollouts_per_sample: int = 1
     ) -> ModelProblem:
         """A planning problem from ``state`` with ``model`` (default: the oracle)."""
         return ModelProblem(
@@ -85,7 +85,7 @@ class Task:
             state=state,
             cost_fn=self.cost,
             terminal_fn=self.terminal_cost,
-            num_particles=num_particles,
+            rollouts_per_sample=rollouts_per_sample,
             action_dim=self.action_dim,
         )
 
