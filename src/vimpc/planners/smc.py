@@ -339,6 +339,7 @@ def smc(
     proposal: str | Proposal = "plan",
     value: Value | None = None,
     plan_fraction: float = 0.5,
+    init_mean: float = 0.0,
     fill: str = "last",
     ess_threshold: float | None = None,
 ) -> Planner:
@@ -358,7 +359,11 @@ def smc(
             any :class:`~vimpc.planners.proposals.Proposal`.
         value: ``V(s)``; default :class:`~vimpc.planners.proposals.ZeroValue`.
         plan_fraction: in ``[0, 1]``, the previous plan's share in ``"mixture"``.
-        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"`` (0).
+        init_mean: the constant control of ``init`` when it gets no nominal, and
+            what ``fill="init"`` appends (default 0, the mean of the built-in
+            proposals).
+        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"``
+            (``init_mean``).
         ess_threshold: ``None`` (alg. 1) resamples after every depth; a value in
             ``(0, 1]`` resamples only when ``ESS < ess_threshold * N`` (adaptive
             resampling; ignored by SIS).
@@ -401,7 +406,7 @@ def smc(
         del key
         check_nominal(nominal, horizon, action_dim)
         if nominal is None:
-            nominal = jnp.zeros(shape, jnp.float32)
+            nominal = jnp.full(shape, init_mean, jnp.float32)
         nominal = jnp.clip(jnp.asarray(nominal), CONTROL_LOW, CONTROL_HIGH)
         return SMCState(
             controls=nominal,
@@ -450,12 +455,12 @@ def smc(
         return controls, new_state, info
 
     def shift(state: SMCState, num_steps: int) -> SMCState:
-        # "init" fills with zeros, the mean of the built-in proposals.
         controls, particles = shift_sequences(
             (state.controls, state.particles),
             num_steps,
             fill,
             shape=(num_samples,) + shape,
+            init_value=init_mean,
         )
         return state._replace(controls=controls, particles=particles)
 
@@ -483,6 +488,7 @@ def smc_sir(
     proposal: str | Proposal = "plan",
     value: Value | None = None,
     plan_fraction: float = 0.5,
+    init_mean: float = 0.0,
     fill: str = "last",
     ess_threshold: float | None = None,
 ) -> Planner:
@@ -500,7 +506,11 @@ def smc_sir(
             :class:`~vimpc.planners.proposals.Proposal`.
         value: ``V(s)``; default :class:`~vimpc.planners.proposals.ZeroValue`.
         plan_fraction: in ``[0, 1]``, the previous plan's share in ``"mixture"``.
-        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"`` (0).
+        init_mean: the constant control of ``init`` when it gets no nominal, and
+            what ``fill="init"`` appends (default 0, the mean of the built-in
+            proposals).
+        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"``
+            (``init_mean``).
         ess_threshold: ``None`` resamples after every depth; a value in ``(0, 1]``
             resamples only when ``ESS < ess_threshold * N``.
 
@@ -521,6 +531,7 @@ def smc_sir(
         proposal=proposal,
         value=value,
         plan_fraction=plan_fraction,
+        init_mean=init_mean,
         fill=fill,
         ess_threshold=ess_threshold,
     )
@@ -536,6 +547,7 @@ def smc_sis(
     proposal: str | Proposal = "plan",
     value: Value | None = None,
     plan_fraction: float = 0.5,
+    init_mean: float = 0.0,
     fill: str = "last",
 ) -> Planner:
     """SMCP with Sequential Importance Sampling, never resampling (alg. 2); see smc.
@@ -551,7 +563,11 @@ def smc_sis(
             :class:`~vimpc.planners.proposals.Proposal`.
         value: ``V(s)``; default :class:`~vimpc.planners.proposals.ZeroValue`.
         plan_fraction: in ``[0, 1]``, the previous plan's share in ``"mixture"``.
-        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"`` (0).
+        init_mean: the constant control of ``init`` when it gets no nominal, and
+            what ``fill="init"`` appends (default 0, the mean of the built-in
+            proposals).
+        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"``
+            (``init_mean``).
 
     Returns:
         The planner.
@@ -566,6 +582,7 @@ def smc_sis(
         proposal=proposal,
         value=value,
         plan_fraction=plan_fraction,
+        init_mean=init_mean,
         fill=fill,
     )
 
