@@ -6,11 +6,11 @@ sequence. Given sample weights ``w_k`` (eq. 8), one EM step is eq. (29)-(33):
 responsibilities ``eta_m(a_k)``, component weights ``omega_{m,k} = eta_m w_k / N_m``,
 then ``mu_m``, ``Sigma_m`` as weighted moments and ``pi_m = N_m / sum N_m``.
 
-Following Alg. 2, the means are initialised independently at random once (here: one
-random constant control per component, so that the components start on different
-headings rather than on white-noise paths that all look alike after a rollout), and
-after each MPC step the means are shifted while ``Sigma`` and ``pi`` are reset to their
-initial values (l. 12), which keeps the mixture from collapsing onto one mode.
+Following Alg. 2, the means are initialised independently at random once (by default
+white noise of std ``init_std`` around the nominal; ``random_init="heading"`` gives each
+component one random constant control instead), and after each MPC step the means are
+shifted while ``Sigma`` and ``pi`` are reset to their initial values (l. 12), which
+keeps the mixture from collapsing onto one mode.
 """
 
 from __future__ import annotations
