@@ -311,7 +311,9 @@ def particle_components(particles: Array, log_weights: Array) -> tuple[Array, Ar
     """The components of a particle posterior: ``(particles[K, H, nu], weights[K])``.
 
     The particles are clipped to the control box (what would be executed) and the
-    weights are ``exp(log_weights)``; this is :attr:`vimpc.types.Planner.components`
-    of the particle planners.
+    weights are ``exp(log_weights)`` renormalised in log space (float32 log-weights of
+    large costs lose digits, so they sum to 1 only to about 1e-5); this is
+    :attr:`vimpc.types.Planner.components` of the particle planners.
     """
-    return jnp.clip(particles, CONTROL_LOW, CONTROL_HIGH), jnp.exp(log_weights)
+    weights = jnp.exp(log_weights - jax.nn.logsumexp(log_weights))
+    return jnp.clip(particles, CONTROL_LOW, CONTROL_HIGH), weights
