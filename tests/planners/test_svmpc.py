@@ -64,7 +64,7 @@ def test_one_particle_eu_equals_mppi(num_iterations):
     mp = mppi(
         horizon=H,
         action_dim=NU,
-        samples_per_particle=64,
+        num_samples=64,
         init_std=sigma,
         temperature=temperature,
         normalize=False,
@@ -103,7 +103,7 @@ def test_one_particle_plc_equals_cem():
     ce = cem(
         horizon=H,
         action_dim=NU,
-        samples_per_particle=50,
+        num_samples=50,
         init_std=sigma,
         smoothing=0.0,
         elite_fraction=0.1,
