@@ -4,9 +4,13 @@ The MBRL loop acts in the true environment one step at a time (Okada & Taniguchi
 2019, https://arxiv.org/abs/1907.04202, alg. 1): the planner call is jitted, the
 environment step is whatever the task provides. A JAX task is wrapped by
 :class:`JaxEnv` (its true dynamics, jitted); a simulator task (``is_jax = False``)
-provides ``make_env()`` (MuJoCo behind :mod:`vimpc.models.mujoco`). Both envs expose
-``reset(key) -> state`` and ``step(key, action) -> next_state`` on NumPy arrays; the
-per-step reward is the task's JAX cost, evaluated once per episode (STYLE.md 10).
+provides ``make_env()`` (MuJoCo behind :mod:`vimpc.models.mujoco`, gymnasium behind
+:mod:`vimpc.tasks.gym_env`). Every env exposes ``reset(key) -> state`` and
+``step(key, action) -> next_state`` on NumPy arrays; the per-step reward is the
+task's JAX cost, evaluated once per episode (STYLE.md 10), unless the env reports
+its own: an env whose ``reward`` attribute is not None after a step gives the
+rewards, and one whose ``done`` attribute is true after a step ends the episode
+there (gymnasium's ``terminated or truncated``).
 """
 
 from __future__ import annotations
@@ -65,14 +69,20 @@ class Episode(NamedTuple):
     Attributes:
         states: ``[T + 1, nx]``.
         actions: ``[T, nu]`` normalised.
-        rewards: ``[T]`` (``-cost``).
+        rewards: ``[T]`` (``-cost``, or the env's own rewards).
         ms_per_step: ``[T]`` wall time of each action choice.
+        terminated: whether the env reported a termination (gymnasium's
+            ``terminated``, not a truncation) at the last step.
+        num_finite: ``[T]`` int, samples with a finite cost at each MPC step
+            (None for random actions).
     """
 
     states: np.ndarray
     actions: np.ndarray
     rewards: np.ndarray
     ms_per_step: np.ndarray
+    terminated: bool = False
+    num_finite: np.ndarray | None = None
 
     @property
     def total_return(self) -> float:
@@ -118,11 +128,11 @@ def run_episode(
         step_fn: called after every step with ``(t, state)`` (progress, interrupts).
 
     Returns:
-        The episode.
+        The episode; shorter than ``length`` when the env reports ``done``.
     """
     key_reset, key_ctrl, key_loop = jax.random.split(key, 3)
     state = env.reset(key_reset)
-    states, actions, times = [state], [], []
+    states, actions, times, env_rewards, num_finite = [state], [], [], [], []
     if controller is not None:
         act = act_fn if act_fn is not None else eqx.filter_jit(controller.act)
         ctrl_state = controller.init(key_ctrl)
@@ -134,15 +144,33 @@ def run_episode(
                 jax.random.uniform(key_plan, (task.action_dim,), jnp.float32, -1.0, 1.0)
             )
         else:
-            action, ctrl_state, _ = act(key_plan, ctrl_state, jnp.asarray(state), model)
+            action, ctrl_state, info = act(
+                key_plan, ctrl_state, jnp.asarray(state), model
+            )
             action = np.asarray(action, np.float32)
+            num_finite.append(int(info.num_finite))
         times.append((time.perf_counter() - start) * 1e3)
         state = env.step(key_env, action)
         states.append(state)
         actions.append(action)
+        reward = getattr(env, "reward", None)
+        if reward is not None:
+            env_rewards.append(reward)
         if step_fn is not None:
             step_fn(t, state)
+        if getattr(env, "done", False):
+            break
     states_arr = np.stack(states).astype(np.float32)
     actions_arr = np.stack(actions).astype(np.float32)
-    rewards = episode_rewards(task, states_arr, actions_arr)
-    return Episode(states_arr, actions_arr, rewards, np.asarray(times))
+    if len(env_rewards) == len(actions):
+        rewards = np.asarray(env_rewards, np.float64)
+    else:
+        rewards = episode_rewards(task, states_arr, actions_arr)
+    return Episode(
+        states_arr,
+        actions_arr,
+        rewards,
+        np.asarray(times),
+        terminated=bool(getattr(env, "terminated", False)),
+        num_finite=np.asarray(num_finite, np.int64) if controller is not None else None,
+    )
