@@ -80,8 +80,10 @@ def make_task(name: str, **overrides) -> Task:
     """The task called ``name`` (or referenced as ``MODULE:NAME``), fields overridden.
 
     Args:
-        name: a key of ``TASKS``, or ``MODULE:NAME`` where MODULE is an importable
-            module or a ``.py`` path and NAME a task or a function returning one.
+        name: a key of ``TASKS``, ``MODULE:NAME`` where MODULE is an importable
+            module or a ``.py`` path and NAME a task or a function returning one, or
+            ``gym:ID`` for the gymnasium environment ID
+            (:mod:`vimpc.tasks.gym_env`).
         **overrides: field values, e.g. ``episode_length=30``.
 
     Returns:
@@ -89,9 +91,15 @@ def make_task(name: str, **overrides) -> Task:
 
     Raises:
         KeyError: for an unknown name; the message lists the valid ones.
-        ValueError: a ``MODULE:NAME`` reference that does not resolve to a task.
+        ValueError: a ``MODULE:NAME`` reference that does not resolve to a task, or
+            a ``gym:ID`` whose environment cannot be made.
         TypeError: an override that is not a field of the task.
     """
+    if name.startswith("gym:"):
+        # Imported here: gymnasium is an extra, needed only for these tasks.
+        from vimpc.tasks.gym_env import make_gym_task
+
+        return make_gym_task(name[len("gym:") :], **overrides)
     if is_reference(name):
         return _replacer(load_task(name))(**overrides)
     if name not in TASKS:
