@@ -161,21 +161,27 @@ def _rate(value: float | None) -> str:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """``vimpc run``: closed-loop episodes and their summary."""
-    from vimpc.experiments.planning import closed_loop, make
+    from vimpc.experiments.planning import closed_loop, host_closed_loop, make
 
     _check_names(args.task, args.planner)
     if args.episodes < 1:
         raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
     settings = parse_settings(args.set)
+    if args.env is not None:
+        # The task gym:ID, planning with the env's own model (tasks/gym_env.py).
+        from vimpc.tasks.gym_env import GYM_PREFIX, run_settings
+
+        args.task = GYM_PREFIX + args.env
+        settings = {**run_settings(args.env), **settings}
     # Builds the task (a MODULE:NAME reference is loaded and checked here) and the
     # planner, so that bad input fails before any output.
     task, _ = make(args.task, args.planner, settings)
-    if not task.is_jax:
+    if not task.is_jax and args.env is None:
         raise UsageError(
             f"task {args.task!r} runs on a simulator with a learned model; use 'vimpc train'"
         )
     _progress(f"running {args.episodes} episodes of {args.planner} on {args.task} ...")
-    summary = closed_loop(
+    summary = (closed_loop if args.env is None else host_closed_loop)(
         args.task,
         args.planner,
         episodes=args.episodes,
@@ -397,9 +403,17 @@ def build_parser() -> argparse.ArgumentParser:
         ("plan", "one open-loop plan"),
     ):
         p = sub.add_parser(name, help=help_text)
-        p.add_argument(
-            "--task", required=True, help="a registered task name or MODULE:NAME"
+        # run: a task or a gymnasium environment as the plant (docs/gym.md).
+        target = p.add_mutually_exclusive_group(required=True) if name == "run" else p
+        target.add_argument(
+            "--task",
+            required=name != "run",
+            help="a registered task name or MODULE:NAME",
         )
+        if name == "run":
+            target.add_argument(
+                "--env", metavar="GYM_ID", help="a gymnasium environment id"
+            )
         p.add_argument("--planner", required=True)
         p.add_argument("--seed", type=int, default=0)
         p.add_argument(

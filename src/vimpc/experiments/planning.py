@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import equinox as eqx
@@ -213,4 +213,89 @@ def closed_loop(
         "compile_s": float(timing.compile_s),
         "steps_without_finite_cost": nonfinite_steps,
         "result": result,
+    }
+
+
+def host_closed_loop(
+    task_name: str,
+    planner_name: str,
+    *,
+    episodes: int = 10,
+    seed: int = 0,
+    overrides: Mapping[str, Any] | None = None,
+    progress_fn: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Closed-loop episodes of a host task (a simulator or gymnasium env).
+
+    The planner plans with the task's own model (``task.oracle_model()``); every
+    episode runs through :func:`vimpc.rl.host.run_episode` with one jitted ``act``,
+    one after another, and ends early when the env terminates.
+
+    Args:
+        task_name: a host task (``gym:ID``, a MuJoCo task) or ``MODULE:NAME``.
+        planner_name: a planner of the registry.
+        episodes: episodes, run one after another.
+        seed: PRNG seed (each episode's env reset is seeded from it).
+        overrides: planner settings (task fields as ``task.<field>``).
+        progress_fn: called with ``(episode, step)`` every 50 steps.
+
+    Returns:
+        The fields of :func:`closed_loop` (``ms_per_step_median`` over every step
+        of every episode, ``success_rate`` None) plus ``returns``, ``steps`` and
+        ``terminated`` per episode; ``result`` is the list of episodes.
+    """
+    from vimpc.rl.host import make_env, run_episode
+
+    task, planner = make(task_name, planner_name, overrides)
+    controller = control.make_controller(planner, task)
+    key_init, key_state, key_run = jax.random.split(jax.random.key(seed), 3)
+    model = task.oracle_model()
+    act = eqx.filter_jit(controller.act)
+    state0 = controller.init(key_init)
+    observation = task.initial_state(key_state)
+    start = time.perf_counter()
+    compiled = act.lower(key_init, state0, observation, model).compile()
+    compile_s = time.perf_counter() - start
+    env = make_env(task)
+    runs = []
+    for index, key in enumerate(jax.random.split(key_run, episodes)):
+
+        def step_fn(t, _, index=index):
+            if progress_fn is not None and (t + 1) % 50 == 0:
+                progress_fn(index, t + 1)
+
+        runs.append(
+            run_episode(
+                key,
+                task,
+                env,
+                length=task.episode_length,
+                controller=controller,
+                act_fn=compiled,
+                model=model,
+                step_fn=step_fn,
+            )
+        )
+    returns = np.asarray([run.total_return for run in runs])
+    mean_cost, ci = cost_summary(-returns)
+    return {
+        "task": task.name,
+        "planner": planner_name,
+        "episodes": episodes,
+        "seed": seed,
+        "success_rate": None,
+        "mean_cost": mean_cost,
+        "cost_ci95": ci,
+        "mean_return": -mean_cost,
+        "ms_per_step_median": float(
+            np.median(np.concatenate([run.ms_per_step for run in runs]))
+        ),
+        "compile_s": compile_s,
+        "steps_without_finite_cost": int(
+            sum(np.sum(run.num_finite == 0) for run in runs)
+        ),
+        "returns": returns.tolist(),
+        "steps": [int(run.actions.shape[0]) for run in runs],
+        "terminated": [bool(run.terminated) for run in runs],
+        "result": runs,
     }

@@ -41,6 +41,9 @@ def _parser() -> argparse.ArgumentParser:
         "--task",
         help="task name (e.g. cartpole_swingup, halfcheetah) or MODULE:NAME",
     )
+    parser.add_argument(
+        "--env", metavar="GYM_ID", help="a gymnasium environment id (task gym:ID)"
+    )
     parser.add_argument("--planner", help="planner name (pets, paets, mppi, cem, ...)")
     parser.add_argument(
         "--episodes", type=int, help="MPC episodes after the random one(s)"
@@ -56,6 +59,11 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _resolve(args) -> tuple[LoopConfig, Path, int, bool]:
+    if args.env is not None:
+        # A gymnasium environment is the task gym:ID (vimpc.tasks.gym_env).
+        if args.task:
+            raise ValueError("--env and --task are mutually exclusive")
+        args.task = f"gym:{args.env}"
     if args.resume:
         out = Path(args.resume)
         meta_file = out / "config.json"
@@ -111,6 +119,12 @@ def main(argv: list[str]) -> int:
     try:
         args = _parser().parse_args(argv)
         config, out, seed, resume = _resolve(args)
+        if not resume:  # the task's tuned loop settings, under the user's --set
+            from vimpc.tasks import make_task
+            from vimpc.tuning import tuned_loop_settings
+
+            tuned = tuned_loop_settings(make_task(config.task))
+            config = apply_overrides(config, tuned)
         if args.episodes is not None:
             config = apply_overrides(config, [f"episodes={args.episodes}"])
         config = apply_overrides(config, args.set)
