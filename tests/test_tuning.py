@@ -6,13 +6,26 @@ import pytest
 from vimpc import tuning
 from vimpc.planners import PLANNERS, build_planner
 from vimpc.tasks import TASKS, make_task
-from vimpc.tuning import TUNING, check_tuning, tuned_planners, tuned_settings
+from vimpc.tasks.gym_env import ENV_SPECS, GYM_PREFIX
+from vimpc.tuning import (
+    LOOP_TUNING,
+    TUNING,
+    check_tuning,
+    tuned_loop_settings,
+    tuned_planners,
+    tuned_settings,
+)
 
 ENTRIES = sorted((task, planner) for task, row in TUNING.items() for planner in row)
 
 
+def _spec(name):
+    # Gymnasium environments are tasks named by their env id, made as gym:ID.
+    return name if name in TASKS else GYM_PREFIX + name
+
+
 def test_the_config_names_only_registered_tasks_and_planners():
-    assert set(TUNING) <= set(TASKS)
+    assert set(TUNING) | set(LOOP_TUNING) <= set(TASKS) | set(ENV_SPECS)
     for row in TUNING.values():
         assert set(row) <= set(PLANNERS)
 
@@ -20,7 +33,9 @@ def test_the_config_names_only_registered_tasks_and_planners():
 @pytest.mark.parametrize("task_name, planner", ENTRIES)
 def test_every_entry_builds(task_name, planner):
     # Every key is a setting of the factory, so nothing is dropped on the way.
-    task = make_task(task_name)
+    if task_name not in TASKS:
+        pytest.importorskip("gymnasium")
+    task = make_task(_spec(task_name))
     settings = tuned_settings(task, planner)
     built = build_planner(
         planner, horizon=task.horizon, action_dim=task.action_dim, defaults=settings
@@ -86,3 +101,15 @@ def test_planar_nav_keeps_the_table3_ratios():
     )
     assert tuned_settings("planar_nav", "mppi")["temperature"] == 1e3  # alpha = 1e-3
     assert tuned_settings("planar_nav", "cem")["elite_fraction"] == 0.1
+
+
+def test_loop_tuning_applies_under_the_users_settings(monkeypatch):
+    from vimpc.rl.config import LoopConfig, apply_overrides
+
+    assert tuned_loop_settings("cartpole_swingup") == ()
+    tuned = tuned_loop_settings("Pendulum-v1")
+    config = apply_overrides(LoopConfig(), tuned + ("num_particles=2",))
+    assert (config.num_particles, config.hidden) == (2, (200, 200, 200))
+    monkeypatch.setitem(LOOP_TUNING, "pointmass_wall", ("num_particle=3",))
+    with pytest.raises(ValueError, match="loop tuning for task 'pointmass_wall'"):
+        check_tuning()

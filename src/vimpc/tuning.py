@@ -236,6 +236,36 @@ TUNING: dict[str, dict[str, Mapping[str, Any]]] = {
     "ant": _locomotion(),
     "hopper": _locomotion(),
     "walker2d": _locomotion(),
+    # Gymnasium environments (vimpc.tasks.gym_env), named by their env id.
+    "Pendulum-v1": {
+        # mbrl-lib's PETS plans 15 steps ahead; with the JAX replica of the
+        # dynamics, 15 steps leave 2 of 20 random starts hanging (return -1500),
+        # 20 steps none. 100 samples x 5 iterations fit a 2-core CPU.
+        "pets": {"num_samples": 100, "horizon": 20},
+    },
+    "InvertedPendulum-v5": {
+        # The motor's gear is 100, so the default std 0.5 (1.5 of the [-3, 3]
+        # range) topples the pole within ~4 steps; 0.05 keeps most sequences up
+        # for 15 steps. The alive reward is flat among sequences that survive the
+        # horizon: 50 steps (2 s) is the shortest that held the pole for 400 steps
+        # with the true simulator (30 drifts into the rail within 100-350).
+        "mppi": {
+            "num_samples": 64,
+            "num_iterations": 1,
+            "init_std": 0.05,
+            "horizon": 50,
+        },
+    },
+}
+
+#: Settings of the MBRL loop (``vimpc train``) per task, in ``--set`` form
+#: (``LoopConfig`` fields, ``train.<field>``), applied to a new run before the
+#: user's ``--set``. The loop's defaults are table 4's (P = 20, members 4 x 200),
+#: sized for MuJoCo locomotion on a GPU.
+LOOP_TUNING: dict[str, tuple[str, ...]] = {
+    # mbrl-lib's PETS on Pendulum: members 3 x 200; P = 5 particles (mbrl-lib 20)
+    # fit the 2-core CPU.
+    "Pendulum-v1": ("num_particles=5", "hidden=200,200,200"),
 }
 
 
@@ -277,6 +307,14 @@ def tuned_settings(task: Any, planner: str) -> dict[str, Any]:
     return dict(entry)
 
 
+def tuned_loop_settings(task: Any) -> tuple[str, ...]:
+    """The tuned MBRL loop settings of ``task`` (a task or its name; ``()`` if none).
+
+    The strings have the ``--set`` form of :func:`vimpc.rl.config.apply_overrides`.
+    """
+    return tuple(LOOP_TUNING.get(_task_name(task), ()))
+
+
 def tuned_planners(task: Any) -> tuple[str, ...]:
     """The planners that have tuned settings for ``task`` (a task or its name)."""
     return tuple(sorted(TUNING.get(_task_name(task), {})))
@@ -291,11 +329,27 @@ def check_tuning() -> None:
     """Look up every entry of :data:`TUNING`, so that a bad key raises.
 
     Raises:
-        ValueError: the first entry with a key its factory does not accept.
+        ValueError: the first entry with a key its factory does not accept, or a
+            loop setting that ``LoopConfig`` does not have.
     """
+    from vimpc.rl.config import LoopConfig, apply_overrides
+
     for name, row in TUNING.items():
         for planner in row:
             tuned_settings(name, planner)
+    for name, settings in LOOP_TUNING.items():
+        try:
+            apply_overrides(LoopConfig(), settings)
+        except ValueError as err:
+            raise ValueError(f"loop tuning for task {name!r}: {err}") from None
 
 
-__all__ = ["TUNING", "check_tuning", "tuned_planners", "tuned_settings", "tuned_tasks"]
+__all__ = [
+    "LOOP_TUNING",
+    "TUNING",
+    "check_tuning",
+    "tuned_loop_settings",
+    "tuned_planners",
+    "tuned_settings",
+    "tuned_tasks",
+]
