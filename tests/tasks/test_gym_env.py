@@ -123,12 +123,28 @@ def test_planning_stops_counting_at_termination():
     controls = jnp.stack([jnp.zeros((20, 1)), jnp.ones((20, 1))])
     states, costs = problem.rollout(jax.random.key(0), controls)
     alive = np.asarray(states[:, 0, :, -1])
-    # At rest the pole stays up; full thrust topples it, and its rollout is then
-    # credited only with the steps before (each alive step costs -1).
-    assert costs[0, 0] == -20.0 and alive[0].min() == 1.0
+    # At rest the pole stays up (20 alive steps, -1 each, plus the terminal cost
+    # of where it ends); full thrust topples it, and its rollout is then credited
+    # only with the steps before, without a terminal cost.
+    assert alive[0].min() == 1.0
+    terminal = task.terminal_cost(states[0, 0, -1, :-1])
+    assert 0.0 <= terminal < 1.0 and costs[0, 0] == -20.0 + terminal
     first_dead = int(np.argmin(alive[1]))
     assert 0 < first_dead < 20 and not alive[1, first_dead:].any()
     assert costs[1, 0] == -(first_dead - 1)
+
+
+def test_inverted_pendulum_terminal_cost_only_ranks_survivors():
+    task = make_task("gym:InvertedPendulum-v5", state="qpos_qvel")
+    rest = jnp.zeros(4, jnp.float32)
+    at_rail = jnp.asarray([1.0, 0.1, 0.5, 0.5], jnp.float32)
+    assert task.terminal_cost(rest) == 0.0
+    # Below one step's reward: surviving one step longer always costs less.
+    assert 0.5 < task.terminal_cost(at_rail) < 1.0
+    problem = task.problem(rest)
+    for state, alive in ((at_rail, 1.0), (at_rail, 0.0)):
+        flagged = jnp.concatenate([state, jnp.asarray([alive])])
+        assert problem.terminal_fn(flagged) == alive * task.terminal_cost(state)
 
 
 def test_episodes_end_at_termination_and_truncation(key):
@@ -286,7 +302,9 @@ def test_cli_train_env_records_the_env_rewards(capsys, tmp_path):
 
 @pytest.mark.slow
 def test_inverted_pendulum_mppi_keeps_the_pole_up_with_the_simulator():
-    # 300 steps (12 s) of the tuned MPPI with the true simulator: never terminates.
+    # vimpc run --env's setting: gymnasium's 1000-step episode, the tuned MPPI and
+    # the true simulator. The pole never leaves |angle| <= 0.2 (the alive reward is
+    # 1 per step) and the cart stays clear of the rail's ends at +-1.
     from vimpc.experiments.planning import host_closed_loop
 
     summary = host_closed_loop(
@@ -294,7 +312,8 @@ def test_inverted_pendulum_mppi_keeps_the_pole_up_with_the_simulator():
         "mppi",
         episodes=1,
         seed=1,
-        overrides={"task.state": "qpos_qvel", "task.episode_length": 300},
+        overrides=gym_env.run_settings("InvertedPendulum-v5"),
     )
-    assert summary["steps"] == [300] and summary["terminated"] == [False]
-    assert summary["returns"] == [300.0]
+    assert summary["steps"] == [1000] and summary["terminated"] == [False]
+    assert summary["returns"] == [1000.0]
+    assert np.abs(summary["result"][0].states[:, 0]).max() < 0.9

@@ -52,6 +52,7 @@ _INSTALL = "pip install 'gymnasium[mujoco]' (or vimpc[mujoco])"
 RewardFn = Callable[[Array, Array, Array], Array]
 TerminationFn = Callable[[Array, Array, Array], Array]
 DynamicsFn = Callable[[Array, Array], Array]
+TerminalFn = Callable[[Array], Array]
 
 
 class EnvSpec(NamedTuple):
@@ -66,12 +67,16 @@ class EnvSpec(NamedTuple):
             dynamics that ``vimpc run`` plans with, or None (MuJoCo envs plan with
             the simulator).
         horizon: default planning horizon H (steps).
+        terminal_fn: ``(obs) -> cost`` of the last planned observation, or None
+            (0). Not part of the env's reward: a value heuristic for rewards that
+            say nothing about the state a plan ends in.
     """
 
     reward_fn: RewardFn
     termination_fn: TerminationFn | None = None
     dynamics_fn: DynamicsFn | None = None
     horizon: int = 30
+    terminal_fn: TerminalFn | None = None
 
 
 # Pendulum-v1 (gymnasium/envs/classic_control/pendulum.py): g = 10, m = l = 1,
@@ -118,6 +123,20 @@ def inverted_pendulum_reward(obs: Array, action: Array, next_obs: Array) -> Arra
     return jnp.where(done, 0.0, 1.0).astype(next_obs.dtype)
 
 
+def inverted_pendulum_terminal(obs: Array) -> Array:
+    """``1 - exp(-d^2)`` in ``[0, 1)``, ``d^2 = x^2 + (angle / 0.2)^2 + 0.1 (v^2 + w^2)``.
+
+    The alive reward is the same for every sequence that survives the horizon, so a
+    plan may end anywhere short of termination (at the rail, falling), and the next
+    plans cannot recover. This terminal cost prefers plans that end near rest in
+    the middle of the rail; it stays below one step's reward, so a sequence that
+    survives longer always costs less.
+    """
+    x, angle, velocity, angular_velocity = obs[0], obs[1], obs[2], obs[3]
+    spread = x**2 + (angle / 0.2) ** 2 + 0.1 * (velocity**2 + angular_velocity**2)
+    return 1.0 - jnp.exp(-spread)
+
+
 ENV_SPECS: dict[str, EnvSpec] = {
     "Pendulum-v1": EnvSpec(
         reward_fn=pendulum_reward, dynamics_fn=pendulum_dynamics, horizon=30
@@ -126,6 +145,7 @@ ENV_SPECS: dict[str, EnvSpec] = {
         reward_fn=inverted_pendulum_reward,
         termination_fn=inverted_pendulum_termination,
         horizon=30,
+        terminal_fn=inverted_pendulum_terminal,
     ),
 }
 
@@ -366,6 +386,13 @@ class GymTask(Task):
         )
         return -jnp.reshape(reward, ()).astype(state.dtype)
 
+    def terminal_cost(self, state: Array) -> Array:
+        """The spec's terminal cost of the last planned state (0 without one)."""
+        if self.cost_fn is not None or self.spec.terminal_fn is None:
+            return jnp.zeros((), state.dtype)
+        cost = self.spec.terminal_fn(self.observation(state))
+        return jnp.reshape(cost, ()).astype(state.dtype)
+
     def terminated(self, state: Array, action: Array, next_state: Array) -> Array:
         """The spec's termination of one transition (bool scalar; False without)."""
         if not self.is_terminating:
@@ -452,7 +479,8 @@ class GymTask(Task):
         return jnp.where(state[-1] > 0, cost, jnp.zeros_like(cost))
 
     def _alive_terminal(self, state: Array) -> Array:
-        return self.terminal_cost(state[:-1])
+        cost = self.terminal_cost(state[:-1])
+        return jnp.where(state[-1] > 0, cost, jnp.zeros_like(cost))
 
 
 class _Absorbing(eqx.Module):
@@ -593,6 +621,7 @@ __all__ = [
     "GymTask",
     "env_info",
     "inverted_pendulum_reward",
+    "inverted_pendulum_terminal",
     "inverted_pendulum_termination",
     "make_gym_task",
     "pendulum_dynamics",
