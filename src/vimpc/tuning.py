@@ -244,16 +244,19 @@ TUNING: dict[str, dict[str, Mapping[str, Any]]] = {
         "pets": {"num_samples": 100, "horizon": 20},
     },
     "InvertedPendulum-v5": {
-        # The motor's gear is 100, so the default std 0.5 (1.5 of the [-3, 3]
-        # range) topples the pole within ~4 steps; 0.05 keeps most sequences up
-        # for 15 steps. The alive reward is flat among sequences that survive the
-        # horizon: 50 steps (2 s) is the shortest that held the pole for 400 steps
-        # with the true simulator (30 drifts into the rail within 100-350).
+        # The motor's gear is 100: at the default std 0.5 (1.5 of the [-3, 3]
+        # range) sampled sequences topple the pole within a few steps. The alive
+        # reward ties every sequence that survives, so the terminal cost (below
+        # one step's reward) is what ranks them; the min-max normalisation would
+        # squash it next to the spread of the failing ones, hence raw costs and a
+        # temperature of 0.02 (a terminal difference of 0.1 weighs e^5).
         "mppi": {
             "num_samples": 64,
             "num_iterations": 1,
-            "init_std": 0.05,
-            "horizon": 50,
+            "init_std": 0.1,
+            "normalize": False,
+            "temperature": 0.02,
+            "horizon": 10,
         },
     },
 }
