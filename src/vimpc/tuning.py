@@ -238,9 +238,9 @@ TUNING: dict[str, dict[str, Mapping[str, Any]]] = {
     "walker2d": _locomotion(),
     # Gymnasium environments (vimpc.tasks.gym_env), named by their env id.
     "Pendulum-v1": {
-        # mbrl-lib's PETS plans 15 steps ahead; with the JAX replica of the
-        # dynamics, 15 steps leave 2 of 20 random starts hanging (return -1500),
-        # 20 steps none. 100 samples x 5 iterations fit a 2-core CPU.
+        # 20 steps (1 s; mbrl-lib: 15): from some random starts hanging down a
+        # shorter plan never swings up. 100 samples x 5 iterations fit a 2-core
+        # CPU.
         "pets": {"num_samples": 100, "horizon": 20},
     },
     "InvertedPendulum-v5": {
@@ -266,8 +266,8 @@ TUNING: dict[str, dict[str, Mapping[str, Any]]] = {
 #: user's ``--set``. The loop's defaults are table 4's (P = 20, members 4 x 200),
 #: sized for MuJoCo locomotion on a GPU.
 LOOP_TUNING: dict[str, tuple[str, ...]] = {
-    # mbrl-lib's PETS on Pendulum: members 3 x 200; P = 5 particles (mbrl-lib 20)
-    # fit the 2-core CPU.
+    # mbrl-lib's PETS on Pendulum: members 3 x 200; P = 5 particles (mbrl-lib:
+    # 20) fit a 2-core CPU.
     "Pendulum-v1": ("num_particles=5", "hidden=200,200,200"),
 }
 
