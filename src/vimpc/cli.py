@@ -172,7 +172,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         from vimpc.tasks.gym_env import GYM_PREFIX, run_settings
 
         args.task = GYM_PREFIX + args.env
-        settings = {**run_settings(args.env), **settings}
+        settings = run_settings(args.env, settings)
     # Builds the task (a MODULE:NAME reference is loaded and checked here) and the
     # planner, so that bad input fails before any output.
     task, _ = make(args.task, args.planner, settings)

@@ -312,8 +312,28 @@ def test_inverted_pendulum_mppi_keeps_the_pole_up_with_the_simulator():
         "mppi",
         episodes=1,
         seed=1,
-        overrides=gym_env.run_settings("InvertedPendulum-v5"),
+        overrides=gym_env.run_settings("InvertedPendulum-v5", {}),
     )
     assert summary["steps"] == [1000] and summary["terminated"] == [False]
     assert summary["returns"] == [1000.0]
     assert np.abs(summary["result"][0].states[:, 0]).max() < 0.9
+
+
+def test_run_settings_pick_the_simulator_for_mujoco_envs():
+    assert gym_env.run_settings("InvertedPendulum-v5", {}) == {
+        "task.state": "qpos_qvel"
+    }
+    assert gym_env.run_settings("InvertedPendulum-v5", {"task.state": "obs"}) == {
+        "task.state": "obs"
+    }
+    assert gym_env.run_settings("Pendulum-v1", {"horizon": 5}) == {"horizon": 5}
+
+
+def test_cost_fn_reference_from_a_file(tmp_path):
+    path = tmp_path / "costs.py"
+    path.write_text("def effort(s, a, s_next):\n    return (a**2).sum()\n")
+    task = make_task("gym:Pendulum-v1", cost_fn=f"{path}:effort")
+    state = jnp.zeros(3, jnp.float32)
+    assert task.cost(state, jnp.ones(1, jnp.float32), state) == 4.0  # (2 N m)^2
+    with pytest.raises(ValueError, match="has no name 'nope'"):
+        make_task("gym:Pendulum-v1", cost_fn=f"{path}:nope")

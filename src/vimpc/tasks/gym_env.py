@@ -173,12 +173,28 @@ class EnvInfo(NamedTuple):
     skipped_qpos: int | None
 
 
-def _make(env_id: str, **kwargs):
-    """``gym.make`` with every failure as one ValueError line."""
+def _gymnasium(env_id: str):
     try:
-        import gymnasium as gym
+        import gymnasium
     except ImportError:
         raise ValueError(f"--env {env_id!r} needs gymnasium: {_INSTALL}") from None
+    return gymnasium
+
+
+def _check_registered(env_id: str) -> None:
+    """Raise one ValueError line unless gymnasium has ``env_id`` (no env is made)."""
+    gym = _gymnasium(env_id)
+    try:
+        gym.spec(env_id)
+    except gym.error.Error as err:
+        raise ValueError(
+            f"unknown gymnasium environment {env_id!r}: {str(err).strip()}"
+        ) from None
+
+
+def _make(env_id: str, **kwargs):
+    """``gym.make`` with every failure as one ValueError line."""
+    gym = _gymnasium(env_id)
     try:
         return gym.make(env_id, **kwargs)
     except gym.error.DependencyNotInstalled as err:
@@ -293,9 +309,19 @@ class GymTask(Task):
     action_high: tuple[float, ...] = dataclasses.field(init=False, default=())
 
     def __post_init__(self):
-        info = env_info(self.env_id)
         spec = ENV_SPECS.get(self.env_id)
         put = functools.partial(object.__setattr__, self)
+        if isinstance(self.cost_fn, str):
+            put("cost_fn", _load_cost(self.cost_fn))
+        if self.cost_fn is None and spec is None:
+            # Checked before the env is made (making some prints MuJoCo warnings).
+            _check_registered(self.env_id)
+            raise ValueError(
+                f"no reward function for {self.env_id!r}: vimpc has them for "
+                f"{', '.join(sorted(ENV_SPECS))}; give one as --set "
+                "task.cost_fn=MODULE:NAME (a JAX cost of (state, action, next_state))"
+            )
+        info = env_info(self.env_id)
         if self.state not in STATES:
             raise ValueError(
                 f"task.state must be one of {', '.join(STATES)}, got {self.state!r}"
@@ -304,14 +330,6 @@ class GymTask(Task):
             raise ValueError(
                 f"{self.env_id!r} is not a MuJoCo environment: task.state=qpos_qvel "
                 "needs one (use task.state=obs)"
-            )
-        if isinstance(self.cost_fn, str):
-            put("cost_fn", _load_cost(self.cost_fn))
-        if self.cost_fn is None and spec is None:
-            raise ValueError(
-                f"no reward function for {self.env_id!r}: vimpc has them for "
-                f"{', '.join(sorted(ENV_SPECS))}; give one as --set "
-                "task.cost_fn=MODULE:NAME (a JAX cost of (state, action, next_state))"
             )
         if (
             self.cost_fn is None
@@ -608,9 +626,20 @@ def make_gym_task(env_id: str, **overrides) -> GymTask:
     return GymTask(env_id=env_id, **overrides)
 
 
-def run_settings(env_id: str) -> dict[str, Any]:
-    """Task settings of ``vimpc run --env``: MuJoCo envs plan with their simulator."""
-    return {"task.state": "qpos_qvel"} if env_info(env_id).is_mujoco else {}
+def run_settings(env_id: str, settings: dict[str, Any]) -> dict[str, Any]:
+    """``vimpc run --env``'s settings: MuJoCo envs plan with their simulator.
+
+    Args:
+        env_id: the gymnasium id.
+        settings: the user's ``--set`` values, which win.
+
+    Returns:
+        ``settings`` with ``task.state = "qpos_qvel"`` added for a MuJoCo env.
+    """
+    if env_id not in ENV_SPECS and "task.cost_fn" not in settings:
+        return dict(settings)  # the task will refuse it (no reward function)
+    default = {"task.state": "qpos_qvel"} if env_info(env_id).is_mujoco else {}
+    return {**default, **settings}
 
 
 __all__ = [
