@@ -94,7 +94,11 @@ def test_planar_nav_keeps_the_table3_ratios():
     # sigma^2 = 100 in units of max_accel = 50 m/s^2; epsilon = sigma^2.
     np.testing.assert_allclose((sv["noise_std"] * max_accel) ** 2, 100.0)
     np.testing.assert_allclose(sv["step_size"], sv["noise_std"] ** 2)
-    assert (sv["num_samples"], sv["warmstart_iterations"], sv["num_iterations"]) == (
+    assert (
+        sv["samples_per_particle"],
+        sv["warmstart_iterations"],
+        sv["num_iterations"],
+    ) == (
         8,
         30,
         1,
@@ -108,8 +112,8 @@ def test_loop_tuning_applies_under_the_users_settings(monkeypatch):
 
     assert tuned_loop_settings("cartpole_swingup") == ()
     tuned = tuned_loop_settings("Pendulum-v1")
-    config = apply_overrides(LoopConfig(), tuned + ("num_particles=2",))
-    assert (config.num_particles, config.hidden) == (2, (200, 200, 200))
+    config = apply_overrides(LoopConfig(), tuned + ("rollouts_per_sample=2",))
+    assert (config.rollouts_per_sample, config.hidden) == (2, (200, 200, 200))
     monkeypatch.setitem(LOOP_TUNING, "pointmass_wall", ("num_particle=3",))
     with pytest.raises(ValueError, match="loop tuning for task 'pointmass_wall'"):
         check_tuning()

@@ -16,7 +16,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
+from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PyTree
 
 CostFn = Callable[[Array, Array, Array], Array]
 TerminalFn = Callable[[Array], Array]
@@ -53,7 +53,7 @@ class ModelProblem(eqx.Module):
         cost_fn: static ``(state[nx], action[nu], next_state[nx]) -> cost`` of one
             transition, action in normalised units.
         terminal_fn: static ``(state[nx]) -> cost`` of the final state.
-        num_particles: static P, trajectory samples per sequence.
+        rollouts_per_sample: static P, trajectory samples per sequence.
         action_dim: static nu.
     """
 
@@ -61,12 +61,14 @@ class ModelProblem(eqx.Module):
     state: Array
     cost_fn: CostFn = eqx.field(static=True)
     terminal_fn: TerminalFn = eqx.field(static=True, default=_zero_terminal)
-    num_particles: int = eqx.field(static=True, default=1)
+    rollouts_per_sample: int = eqx.field(static=True, default=1)
     action_dim: int = eqx.field(static=True, default=1)
 
     def __check_init__(self):
-        if self.num_particles < 1:
-            raise ValueError(f"num_particles must be >= 1, got {self.num_particles}")
+        if self.rollouts_per_sample < 1:
+            raise ValueError(
+                f"rollouts_per_sample must be >= 1, got {self.rollouts_per_sample}"
+            )
 
     def rollout(self, key: Key, controls: Array) -> tuple[Array, Array]:
         """Roll out every sequence P times.
@@ -80,9 +82,9 @@ class ModelProblem(eqx.Module):
         """
         check_controls(controls, None, self.action_dim)
         num, horizon, _ = controls.shape
-        rows = num * self.num_particles
+        rows = num * self.rollouts_per_sample
         controls = jnp.clip(controls, CONTROL_LOW, CONTROL_HIGH)
-        actions = jnp.repeat(controls, self.num_particles, axis=0)  # [R, H, nu]
+        actions = jnp.repeat(controls, self.rollouts_per_sample, axis=0)  # [R, H, nu]
         key_init, key_steps = jax.random.split(key)
         rollout_state = self.model.init_rollout(key_init, rows)
         states0 = jnp.broadcast_to(self.state, (rows,) + self.state.shape)
@@ -100,20 +102,47 @@ class ModelProblem(eqx.Module):
         costs = step_costs.sum(axis=0) + jax.vmap(self.terminal_fn)(final)
         traj = jnp.concatenate([states0[None], traj], axis=0)  # [H + 1, R, nx]
         traj = jnp.swapaxes(traj, 0, 1).reshape(
-            (num, self.num_particles, horizon + 1) + self.state.shape
+            (num, self.rollouts_per_sample, horizon + 1) + self.state.shape
         )
-        return traj, costs.reshape(num, self.num_particles)
+        return traj, costs.reshape(num, self.rollouts_per_sample)
 
     def evaluate(self, key: Key, controls: Array) -> Array:
         """Costs ``[N, P]`` of ``controls[N, H, nu]`` (DESIGN.md section 3)."""
         return self.rollout(key, controls)[1]
 
-    def step(self, key: Key, states: Array, actions: Array) -> tuple[Array, Array]:
-        """One batched transition: ``(next_states[N, nx], costs[N])``."""
+    def init_step(self, key: Key, num_rows: int) -> PyTree:
+        """The model's per-row rollout state for :meth:`step` (DESIGN.md section 3).
+
+        Args:
+            key: randomness of what stays fixed (a TS-infinity member per row).
+            num_rows: N, the rows that will be stepped.
+
+        Returns:
+            ``model.init_step(key, num_rows)``: None, or leaves with the rows on their
+            leading axis, which a planner resamples along with the states.
+        """
+        return self.model.init_step(key, num_rows)
+
+    def step(
+        self, key: Key, step_state: PyTree, states: Array, actions: Array
+    ) -> tuple[Array, Array]:
+        """One batched transition: ``(next_states[N, nx], costs[N])``.
+
+        Args:
+            key: randomness of the model (noise, TS1 assignment).
+            step_state: from :meth:`init_step`, with the rows of ``states``.
+            states: ``[N, nx]``.
+            actions: ``[N, nu]`` normalised; clipped to ``[-1, 1]``.
+
+        Returns:
+            ``(next_states[N, nx], costs[N])``.
+        """
         actions = jnp.clip(actions, CONTROL_LOW, CONTROL_HIGH)
-        key_init, key_step = jax.random.split(key)
-        rollout_state = self.model.init_rollout(key_init, states.shape[0])
-        next_states = self.model.step(key_step, rollout_state, states, actions)
+        # The model steps with the second half, so that a fixed key gives the same
+        # transitions as when the first half drew a rollout state here.
+        key_unused, key_step = jax.random.split(key)
+        del key_unused
+        next_states = self.model.step(key_step, step_state, states, actions)
         return next_states, jax.vmap(self.cost_fn)(states, actions, next_states)
 
     def with_state(self, state: Array) -> ModelProblem:

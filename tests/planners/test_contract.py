@@ -15,6 +15,7 @@ SMALL = {
     "num_samples": 24,
     "num_iterations": 2,
     "num_particles": 3,
+    "samples_per_particle": 24,
     "warmstart_iterations": 2,
     "num_components": 3,
 }
@@ -149,6 +150,19 @@ def test_posterior_shapes(setup):
     controls, log_w = planner.posterior(jax.random.key(8), new_state, 5)
     assert controls.shape == (5, H, task.action_dim) and log_w.shape == (5,)
     np.testing.assert_allclose(float(jax.nn.logsumexp(log_w)), 0.0, atol=1e-5)
+
+
+def test_components_are_weighted_sequences_in_bounds(setup):
+    # Every registered planner summarises its posterior by components (K >= 1).
+    _, task, planner, _, _, _, (_, new_state, _) = setup
+    assert planner.components is not None
+    means, weights = jax.jit(planner.components)(new_state)
+    assert means.ndim == 3 and means.shape[1:] == (H, task.action_dim)
+    assert weights.shape == (means.shape[0],) and means.dtype == jnp.float32
+    assert np.all(np.abs(np.asarray(means)) <= 1.0)
+    assert np.all(np.asarray(weights) >= 0.0)
+    # Weights are exp of normalised log-weights (float32).
+    np.testing.assert_allclose(float(weights.sum()), 1.0, rtol=1e-5)
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 
 from vimpc import optimality as opt
+from vimpc.models.ensemble import ProbabilisticEnsemble
+from vimpc.models.normalizer import Normalizer
 from vimpc.planners import PLANNERS, build_planner
 from vimpc.planners.proposals import (
     FunctionValue,
@@ -21,12 +23,12 @@ from vimpc.planners.proposals import (
 )
 from vimpc.planners.smc import (
     normalized_ess,
-    resample,
     smc,
     smc_particles,
     smc_sir,
     smc_sis,
 )
+from vimpc.rollout import ModelProblem
 from vimpc.tasks import make_task
 from vimpc.tuning import tuned_settings
 from vimpc.types import PlanInfo
@@ -39,16 +41,19 @@ class LineProblem(eqx.Module):
     target: float = eqx.field(static=True, default=0.3)
     constant: bool = eqx.field(static=True, default=False)
 
-    def step(self, key, states, actions):
-        del key
+    def init_step(self, key, num_rows):
+        return None
+
+    def step(self, key, step_state, states, actions):
+        del key, step_state
         nxt = states + 0.1 * actions
         cost = jnp.sum((nxt - self.target) ** 2, axis=-1)
         return nxt, (jnp.zeros_like(cost) if self.constant else cost)
 
 
 class NaNProblem(LineProblem):
-    def step(self, key, states, actions):
-        nxt, cost = super().step(key, states, actions)
+    def step(self, key, step_state, states, actions):
+        nxt, cost = super().step(key, step_state, states, actions)
         return nxt, jnp.full_like(cost, jnp.nan)
 
 
@@ -105,50 +110,6 @@ def test_planner_ess_is_n_when_weights_stay_uniform():
     )
     np.testing.assert_allclose(np.asarray(info.ess_per_depth), 32.0, rtol=1e-5)
     np.testing.assert_allclose(np.asarray(info.log_weights), -math.log(32), atol=1e-6)
-
-
-# --- resampling ----------------------------------------------------------------
-
-
-@pytest.mark.parametrize("method", ["multinomial", "systematic"])
-def test_resampling_preserves_weighted_mean(method):
-    n = 20000
-    key_x, key_w, key_r = jax.random.split(jax.random.key(3), 3)
-    x = jax.random.normal(key_x, (n,), jnp.float32)
-    log_w = 2.0 * jax.random.normal(key_w, (n,), jnp.float32)
-    w = np.exp(np.asarray(opt.normalize(log_w), np.float64))
-    xs = np.asarray(x, np.float64)
-    mean = np.sum(w * xs)
-    var = np.sum(w * (xs - mean) ** 2)
-    idx = np.asarray(resample(key_r, log_w, method))
-    assert idx.shape == (n,) and idx.min() >= 0 and idx.max() < n
-    # Multinomial: the resampled mean has standard error sqrt(var / N); 5 standard
-    # errors. Systematic resampling has a smaller variance, so the same bound holds.
-    tol = 5.0 * math.sqrt(var / n)
-    assert abs(xs[idx].mean() - mean) < tol
-    # Each index is drawn about N w_i times (here for the heaviest particle).
-    top = int(np.argmax(w))
-    counts = np.bincount(idx, minlength=n)
-    assert abs(counts[top] - n * w[top]) < 5.0 * math.sqrt(n * w[top]) + 1.0
-
-
-def test_systematic_is_identity_for_uniform_weights():
-    idx = resample(jax.random.key(0), jnp.zeros((64,), jnp.float32), "systematic")
-    np.testing.assert_array_equal(np.asarray(idx), np.arange(64))
-
-
-def test_resample_ignores_minus_inf_and_survives_all_minus_inf():
-    log_w = jnp.full((10,), -jnp.inf, jnp.float32).at[3].set(0.0)
-    for method in ("multinomial", "systematic"):
-        assert set(np.asarray(resample(jax.random.key(1), log_w, method)).tolist()) == {
-            3
-        }
-        idx = resample(
-            jax.random.key(1), jnp.full((10,), -jnp.inf, jnp.float32), method
-        )
-        assert np.all((np.asarray(idx) >= 0) & (np.asarray(idx) < 10))
-    with pytest.raises(ValueError, match="resampling"):
-        resample(jax.random.key(0), log_w, "stratified")
 
 
 # --- closed forms and limits ---------------------------------------------------
@@ -320,6 +281,56 @@ def test_ancestry_is_consistent_with_the_model(name):
     if name == "smc_sir":
         # Resampling duplicated ancestries: fewer distinct first actions than particles.
         assert len(np.unique(np.asarray(parts.actions[:, 0, 0]))) < 128
+
+
+class ShiftMember(eqx.Module):
+    """A mock member: ``delta = member_id + 1`` in every state dim, no noise."""
+
+    member_id: jax.Array
+
+    def __call__(self, x):
+        mean = jnp.broadcast_to(self.member_id + 1.0, (x.shape[0], 1))
+        return mean.astype(jnp.float32), jnp.full((x.shape[0], 1), -60.0, jnp.float32)
+
+
+def test_tsinf_particle_keeps_its_member_through_resampling():
+    # Two deterministic members that differ (+1 and +2 per step): under TS-infinity
+    # every SIR particle's traced-back trajectory must move by one member's step at
+    # every depth, however often resampling duplicated or dropped its ancestors.
+    model = ProbabilisticEnsemble(
+        members=ShiftMember(jnp.arange(2, dtype=jnp.float32)),
+        normalizer=Normalizer.identity(2),
+        output_normalizer=Normalizer.identity(1),
+        state_dim=1,
+        action_dim=1,
+        num_members=2,
+        propagation="tsinf",
+        deterministic=True,
+    )
+    problem = ModelProblem(
+        model=model,
+        state=jnp.zeros((1,), jnp.float32),
+        # Costs of the actions alone: neither member is favoured, both survive.
+        cost_fn=lambda s, a, n: jnp.sum(a**2),
+        action_dim=1,
+    )
+    sweep = jax.jit(
+        lambda key: smc_particles(
+            key,
+            problem,
+            proposal=GaussianProposal(0.5),
+            value=ZeroValue(),
+            nominal=jnp.zeros((6, 1), jnp.float32),
+            num_samples=16,
+            resampling="multinomial",
+        )
+    )
+    parts = sweep(jax.random.key(1))
+    steps = np.diff(np.asarray(parts.states)[:, :, 0], axis=1)  # [N, H]
+    np.testing.assert_array_equal(steps, np.repeat(steps[:, :1], 6, axis=1))
+    assert set(np.unique(steps).tolist()) == {1.0, 2.0}
+    # Resampling did act: ancestries were duplicated.
+    assert len(np.unique(np.asarray(parts.actions[:, 0, 0]))) < 16
 
 
 def test_sir_concentrates_sis_degenerates():
@@ -542,3 +553,29 @@ def test_closed_loop_reaches_the_goal(task_name):
     dist = np.linalg.norm(positions - np.asarray(task.goal)[None, None], axis=-1)
     assert np.all(dist.min(axis=1) < task.goal_radius)
     assert np.all(np.asarray(result.states[:, -1, 2]) < 0.5)
+
+
+@pytest.mark.parametrize("factory", ["smc_sir", "smc_sis"])
+def test_presets_keep_the_value_they_are_given(factory):
+    # The value reaches the planner's state (a mutant of smc_sir that dropped
+    # value=value ran with V = 0 and survived); no plan, so no compile.
+    value = FunctionValue(lambda states: -jnp.sum(states**2, axis=-1))
+    planner = PLANNERS[factory](horizon=4, action_dim=2, num_samples=8, value=value)
+    assert planner.init(jax.random.key(0)).value is value
+
+
+def test_init_mean_is_the_nominal_of_init_and_the_fill_of_init():
+    # The same meaning as in svmpc and the distributions: init without a nominal
+    # starts from init_mean, and fill="init" appends it (exact: set, not sampled).
+    for factory in (smc, smc_sir, smc_sis):
+        planner = factory(
+            horizon=4, action_dim=2, num_samples=5, init_mean=-0.25, fill="init"
+        )
+        state = planner.init(jax.random.key(0))
+        np.testing.assert_array_equal(state.controls, -0.25)
+        shifted = planner.shift(state._replace(controls=state.controls + 0.5), 1)
+        np.testing.assert_array_equal(shifted.controls[:-1], 0.25)
+        np.testing.assert_array_equal(shifted.controls[-1], -0.25)
+        np.testing.assert_array_equal(shifted.particles[:, -1], -0.25)
+        zero = factory(horizon=4, action_dim=2, num_samples=5, fill="init")
+        np.testing.assert_array_equal(zero.init(jax.random.key(0)).controls, 0.0)

@@ -12,7 +12,7 @@ gym = pytest.importorskip("gymnasium")
 pytest.importorskip("mujoco")
 
 from vimpc import cli  # noqa: E402
-from vimpc.rl.host import run_episode  # noqa: E402
+from vimpc.control import run_host_episode as run_episode  # noqa: E402
 from vimpc.tasks import gym_env, make_task  # noqa: E402
 
 IDS = ("Pendulum-v1", "InvertedPendulum-v5")
@@ -295,7 +295,7 @@ def test_cli_train_env_records_the_env_rewards(capsys, tmp_path):
     assert payload["task"] == "gym:Pendulum-v1" and payload["returns"] == []
     config = json.loads((tmp_path / "config.json").read_text())["config"]
     # The tuned loop settings of Pendulum-v1 (vimpc.tuning.LOOP_TUNING).
-    assert config["num_particles"] == 5 and config["hidden"] == [200, 200, 200]
+    assert config["rollouts_per_sample"] == 5 and config["hidden"] == [200, 200, 200]
     row = json.loads((tmp_path / "metrics.jsonl").read_text().splitlines()[0])
     assert row["steps"] == 4 and row["return"] == payload["random_return"] < 0.0
 

@@ -2,8 +2,8 @@
 
 Okada & Taniguchi 2019, eq. (4) and the variance update after eq. (3)
 (https://arxiv.org/abs/1907.04202): ``mu <- sum_k w_k a_k``,
-``Sigma <- sum_k w_k (a_k - mu)^2``, optionally smoothed, ``new = alpha * old +
-(1 - alpha) * matched`` (the CEM smoothing of PETS), and floored at ``std_min``.
+``Sigma <- sum_k w_k (a_k - mu)^2``, optionally smoothed, ``new = smoothing * old +
+(1 - smoothing) * matched`` (the CEM smoothing of PETS), and floored at ``std_min``.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from vimpc.distributions.base import Distribution, check_common
+from vimpc.particles import shift_sequences
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
 
 
@@ -27,28 +28,6 @@ class GaussianParams(NamedTuple):
 
     mean: Array
     std: Array
-
-
-def roll(values: Array, num_steps: int, fill: Array | str) -> Array:
-    """Roll ``values[H, ...]`` forward by ``num_steps`` and fill the tail.
-
-    Args:
-        values: the sequence.
-        num_steps: steps to drop from the front (0 leaves it unchanged).
-        fill: ``"last"`` repeats the last entry; an array ``[...]`` is used as is.
-
-    Returns:
-        The shifted sequence, same shape.
-    """
-    horizon = values.shape[0]
-    if num_steps < 0:
-        raise ValueError(f"num_steps must be >= 0, got {num_steps}")
-    if num_steps == 0:
-        return values
-    num_steps = min(num_steps, horizon)
-    tail = values[-1] if isinstance(fill, str) else fill
-    tail = jnp.broadcast_to(tail, (num_steps,) + values.shape[1:]).astype(values.dtype)
-    return jnp.concatenate([values[num_steps:], tail], axis=0)
 
 
 def diag_log_prob(mean: Array, std: Array, controls: Array) -> Array:
@@ -69,7 +48,7 @@ def gaussian(
     action_dim: int,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    alpha: float = 0.0,
+    smoothing: float = 0.0,
     update_std: bool = True,
     fill: str = "last",
     init_mean: float = 0.0,
@@ -81,8 +60,9 @@ def gaussian(
         action_dim: nu.
         init_std: standard deviation at init and of the steps filled by ``shift``.
         std_min: floor of the updated standard deviation.
-        alpha: smoothing, ``new = alpha * old + (1 - alpha) * matched``; 0 is plain
-            moment matching, 1 leaves the distribution unchanged.
+        smoothing: share of the old parameters kept, ``new = smoothing * old +
+            (1 - smoothing) * matched``; 0 is plain moment matching, 1 leaves the
+            distribution unchanged.
         update_std: match the variance too (False keeps it fixed, as classic MPPI).
         fill: ``"last"`` repeats the last mean when shifting, ``"init"`` uses
             ``init_mean``.
@@ -91,7 +71,7 @@ def gaussian(
     Returns:
         The distribution.
     """
-    check_common(horizon, action_dim, init_std, std_min, alpha, fill)
+    check_common(horizon, action_dim, init_std, std_min, smoothing, fill)
     shape = (horizon, action_dim)
 
     def init(key: Key, nominal: Array | None = None) -> GaussianParams:
@@ -114,10 +94,10 @@ def gaussian(
         w = jnp.exp(log_weights)[:, None, None]
         mean = jnp.sum(w * controls, axis=0)
         var = jnp.sum(w * (controls - mean[None]) ** 2, axis=0)
-        mean = alpha * params.mean + (1 - alpha) * mean
+        mean = smoothing * params.mean + (1 - smoothing) * mean
         if not update_std:
             return GaussianParams(mean=mean, std=params.std)
-        var = alpha * params.std**2 + (1 - alpha) * var
+        var = smoothing * params.std**2 + (1 - smoothing) * var
         return GaussianParams(mean=mean, std=jnp.maximum(jnp.sqrt(var), std_min))
 
     def mean_fn(key: Key, params: GaussianParams) -> Array:
@@ -125,10 +105,13 @@ def gaussian(
         return params.mean
 
     def shift(params: GaussianParams, num_steps: int) -> GaussianParams:
-        fill_value = "last" if fill == "last" else jnp.full((action_dim,), init_mean)
-        mean = roll(params.mean, num_steps, fill_value)
+        mean = shift_sequences(
+            params.mean, num_steps, fill, shape=shape, init_value=init_mean
+        )
         # The filled steps get the initial spread back; the others keep theirs.
-        std = roll(params.std, num_steps, jnp.full((action_dim,), init_std))
+        std = shift_sequences(
+            params.std, num_steps, "init", shape=shape, init_value=init_std
+        )
         return GaussianParams(mean=mean, std=std)
 
     def component_weights(params: GaussianParams) -> Array:

@@ -6,23 +6,23 @@ sequence. Given sample weights ``w_k`` (eq. 8), one EM step is eq. (29)-(33):
 responsibilities ``eta_m(a_k)``, component weights ``omega_{m,k} = eta_m w_k / N_m``,
 then ``mu_m``, ``Sigma_m`` as weighted moments and ``pi_m = N_m / sum N_m``.
 
-Following Alg. 2, the means are initialised independently at random once (here: one
-random constant control per component, so that the components start on different
-headings rather than on white-noise paths that all look alike after a rollout), and
-after each MPC step the means are shifted while ``Sigma`` and ``pi`` are reset to their
-initial values (l. 12), which keeps the mixture from collapsing onto one mode.
+Following Alg. 2, the means are initialised independently at random once (by default
+white noise of std ``init_std`` around the nominal; ``random_init="heading"`` gives each
+component one random constant control instead), and after each MPC step the means are
+shifted while ``Sigma`` and ``pi`` are reset to their initial values (l. 12), which
+keeps the mixture from collapsing onto one mode.
 """
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from vimpc.distributions.base import Distribution, check_common
-from vimpc.distributions.gaussian import diag_log_prob, roll
+from vimpc.distributions.gaussian import diag_log_prob
+from vimpc.particles import resample, shift_sequences, uniform_log_weights
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
 
 SELECTIONS = ("heaviest", "weighted", "sample", "best")
@@ -87,7 +87,7 @@ def mixture(
     num_components: int = 5,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    alpha: float = 0.0,
+    smoothing: float = 0.0,
     fill: str = "last",
     init_mean: float = 0.0,
     random_init: bool | str | None = None,
@@ -102,7 +102,7 @@ def mixture(
         num_components: M >= 1.
         init_std: standard deviation at init and after every shift (Alg. 2, l. 12).
         std_min: floor of the updated standard deviations.
-        alpha: smoothing of means and variances, as in :func:`gaussian`.
+        smoothing: share of the old means and variances kept, as in :func:`gaussian`.
         fill: ``"last"`` or ``"init"`` for the steps filled by ``shift``.
         init_mean: the mean at init (M = 1) and the fill value for ``"init"``.
         random_init: draw each component's mean at random (default: when M > 1).
@@ -118,7 +118,7 @@ def mixture(
     Returns:
         The distribution.
     """
-    check_common(horizon, action_dim, init_std, std_min, alpha, fill)
+    check_common(horizon, action_dim, init_std, std_min, smoothing, fill)
     if num_components < 1:
         raise ValueError(f"num_components must be >= 1, got {num_components}")
     if component_sampling not in ("systematic", "categorical"):
@@ -130,7 +130,7 @@ def mixture(
     num = num_components
     random_init = num > 1 if random_init is None else random_init
     shape = (horizon, action_dim)
-    uniform_log_pi = jnp.full((num,), -math.log(num), jnp.float32)
+    uniform_log_pi = uniform_log_weights(num, jnp.float32)
 
     def init(key: Key, nominal: Array | None = None) -> MixtureParams:
         base = jnp.full(shape, init_mean, jnp.float32) if nominal is None else nominal
@@ -152,10 +152,7 @@ def mixture(
             # Counts proportional to pi with one shared uniform offset: the same
             # marginal as drawing components from pi, with far less variance in the
             # number of samples a component gets (so no component dies of bad luck).
-            offset = jax.random.uniform(key, (), noise.dtype)
-            grid = (jnp.arange(num_samples, dtype=noise.dtype) + offset) / num_samples
-            cdf = jnp.cumsum(jnp.exp(params.log_pi))
-            comp = jnp.minimum(jnp.searchsorted(cdf, grid), num - 1)
+            comp = resample(key, params.log_pi, "systematic", num_samples)
         else:
             comp = jax.random.categorical(key, params.log_pi, shape=(num_samples,))
         controls = params.means[comp] + params.stds[comp] * noise
@@ -168,8 +165,8 @@ def mixture(
         params: MixtureParams, controls: Array, log_weights: Array
     ) -> MixtureParams:
         log_pi, means, var = em_step(params, controls, log_weights)
-        means = alpha * params.means + (1 - alpha) * means
-        var = alpha * params.stds**2 + (1 - alpha) * var
+        means = smoothing * params.means + (1 - smoothing) * means
+        var = smoothing * params.stds**2 + (1 - smoothing) * var
         return MixtureParams(log_pi, means, jnp.maximum(jnp.sqrt(var), std_min))
 
     def mean_fn(key: Key, params: MixtureParams) -> Array:
@@ -182,8 +179,9 @@ def mixture(
     def shift(params: MixtureParams, num_steps: int) -> MixtureParams:
         if num_steps == 0:
             return params
-        fill_value = "last" if fill == "last" else jnp.full((action_dim,), init_mean)
-        means = jax.vmap(lambda m: roll(m, num_steps, fill_value))(params.means)
+        means = shift_sequences(
+            params.means, num_steps, fill, shape=(num,) + shape, init_value=init_mean
+        )
         stds = jnp.full_like(params.stds, init_std)
         return MixtureParams(uniform_log_pi.astype(means.dtype), means, stds)
 

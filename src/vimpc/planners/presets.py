@@ -92,11 +92,11 @@ def vimpc(
     num_parents: int | None = None,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    alpha: float = 0.0,
+    smoothing: float = 0.0,
     update_std: bool = True,
     fill: str = "last",
     selection: str = "heaviest",
-    likelihood: str = "mean_cost",
+    aggregation: str = "mean_cost",
     include_nominal: bool = False,
 ) -> Planner:
     """``VIMPC(<optimality>, <distribution>, <max_ent>)`` of Okada & Taniguchi 2019.
@@ -117,13 +117,13 @@ def vimpc(
         num_parents: CMA-ES's μ.
         init_std: initial (and reset) standard deviation, normalised units.
         std_min: variance floor.
-        alpha: smoothing of the moment update (PETS uses 0.1).
+        smoothing: share of the old parameters kept in the moment update (PETS uses 0.1).
         update_std: match the variance (Gaussian only; a mixture always does).
         fill: shift fill, ``"last"`` or ``"init"``.
         selection: mixture action selection: ``"heaviest"``, ``"weighted"``,
             ``"sample"`` (see :func:`vimpc.distributions.mixture`) or ``"best"``, the
             component whose mean scored best (the means are evaluated as samples).
-        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
 
     Returns:
@@ -144,7 +144,7 @@ def vimpc(
             action_dim=action_dim,
             init_std=init_std,
             std_min=std_min,
-            alpha=alpha,
+            smoothing=smoothing,
             update_std=update_std,
             fill=fill,
         )
@@ -155,7 +155,7 @@ def vimpc(
             num_components=num_components,
             init_std=init_std,
             std_min=std_min,
-            alpha=alpha,
+            smoothing=smoothing,
             fill=fill,
             selection=selection,
         )
@@ -165,7 +165,7 @@ def vimpc(
         num_samples=num_samples,
         num_iterations=num_iterations,
         kappa=kappa if max_ent else 0.0,
-        likelihood=likelihood,
+        aggregation=aggregation,
         include_nominal=include_nominal,
         select_best_component=selection == "best",
     )
@@ -180,10 +180,10 @@ def _gaussian_planner(
     num_iterations: int,
     init_std: float,
     std_min: float,
-    alpha: float,
+    smoothing: float,
     update_std: bool,
     fill: str,
-    likelihood: str,
+    aggregation: str,
     include_nominal: bool,
 ) -> Planner:
     """``sampling_planner`` with a diagonal Gaussian: the body of the Gaussian presets."""
@@ -193,14 +193,14 @@ def _gaussian_planner(
             action_dim=action_dim,
             init_std=init_std,
             std_min=std_min,
-            alpha=alpha,
+            smoothing=smoothing,
             update_std=update_std,
             fill=fill,
         ),
         transform=transform,
         num_samples=num_samples,
         num_iterations=num_iterations,
-        likelihood=likelihood,
+        aggregation=aggregation,
         include_nominal=include_nominal,
     )
 
@@ -215,10 +215,10 @@ def cem(
     num_elites: int | None = None,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    alpha: float = 0.1,
+    smoothing: float = 0.1,
     update_std: bool = True,
     fill: str = "last",
-    likelihood: str = "mean_cost",
+    aggregation: str = "mean_cost",
     include_nominal: bool = False,
 ) -> Planner:
     """CEM: VIMPC('CEM', 'Gaussian', False); top 10 % elites, smoothing 0.1.
@@ -232,11 +232,11 @@ def cem(
         num_elites: the elite count (overrides ``elite_fraction``).
         init_std: initial standard deviation (normalised units).
         std_min: floor of the updated standard deviation.
-        alpha: smoothing of the moment update.
+        smoothing: share of the old parameters kept in the moment update.
         update_std: match the variance (False keeps the sampling spread fixed, as
             the CEM baseline of SV-MPC's table 6 does).
         fill: shift fill, ``"last"`` or ``"init"``.
-        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
 
     Returns:
@@ -250,10 +250,10 @@ def cem(
         num_iterations=num_iterations,
         init_std=init_std,
         std_min=std_min,
-        alpha=alpha,
+        smoothing=smoothing,
         update_std=update_std,
         fill=fill,
-        likelihood=likelihood,
+        aggregation=aggregation,
         include_nominal=include_nominal,
     )
 
@@ -268,10 +268,10 @@ def mppi(
     normalize: bool = True,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    alpha: float = 0.0,
+    smoothing: float = 0.0,
     update_std: bool = False,
     fill: str = "last",
-    likelihood: str = "mean_cost",
+    aggregation: str = "mean_cost",
     include_nominal: bool = False,
 ) -> Planner:
     """MPPI: VIMPC('MPPI', 'Gaussian', False); λ = 0.1 on normalised costs (app. G).
@@ -288,10 +288,10 @@ def mppi(
         normalize: the min-max cost normalisation of eq. (34).
         init_std: the sampling standard deviation (normalised units).
         std_min: floor of the updated standard deviation (with ``update_std``).
-        alpha: smoothing of the moment update.
+        smoothing: share of the old parameters kept in the moment update.
         update_std: match the variance too.
         fill: shift fill, ``"last"`` or ``"init"``.
-        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
 
     Returns:
@@ -305,10 +305,10 @@ def mppi(
         num_iterations=num_iterations,
         init_std=init_std,
         std_min=std_min,
-        alpha=alpha,
+        smoothing=smoothing,
         update_std=update_std,
         fill=fill,
-        likelihood=likelihood,
+        aggregation=aggregation,
         include_nominal=include_nominal,
     )
 
@@ -321,9 +321,9 @@ def prop_cem(
     num_iterations: int = 5,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    alpha: float = 0.0,
+    smoothing: float = 0.0,
     fill: str = "last",
-    likelihood: str = "mean_cost",
+    aggregation: str = "mean_cost",
     include_nominal: bool = False,
 ) -> Planner:
     """Prop-CEM: VIMPC('PROP', 'Gaussian', False) (Goschin et al. 2013).
@@ -335,9 +335,9 @@ def prop_cem(
         num_iterations: U, iterations per MPC step.
         init_std: initial standard deviation (normalised units).
         std_min: floor of the updated standard deviation.
-        alpha: smoothing of the moment update.
+        smoothing: share of the old parameters kept in the moment update.
         fill: shift fill, ``"last"`` or ``"init"``.
-        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
 
     Returns:
@@ -351,10 +351,10 @@ def prop_cem(
         num_iterations=num_iterations,
         init_std=init_std,
         std_min=std_min,
-        alpha=alpha,
+        smoothing=smoothing,
         update_std=True,
         fill=fill,
-        likelihood=likelihood,
+        aggregation=aggregation,
         include_nominal=include_nominal,
     )
 
@@ -368,9 +368,9 @@ def cmaes(
     num_parents: int | None = None,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    alpha: float = 0.0,
+    smoothing: float = 0.0,
     fill: str = "last",
-    likelihood: str = "mean_cost",
+    aggregation: str = "mean_cost",
     include_nominal: bool = False,
 ) -> Planner:
     """CMA-ES-style rank weights: VIMPC('CMAES', 'Gaussian', False), diagonal covariance.
@@ -383,9 +383,9 @@ def cmaes(
         num_parents: μ, the ranked samples kept (default half).
         init_std: initial standard deviation (normalised units).
         std_min: floor of the updated standard deviation.
-        alpha: smoothing of the moment update.
+        smoothing: share of the old parameters kept in the moment update.
         fill: shift fill, ``"last"`` or ``"init"``.
-        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
 
     Returns:
@@ -399,10 +399,10 @@ def cmaes(
         num_iterations=num_iterations,
         init_std=init_std,
         std_min=std_min,
-        alpha=alpha,
+        smoothing=smoothing,
         update_std=True,
         fill=fill,
-        likelihood=likelihood,
+        aggregation=aggregation,
         include_nominal=include_nominal,
     )
 
@@ -419,10 +419,10 @@ def paets(
     num_elites: int | None = None,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    alpha: float = 0.1,
+    smoothing: float = 0.1,
     fill: str = "last",
     selection: str = "heaviest",
-    likelihood: str = "mean_cost",
+    aggregation: str = "mean_cost",
     include_nominal: bool = False,
 ) -> Planner:
     """PaETS: VIMPC('CEM', 'GMM(M=5)', True), κ = 0.5 (table 4).
@@ -438,13 +438,13 @@ def paets(
         num_elites: the elite count (overrides ``elite_fraction``).
         init_std: initial (and reset) standard deviation (normalised units).
         std_min: floor of the updated standard deviations.
-        alpha: smoothing of the EM update.
+        smoothing: share of the old parameters kept in the EM update.
         fill: shift fill, ``"last"`` or ``"init"``.
         selection: the executed sequence: ``"heaviest"``, ``"weighted"``,
             ``"sample"`` (see :func:`vimpc.distributions.mixture`) or ``"best"``,
             the component whose mean scored best (the means are evaluated as
             samples).
-        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the executed sequence as sample 0.
 
     Returns:
@@ -457,7 +457,7 @@ def paets(
             num_components=num_components,
             init_std=init_std,
             std_min=std_min,
-            alpha=alpha,
+            smoothing=smoothing,
             fill=fill,
             selection=selection,
         ),
@@ -465,7 +465,7 @@ def paets(
         num_samples=num_samples,
         num_iterations=num_iterations,
         kappa=kappa,
-        likelihood=likelihood,
+        aggregation=aggregation,
         include_nominal=include_nominal,
         select_best_component=selection == "best",
     )
@@ -481,9 +481,9 @@ def pets(
     num_elites: int | None = None,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    alpha: float = 0.1,
+    smoothing: float = 0.1,
     fill: str = "last",
-    likelihood: str = "mean_cost",
+    aggregation: str = "mean_cost",
     include_nominal: bool = False,
 ) -> Planner:
     """PETS's CEM: VIMPC('CEM', 'GMM(M=1)', False) (Chua et al. 2018).
@@ -497,9 +497,9 @@ def pets(
         num_elites: the elite count (overrides ``elite_fraction``).
         init_std: initial (and reset) standard deviation (normalised units).
         std_min: floor of the updated standard deviation.
-        alpha: smoothing of the EM update.
+        smoothing: share of the old parameters kept in the EM update.
         fill: shift fill, ``"last"`` or ``"init"``.
-        likelihood: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
 
     Returns:
@@ -516,9 +516,9 @@ def pets(
         num_elites=num_elites,
         init_std=init_std,
         std_min=std_min,
-        alpha=alpha,
+        smoothing=smoothing,
         fill=fill,
-        likelihood=likelihood,
+        aggregation=aggregation,
         include_nominal=include_nominal,
     )
 

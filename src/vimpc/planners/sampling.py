@@ -14,7 +14,6 @@ without a single finite cost leaves ``q`` unchanged and is flagged by
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import jax
@@ -22,6 +21,7 @@ import jax.numpy as jnp
 
 from vimpc import optimality as opt
 from vimpc.distributions.base import Distribution
+from vimpc.particles import check_nominal, uniform_log_weights
 from vimpc.planners._info import plan_info
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PlanInfo, Planner
 
@@ -54,7 +54,7 @@ def sampling_planner(
     num_samples: int,
     num_iterations: int = 1,
     kappa: float = 0.0,
-    likelihood: str = "mean_cost",
+    aggregation: str = "mean_cost",
     include_nominal: bool = False,
     select_best_component: bool = False,
 ) -> Planner:
@@ -66,7 +66,7 @@ def sampling_planner(
         num_samples: N (K in the paper), sequences per iteration.
         num_iterations: U, optimisation iterations per MPC step.
         kappa: κ >= 0, weight of the normalised entropy bonus (eq. 35-36).
-        likelihood: ``"mean_cost"`` (W', default) or ``"mean_likelihood"`` (W).
+        aggregation: ``"mean_cost"`` (W', default) or ``"mean_likelihood"`` (W).
         include_nominal: replace sample 0 by the current mean (MJPC).
         select_best_component: evaluate every component's mean as one of the
             samples and execute the (updated) mean of the component whose mean
@@ -88,18 +88,15 @@ def sampling_planner(
             f"select_best_component needs num_samples >= {distribution.num_components}, "
             f"got {num_samples}"
         )
-    if likelihood not in opt.LIKELIHOODS:
+    if aggregation not in opt.AGGREGATIONS:
         raise ValueError(
-            f"likelihood must be one of {opt.LIKELIHOODS}, got {likelihood!r}"
+            f"aggregation must be one of {opt.AGGREGATIONS}, got {aggregation!r}"
         )
     dist_fns = distribution
     shape = (num_samples, dist_fns.horizon, dist_fns.action_dim)
 
     def init(key: Key, nominal: Array | None = None) -> SamplingState:
-        if nominal is not None and tuple(nominal.shape) != shape[1:]:
-            raise ValueError(
-                f"nominal must have shape {list(shape[1:])}, got shape {tuple(nominal.shape)}"
-            )
+        check_nominal(nominal, dist_fns.horizon, dist_fns.action_dim)
         return SamplingState(
             dist=dist_fns.init(key, nominal), step=jnp.zeros((), jnp.int32)
         )
@@ -121,7 +118,7 @@ def sampling_planner(
         costs = problem.evaluate(key_eval, controls)
         check_costs(costs, num_samples)
         costs = opt.sanitize(costs)
-        log_lik = opt.log_likelihood(costs, transform, likelihood=likelihood)
+        log_lik = opt.log_likelihood(costs, transform, aggregation=aggregation)
         if not (isinstance(kappa, int | float) and kappa == 0):
             log_lik = log_lik + opt.entropy_bonus(
                 -dist_fns.log_prob(params, controls), kappa
@@ -177,15 +174,16 @@ def sampling_planner(
             key_sample, (num,) + shape[1:], dist_fns_dtype(state.dist)
         )
         controls = dist_fns.sample(key_assign, state.dist, noise)
-        return controls, jnp.full((num,), -math.log(num), controls.dtype)
+        return controls, uniform_log_weights(num, controls.dtype)
+
+    def components(state: SamplingState) -> tuple[Array, Array]:
+        # The component means of q and their weights (a Gaussian: its mean, 1).
+        means = dist_fns.component_means(state.dist)
+        weights = dist_fns.component_weights(state.dist)
+        return jnp.clip(means, CONTROL_LOW, CONTROL_HIGH), weights
 
     return Planner(
-        init=init,
-        plan=plan,
-        shift=shift,
-        posterior=posterior,
-        horizon=dist_fns.horizon,
-        action_dim=dist_fns.action_dim,
+        init, plan, shift, posterior, dist_fns.horizon, dist_fns.action_dim, components
     )
 
 

@@ -36,14 +36,22 @@ were then reset to uniform, never NaN). :func:`normalized_ess` turns
 
 from __future__ import annotations
 
-import math
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from vimpc import optimality as opt
-from vimpc.distributions.gaussian import roll
+from vimpc.particles import (
+    check_fill,
+    check_nominal,
+    particle_components,
+    particle_posterior,
+    resample,
+    shift_sequences,
+    take_rows,
+    uniform_log_weights,
+)
 from vimpc.planners._info import plan_info
 from vimpc.planners.proposals import (
     GaussianProposal,
@@ -58,7 +66,6 @@ from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PlanInfo, Planner
 
 RESAMPLINGS = ("multinomial", "systematic", None)
 PROPOSALS = ("plan", "mixture", "gaussian", "uniform")
-FILLS = ("last", "init")
 
 
 class SMCState(NamedTuple):
@@ -103,37 +110,6 @@ class SMCParticles(NamedTuple):
     ess_per_depth: Array
     num_finite: Array
     index: Array
-
-
-def resample(key: Key, log_weights: Array, method: str = "multinomial") -> Array:
-    """Ancestor indices ``[N]`` drawn in proportion to the weights (sec. 2.2).
-
-    Args:
-        key: randomness.
-        log_weights: ``[N]`` log-weights (need not be normalised; ``-inf`` allowed).
-        method: ``"multinomial"`` (N independent categorical draws, alg. 1 line 10)
-            or ``"systematic"`` (one uniform offset, stratified positions
-            ``(i + u) / N``; lower variance, the identity for uniform weights).
-
-    Returns:
-        ``[N]`` int32 indices.
-    """
-    if method not in ("multinomial", "systematic"):
-        raise ValueError(f"resampling must be one of {RESAMPLINGS}, got {method!r}")
-    num = log_weights.shape[0]
-    log_weights = opt.normalize(log_weights)
-    cdf = jnp.cumsum(jnp.exp(log_weights))
-    # Rounding can leave cdf[-1] a little below 1; pin it so that no index falls off
-    # the end.
-    cdf = cdf.at[-1].set(jnp.inf)
-    if method == "multinomial":
-        # N i.i.d. inverse-CDF draws: O(N log N), where Gumbel-max categorical
-        # sampling would draw N x N noise.
-        positions = jax.random.uniform(key, (num,), log_weights.dtype)
-    else:
-        offset = jax.random.uniform(key, (), log_weights.dtype)
-        positions = (jnp.arange(num, dtype=log_weights.dtype) + offset) / num
-    return jnp.searchsorted(cdf, positions, side="right").astype(jnp.int32)
 
 
 def normalized_ess(ess_per_depth: Array, num_samples: int) -> Array:
@@ -201,9 +177,11 @@ def smc_particles(
 
     Args:
         key: randomness (proposal, model, resampling, final draw).
-        problem: offers ``state[nx]`` and ``step(key, states[N, nx], actions[N, nu])
-            -> (next_states, costs[N])`` (DESIGN.md section 3); an optional
-            ``terminal_fn(state) -> cost`` is added at the last depth.
+        problem: offers ``state[nx]``, ``init_step(key, N) -> step_state`` and
+            ``step(key, step_state, states[N, nx], actions[N, nu]) -> (next_states,
+            costs[N])`` (DESIGN.md section 3); the step state is resampled with the
+            particles, so a TS-infinity particle keeps its ensemble member. An
+            optional ``terminal_fn(state) -> cost`` is added at the last depth.
         proposal: ``pi(a | s)``.
         value: ``V(s)``.
         nominal: ``[H, nu]`` the previous plan, passed to the proposal depth by depth.
@@ -222,11 +200,11 @@ def smc_particles(
     state0 = jnp.asarray(problem.state)
     states0 = jnp.broadcast_to(state0, (num_samples,) + state0.shape)
     terminal_fn = getattr(problem, "terminal_fn", None)
-    uniform = jnp.full((num_samples,), -math.log(num_samples), dtype)
+    uniform = uniform_log_weights(num_samples, dtype)
     identity = jnp.arange(num_samples, dtype=jnp.int32)
 
     def depth(carry, inputs):
-        states, log_w, cum_cost, v_now, min_finite = carry
+        states, step_state, log_w, cum_cost, v_now, min_finite = carry
         key_t, nominal_t, t = inputs
         key_prop, key_step, key_res = jax.random.split(key_t, 3)
         actions, log_q = proposal.sample(key_prop, states, nominal_t)
@@ -236,7 +214,7 @@ def smc_particles(
         actions = jnp.where(
             jnp.isfinite(actions), jnp.clip(actions, CONTROL_LOW, CONTROL_HIGH), 0.0
         )
-        next_states, costs = problem.step(key_step, states, actions)
+        next_states, costs = problem.step(key_step, step_state, states, actions)
         costs = costs.astype(dtype)
         if terminal_fn is not None:
             terminal = jax.vmap(terminal_fn)(next_states).astype(dtype)
@@ -262,6 +240,7 @@ def smc_particles(
                 is_inner, resample(key_res, log_w, resampling), identity
             )
             states_out = next_states[ancestors]
+            step_state = take_rows(step_state, ancestors)
             cum_cost = cum_cost[ancestors]
             v_next = v_next[ancestors]
             log_w = jnp.where(is_inner, uniform, log_w)
@@ -270,6 +249,7 @@ def smc_particles(
             states_out = next_states
         carry = (
             states_out,
+            step_state,
             log_w,
             cum_cost,
             v_next,
@@ -278,16 +258,19 @@ def smc_particles(
         return carry, (actions, next_states, ancestors, ess)
 
     key_steps, key_draw = jax.random.split(key)
+    # One key per depth, and one more for what stays fixed along each particle.
+    keys = jax.random.split(key_steps, horizon + 1)
     v0 = value.value(states0).astype(dtype)
     init = (
         states0,
+        problem.init_step(keys[horizon], num_samples),
         uniform,
         jnp.zeros((num_samples,), dtype),
         v0,
         jnp.asarray(num_samples, jnp.int32),
     )
-    inputs = (jax.random.split(key_steps, horizon), nominal, jnp.arange(horizon))
-    (_, log_w, cum_cost, _, min_finite), (actions, states, ancestors, ess) = (
+    inputs = (keys[:horizon], nominal, jnp.arange(horizon))
+    (_, _, log_w, cum_cost, _, min_finite), (actions, states, ancestors, ess) = (
         jax.lax.scan(depth, init, inputs)
     )
 
@@ -356,6 +339,7 @@ def smc(
     proposal: str | Proposal = "plan",
     value: Value | None = None,
     plan_fraction: float = 0.5,
+    init_mean: float = 0.0,
     fill: str = "last",
     ess_threshold: float | None = None,
 ) -> Planner:
@@ -375,7 +359,11 @@ def smc(
             any :class:`~vimpc.planners.proposals.Proposal`.
         value: ``V(s)``; default :class:`~vimpc.planners.proposals.ZeroValue`.
         plan_fraction: in ``[0, 1]``, the previous plan's share in ``"mixture"``.
-        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"`` (0).
+        init_mean: the constant control of ``init`` when it gets no nominal, and
+            what ``fill="init"`` appends (default 0, the mean of the built-in
+            proposals).
+        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"``
+            (``init_mean``).
         ess_threshold: ``None`` (alg. 1) resamples after every depth; a value in
             ``(0, 1]`` resamples only when ``ESS < ess_threshold * N`` (adaptive
             resampling; ignored by SIS).
@@ -401,8 +389,7 @@ def smc(
         raise ValueError(f"resampling must be one of {RESAMPLINGS}, got {resampling!r}")
     if not 0.0 <= plan_fraction <= 1.0:
         raise ValueError(f"plan_fraction must be in [0, 1], got {plan_fraction}")
-    if fill not in FILLS:
-        raise ValueError(f"fill must be one of {FILLS}, got {fill!r}")
+    check_fill(fill)
     if ess_threshold is not None and not 0.0 < ess_threshold <= 1.0:
         raise ValueError(
             f"ess_threshold must be in (0, 1] or None, got {ess_threshold}"
@@ -417,18 +404,14 @@ def smc(
 
     def init(key: Key, nominal: Array | None = None) -> SMCState:
         del key
+        check_nominal(nominal, horizon, action_dim)
         if nominal is None:
-            nominal = jnp.zeros(shape, jnp.float32)
-        elif tuple(nominal.shape) != shape:
-            raise ValueError(
-                f"nominal must have shape {list(shape)}, got shape "
-                f"{tuple(nominal.shape)}"
-            )
+            nominal = jnp.full(shape, init_mean, jnp.float32)
         nominal = jnp.clip(jnp.asarray(nominal), CONTROL_LOW, CONTROL_HIGH)
         return SMCState(
             controls=nominal,
             particles=jnp.broadcast_to(nominal, (num_samples,) + shape),
-            log_weights=jnp.full((num_samples,), -math.log(num_samples), nominal.dtype),
+            log_weights=uniform_log_weights(num_samples, nominal.dtype),
             proposal=proposal_module,
             value=value_module,
             step=jnp.zeros((), jnp.int32),
@@ -472,31 +455,26 @@ def smc(
         return controls, new_state, info
 
     def shift(state: SMCState, num_steps: int) -> SMCState:
-        if num_steps == 0:
-            return state
-        fill_value = (
-            "last" if fill == "last" else jnp.zeros((action_dim,), state.controls.dtype)
-        )
-        controls = roll(state.controls, num_steps, fill_value)
-        particles = jax.vmap(lambda seq: roll(seq, num_steps, fill_value))(
-            state.particles
+        controls, particles = shift_sequences(
+            (state.controls, state.particles),
+            num_steps,
+            fill,
+            shape=(num_samples,) + shape,
+            init_value=init_mean,
         )
         return state._replace(controls=controls, particles=particles)
 
     def posterior(key: Key, state: SMCState, num: int) -> tuple[Array, Array]:
         # Draws by weight from the last particles (SIS weights are often degenerate).
-        index = jax.random.categorical(key, state.log_weights, shape=(num,))
-        controls = state.particles[index]
-        return controls, jnp.full((num,), -math.log(num), controls.dtype)
+        return particle_posterior(
+            key, state.particles, state.log_weights, num, by_weight=True
+        )
 
-    return Planner(
-        init=init,
-        plan=plan,
-        shift=shift,
-        posterior=posterior,
-        horizon=horizon,
-        action_dim=action_dim,
-    )
+    def components(state: SMCState) -> tuple[Array, Array]:
+        # The last plan's weighted particles themselves (no resampling noise).
+        return particle_components(state.particles, state.log_weights)
+
+    return Planner(init, plan, shift, posterior, horizon, action_dim, components)
 
 
 def smc_sir(
@@ -510,6 +488,7 @@ def smc_sir(
     proposal: str | Proposal = "plan",
     value: Value | None = None,
     plan_fraction: float = 0.5,
+    init_mean: float = 0.0,
     fill: str = "last",
     ess_threshold: float | None = None,
 ) -> Planner:
@@ -527,7 +506,11 @@ def smc_sir(
             :class:`~vimpc.planners.proposals.Proposal`.
         value: ``V(s)``; default :class:`~vimpc.planners.proposals.ZeroValue`.
         plan_fraction: in ``[0, 1]``, the previous plan's share in ``"mixture"``.
-        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"`` (0).
+        init_mean: the constant control of ``init`` when it gets no nominal, and
+            what ``fill="init"`` appends (default 0, the mean of the built-in
+            proposals).
+        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"``
+            (``init_mean``).
         ess_threshold: ``None`` resamples after every depth; a value in ``(0, 1]``
             resamples only when ``ESS < ess_threshold * N``.
 
@@ -548,6 +531,7 @@ def smc_sir(
         proposal=proposal,
         value=value,
         plan_fraction=plan_fraction,
+        init_mean=init_mean,
         fill=fill,
         ess_threshold=ess_threshold,
     )
@@ -563,6 +547,7 @@ def smc_sis(
     proposal: str | Proposal = "plan",
     value: Value | None = None,
     plan_fraction: float = 0.5,
+    init_mean: float = 0.0,
     fill: str = "last",
 ) -> Planner:
     """SMCP with Sequential Importance Sampling, never resampling (alg. 2); see smc.
@@ -578,7 +563,11 @@ def smc_sis(
             :class:`~vimpc.planners.proposals.Proposal`.
         value: ``V(s)``; default :class:`~vimpc.planners.proposals.ZeroValue`.
         plan_fraction: in ``[0, 1]``, the previous plan's share in ``"mixture"``.
-        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"`` (0).
+        init_mean: the constant control of ``init`` when it gets no nominal, and
+            what ``fill="init"`` appends (default 0, the mean of the built-in
+            proposals).
+        fill: how ``shift`` fills the tail, ``"last"`` (repeat) or ``"init"``
+            (``init_mean``).
 
     Returns:
         The planner.
@@ -593,6 +582,7 @@ def smc_sis(
         proposal=proposal,
         value=value,
         plan_fraction=plan_fraction,
+        init_mean=init_mean,
         fill=fill,
     )
 

@@ -7,8 +7,9 @@ The posterior over control sequences is approximated by m weighted particles
 ``theta^i[H, nu]``, each the mean of a Gaussian policy with fixed covariance
 ``sigma^2 I``. One SVGD iteration:
 
-1. draws ``num_samples`` sequences per particle, ``u = clip(theta^i + sigma eps)``
-   (one batch of ``N = m * num_samples`` rows, ``row = i * num_samples + s``, from
+1. draws ``samples_per_particle`` sequences per particle,
+   ``u = clip(theta^i + sigma eps)`` (one batch of ``N = m * samples_per_particle``
+   rows, ``row = i * samples_per_particle + s``, from
    standard-normal base noise drawn first from ``key_sample``, exactly as the
    sampling planners do, so the same key gives the same noise);
 2. evaluates them with ``problem.evaluate`` and maps the costs to log cost-likelihoods,
@@ -47,7 +48,16 @@ import jax.numpy as jnp
 
 from vimpc import kernels
 from vimpc import optimality as opt
-from vimpc.distributions.gaussian import roll
+from vimpc.particles import (
+    ascent_step,
+    check_fill,
+    check_nominal,
+    init_opt_state,
+    particle_components,
+    particle_posterior,
+    shift_sequences,
+    uniform_log_weights,
+)
 from vimpc.planners._info import plan_info
 from vimpc.planners.sampling import check_costs
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PlanInfo, Planner
@@ -56,7 +66,6 @@ LIKELIHOODS = ("eu", "plc")
 ACTIONS = ("map", "sample")
 PRIORS = ("mixture", "uniform")
 GRADIENTS = ("score", "autodiff")
-FILLS = ("last", "init")
 
 
 class SVMPCState(NamedTuple):
@@ -109,11 +118,10 @@ def svmpc(
     horizon: int,
     action_dim: int,
     num_particles: int = 8,
-    num_samples: int = 32,
+    samples_per_particle: int = 32,
     noise_std: float = 0.2,
     step_size: float | None = None,
-    temperature: float | None = None,
-    alpha: float | None = None,
+    temperature: float = 1.0,
     likelihood: str = "eu",
     elite_fraction: float = 0.1,
     num_elites: int | None = None,
@@ -137,11 +145,12 @@ def svmpc(
         horizon: H.
         action_dim: nu.
         num_particles: m >= 1, Stein particles.
-        num_samples: control sequences sampled per particle (N = m * num_samples).
+        samples_per_particle: control sequences sampled per particle (N = m *
+            samples_per_particle in all).
         noise_std: sigma > 0 of each particle's Gaussian policy (normalised units).
         step_size: epsilon > 0 of eq. (15); default ``noise_std**2``, the MPPI limit.
-        temperature: EU temperature ``1 / alpha`` on raw costs (default 1).
-        alpha: EU inverse temperature (eq. 18); give this or ``temperature``.
+        temperature: EU temperature on raw costs, ``log L = -C / temperature``;
+            eq. (18)'s inverse temperature alpha is ``1 / temperature``.
         likelihood: ``"eu"`` (eq. 18) or ``"plc"`` (eq. 19).
         elite_fraction: PLC's elite fraction that sets ``C_max``.
         num_elites: PLC's elite count over the batch (overrides the fraction).
@@ -173,8 +182,10 @@ def svmpc(
     """
     if num_particles < 1:
         raise ValueError(f"num_particles must be >= 1, got {num_particles}")
-    if num_samples < 1:
-        raise ValueError(f"num_samples must be >= 1, got {num_samples}")
+    if samples_per_particle < 1:
+        raise ValueError(
+            f"samples_per_particle must be >= 1, got {samples_per_particle}"
+        )
     if horizon < 1 or action_dim < 1:
         raise ValueError(
             f"horizon and action_dim must be >= 1, got {horizon}, {action_dim}"
@@ -185,15 +196,6 @@ def svmpc(
         step_size = noise_std**2
     if not step_size > 0:
         raise ValueError(f"step_size (epsilon) must be > 0, got {step_size}")
-    if temperature is not None and alpha is not None:
-        raise ValueError(
-            f"give temperature or alpha, not both (got {temperature}, {alpha})"
-        )
-    if alpha is not None:
-        if not alpha > 0:
-            raise ValueError(f"alpha must be > 0, got {alpha}")
-        temperature = 1.0 / alpha
-    temperature = 1.0 if temperature is None else temperature
     if not temperature > 0:
         raise ValueError(f"temperature must be > 0, got {temperature}")
     _check("likelihood", likelihood, LIKELIHOODS)
@@ -202,7 +204,7 @@ def svmpc(
     _check("prior", prior, PRIORS)
     _check("action", action, ACTIONS)
     _check("gradient", gradient, GRADIENTS)
-    _check("fill", fill, FILLS)
+    check_fill(fill)
     if gradient == "autodiff" and likelihood != "eu":
         raise ValueError(
             f"gradient='autodiff' needs likelihood='eu', got {likelihood!r}"
@@ -222,7 +224,9 @@ def svmpc(
     if control_cost < 0:
         raise ValueError(f"control_cost must be >= 0, got {control_cost}")
 
-    num_rows = num_particles * num_samples if gradient == "score" else num_particles
+    num_rows = (
+        num_particles * samples_per_particle if gradient == "score" else num_particles
+    )
     shape = (num_particles, horizon, action_dim)
     if likelihood == "eu":
         transform = opt.exponential(temperature=temperature, normalize=False)
@@ -232,24 +236,20 @@ def svmpc(
     warm = num_iterations if warmstart_iterations is None else warmstart_iterations
 
     def init(key: Key, nominal: Array | None = None) -> SVMPCState:
-        if nominal is not None and tuple(nominal.shape) != shape[1:]:
-            raise ValueError(
-                f"nominal must have shape {list(shape[1:])}, "
-                f"got shape {tuple(nominal.shape)}"
-            )
+        check_nominal(nominal, horizon, action_dim)
         mean = (
             jnp.full(shape[1:], init_mean, jnp.float32) if nominal is None else nominal
         )
         noise = jax.random.normal(key, shape, mean.dtype)
         particles = jnp.clip(mean[None] + init_std * noise, CONTROL_LOW, CONTROL_HIGH)
-        uniform = jnp.full((num_particles,), -math.log(num_particles), mean.dtype)
+        uniform = uniform_log_weights(num_particles, mean.dtype)
         return SVMPCState(
             particles=particles,
             log_weights=uniform,
             # q_0 = p_0: every component sits on the nominal (alg. 1, first line).
             prior_means=jnp.broadcast_to(mean, shape),
             prior_log_weights=uniform,
-            opt_state=() if optimizer is None else optimizer.init(particles),
+            opt_state=init_opt_state(optimizer, particles),
             step=jnp.zeros((), jnp.int32),
         )
 
@@ -271,23 +271,23 @@ def svmpc(
         key_sample, key_assign, key_eval, key_mean = jax.random.split(key, 4)
         del key_assign, key_mean  # kept so the key path equals the sampling planners'
         noise = jax.random.normal(key_sample, (num_rows,) + shape[1:], particles.dtype)
-        means = jnp.repeat(particles, num_samples, axis=0)
+        means = jnp.repeat(particles, samples_per_particle, axis=0)
         samples = jnp.clip(means + noise_std * noise, CONTROL_LOW, CONTROL_HIGH)
         costs = problem.evaluate(key_eval, samples)
         check_costs(costs, num_rows)
         costs = opt.sanitize(costs)
         log_lik = opt.log_likelihood(costs, transform).reshape(
-            num_particles, num_samples
+            num_particles, samples_per_particle
         )
         log_evidence = jax.nn.logsumexp(log_lik, axis=1)  # [m], up to a constant
         has_finite = jnp.isfinite(log_evidence)
         within = jax.vmap(opt.normalize)(log_lik)  # [m, S], softmax per particle
         w = jnp.exp(within)[..., None, None]
         # The score of N(theta, sigma^2) at the (clipped) sample that was evaluated.
-        u = samples.reshape((num_particles, num_samples) + shape[1:])
+        u = samples.reshape((num_particles, samples_per_particle) + shape[1:])
         grad = jnp.sum(w * (u - particles[:, None]), axis=1) / noise_std**2
         grad = jnp.where(has_finite[:, None, None], grad, 0.0)
-        log_evidence = log_evidence - math.log(num_samples)
+        log_evidence = log_evidence - math.log(samples_per_particle)
         return grad, log_evidence, costs.mean(axis=1), within
 
     def autodiff_likelihood(key: Key, particles: Array, problem) -> tuple:
@@ -325,14 +325,9 @@ def svmpc(
         phi = kernels.svgd_direction(
             particles, scores, kernel=kernel, normalisation=kernel_normalisation
         )
-        if optimizer is None:
-            new = particles + step_size * phi
-        else:
-            # optax (e.g. Adam's bias correction) relies on standard promotion.
-            with jax.numpy_dtype_promotion("standard"):
-                updates, opt_state = optimizer.update(-phi, opt_state, particles)
-            new = particles + updates
-        new = jnp.clip(new, CONTROL_LOW, CONTROL_HIGH)
+        new, opt_state = ascent_step(
+            particles, phi, opt_state, optimizer=optimizer, step_size=step_size
+        )
         log_weights = opt.normalize(log_evidence + log_q)  # eq. (22)
         sample_log_w = opt.normalize((log_weights[:, None] + within).reshape(-1))
         info = plan_info(
@@ -391,15 +386,13 @@ def svmpc(
     def shift(state: SVMPCState, num_steps: int) -> SVMPCState:
         if num_steps == 0:
             return state
-        fill_value = "last" if fill == "last" else jnp.full((action_dim,), init_mean)
-
-        def roll_all(x):
-            return jax.vmap(lambda p: roll(p, num_steps, fill_value))(x)
-
-        particles = roll_all(state.particles)  # eq. (28)-(30)
-        opt_state = jax.tree.map(
-            lambda x: roll_all(x) if getattr(x, "shape", None) == shape else x,
-            state.opt_state,
+        # Eq. (28)-(30); the optimiser's moments move with the particles.
+        particles, opt_state = shift_sequences(
+            (state.particles, state.opt_state),
+            num_steps,
+            fill,
+            shape=shape,
+            init_value=init_mean,
         )
         # App. C: the weighted shifted particles become the next prior (eq. 27).
         return state._replace(
@@ -410,29 +403,17 @@ def svmpc(
         )
 
     def posterior(key: Key, state: SVMPCState, num: int) -> tuple[Array, Array]:
-        # The first m rows are the particles themselves; further rows are samples of
-        # their policies, particle by particle, and share the particle's mass.
-        index = jnp.arange(num) % num_particles
-        noise = jax.random.normal(key, (num,) + shape[1:], state.particles.dtype)
-        noise = jnp.where((jnp.arange(num) < num_particles)[:, None, None], 0.0, noise)
-        controls = jnp.clip(
-            state.particles[index] + noise_std * noise, CONTROL_LOW, CONTROL_HIGH
+        # Rows past the m particles are samples of their policies, particle by
+        # particle, and share the particle's mass.
+        return particle_posterior(
+            key, state.particles, state.log_weights, num, noise_std=noise_std
         )
-        copies = jnp.bincount(index, length=num_particles)
-        with jax.numpy_dtype_promotion("standard"):
-            log_w = state.log_weights[index] - jnp.log(
-                copies[index].astype(controls.dtype)
-            )
-        return controls, opt.normalize(log_w)
 
-    return Planner(
-        init=init,
-        plan=plan,
-        shift=shift,
-        posterior=posterior,
-        horizon=horizon,
-        action_dim=action_dim,
-    )
+    def components(state: SVMPCState) -> tuple[Array, Array]:
+        # The particles (policy means) with their weights (eq. 22).
+        return particle_components(state.particles, state.log_weights)
+
+    return Planner(init, plan, shift, posterior, horizon, action_dim, components)
 
 
 svmpc_plc = functools.partial(svmpc, likelihood="plc")

@@ -4,7 +4,7 @@ Okada & Taniguchi 2019 (https://arxiv.org/abs/1907.04202), alg. 1 and sec. 5 (af
 Chua et al. 2018, https://arxiv.org/abs/1805.12114): collect ``random_episodes`` of
 uniformly random actions, then for every episode fit the probabilistic ensemble on
 all data, run one MPC episode in the true environment whose planner sees only the
-learned model (``task.problem(state, model=ensemble, num_particles=P)``), and add the
+learned model (``task.problem(state, model=ensemble, rollouts_per_sample=P)``), and add the
 transitions. Any planner of the registry can be used (``pets``, ``paets``, ``mppi``,
 ``cem``, ...); the oracle baseline is the same planner with the true dynamics.
 
@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -28,14 +27,15 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from vimpc.control import make_controller
+from vimpc.control import Episode, make_controller, run_host_episode
+from vimpc.io import write_json, write_json_lines
 from vimpc.models.ensemble import ProbabilisticEnsemble, ensemble
 from vimpc.models.train import fit, init_optimizer
 from vimpc.planners import build_planner
 from vimpc.rl import checkpoint as ckpt
 from vimpc.rl.buffer import ReplayBuffer
 from vimpc.rl.config import LoopConfig
-from vimpc.rl.host import Episode, make_env, run_episode
+from vimpc.rl.host import make_env
 from vimpc.tasks import make_task
 from vimpc.tasks.base import Task
 from vimpc.tuning import tuned_settings
@@ -100,7 +100,9 @@ def setup(config: LoopConfig, *, key: Key | None = None) -> Setup:
         defaults=tuned_settings(task, config.planner),
         overrides=overrides,
     )
-    controller = make_controller(planner, task, num_particles=config.num_particles)
+    controller = make_controller(
+        planner, task, rollouts_per_sample=config.rollouts_per_sample
+    )
     model = ensemble(
         key=jax.random.key(0) if key is None else key,
         state_dim=task.state_dim,
@@ -135,8 +137,7 @@ def _write_outputs(out_dir: Path, state: LoopState, config: LoopConfig) -> None:
             "metrics": state.metrics,
         },
     )
-    lines = "".join(json.dumps(row) + "\n" for row in state.metrics)
-    ckpt.atomic_write_text(out_dir / METRICS_FILE, lines)
+    write_json_lines(out_dir / METRICS_FILE, state.metrics)
 
 
 @functools.lru_cache(maxsize=32)
@@ -213,7 +214,7 @@ def train(
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         meta = {"config": config.to_dict(), **(extra_config or {})}
-        ckpt.atomic_write_text(out / CONFIG_FILE, json.dumps(meta, indent=2) + "\n")
+        write_json(out / CONFIG_FILE, meta)
     env = make_env(task)
     act_fn = eqx.filter_jit(controller.act)
     total = config.random_episodes + config.episodes
@@ -231,7 +232,7 @@ def train(
         row: dict[str, Any] = {"episode": index}
         model, opt_state = state.model, state.opt_state
         if index < config.random_episodes:
-            episode = run_episode(
+            episode = run_host_episode(
                 key_episode, task, env, length=built.length, step_fn=step_fn
             )
             row["kind"] = "random"
@@ -258,7 +259,7 @@ def train(
                 else float("nan"),
                 fit_s=time.perf_counter() - fit_start,
             )
-            episode = run_episode(
+            episode = run_host_episode(
                 key_episode,
                 task,
                 env,
@@ -294,11 +295,11 @@ def oracle_episodes(
     For JAX tasks the oracle model is the task's own dynamics; simulator tasks supply
     theirs through ``task.oracle_model()``.
     """
-    built = setup(dataclasses.replace(config, num_particles=1))
+    built = setup(dataclasses.replace(config, rollouts_per_sample=1))
     env = make_env(built.task)
     act_fn = eqx.filter_jit(built.controller.act)
     return [
-        run_episode(
+        run_host_episode(
             k,
             built.task,
             env,

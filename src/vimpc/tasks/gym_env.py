@@ -471,7 +471,7 @@ class GymTask(Task):
         )
 
     def problem(
-        self, state: Array, *, model: Any = None, num_particles: int = 1
+        self, state: Array, *, model: Any = None, rollouts_per_sample: int = 1
     ) -> ModelProblem:
         """A planning problem from ``state`` with ``model`` (default: the oracle).
 
@@ -480,14 +480,16 @@ class GymTask(Task):
         """
         model = self.oracle_model() if model is None else model
         if not self.is_terminating:
-            return super().problem(state, model=model, num_particles=num_particles)
+            return super().problem(
+                state, model=model, rollouts_per_sample=rollouts_per_sample
+            )
         alive = jnp.ones((1,), state.dtype)
         return ModelProblem(
             model=_Absorbing(model, self.terminated),
             state=jnp.concatenate([state, alive]),
             cost_fn=self._alive_cost,
             terminal_fn=self._alive_terminal,
-            num_particles=num_particles,
+            rollouts_per_sample=rollouts_per_sample,
             action_dim=self.action_dim,
         )
 
@@ -510,6 +512,9 @@ class _Absorbing(eqx.Module):
     def init_rollout(self, key: Key, num_rows: int) -> Any:
         return self.model.init_rollout(key, num_rows)
 
+    def init_step(self, key: Key, num_rows: int) -> Any:
+        return self.model.init_step(key, num_rows)
+
     def step(self, key: Key, rollout_state: Any, states: Array, actions: Array):
         inner, alive = states[:, :-1], states[:, -1]
         next_inner = self.model.step(key, rollout_state, inner, actions)
@@ -528,6 +533,9 @@ class _ScaledMujocoModel(eqx.Module):
     def init_rollout(self, key: Key, num_rows: int) -> None:
         del key, num_rows
         return None
+
+    # Nothing per row either, for sequential steps.
+    init_step = init_rollout
 
     def step(self, key: Key, rollout_state: None, states: Array, actions: Array):
         from vimpc.models.mujoco import MujocoModel
@@ -552,7 +560,7 @@ class GymEnv:
 
     ``step`` records the last step's ``reward`` (the env's, or None when the task
     has its own ``cost_fn``), ``terminated``, ``truncated`` and ``done``; the host
-    runner (:func:`vimpc.rl.host.run_episode`) ends the episode at ``done``.
+    runner (:func:`vimpc.control.run_host_episode`) ends the episode at ``done``.
 
     Args:
         task: the :class:`GymTask`.
