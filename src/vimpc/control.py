@@ -289,14 +289,20 @@ class Episode(NamedTuple):
     Attributes:
         states: ``[T + 1, nx]``.
         actions: ``[T, nu]`` normalised.
-        rewards: ``[T]`` (``-cost``).
+        rewards: ``[T]`` (``-cost``, or the env's own rewards).
         ms_per_step: ``[T]`` wall time of each action choice.
+        terminated: whether the env reported a termination (gymnasium's
+            ``terminated``, not a truncation) at the last step.
+        num_finite: ``[T]`` int, samples with a finite cost at each MPC step
+            (None for random actions).
     """
 
     states: np.ndarray
     actions: np.ndarray
     rewards: np.ndarray
     ms_per_step: np.ndarray
+    terminated: bool = False
+    num_finite: np.ndarray | None = None
 
     @property
     def total_return(self) -> float:
@@ -333,7 +339,10 @@ def run_host_episode(
 
     The key is split into ``(key_reset, key_ctrl, key_loop)`` and each step's key
     into ``(key_plan, key_env)``. Step 0 runs ``controller.first_act`` when the
-    controller has one.
+    controller has one. The rewards are the task's JAX cost, unless the env reports
+    its own: an env whose ``reward`` attribute is not None after a step gives the
+    rewards, and one whose ``done`` attribute is true after a step ends the episode
+    there (gymnasium's ``terminated or truncated``, :mod:`vimpc.tasks.gym_env`).
 
     Args:
         key: randomness of the reset, the planner and the environment.
@@ -347,11 +356,11 @@ def run_host_episode(
         step_fn: called after every step with ``(t, state)`` (progress, interrupts).
 
     Returns:
-        The episode.
+        The episode; shorter than ``length`` when the env reports ``done``.
     """
     key_reset, key_ctrl, key_loop = jax.random.split(key, 3)
     state = env.reset(key_reset)
-    states, actions, times = [state], [], []
+    states, actions, times, env_rewards, num_finite = [state], [], [], [], []
     if controller is not None:
         act = act_fn if act_fn is not None else eqx.filter_jit(controller.act)
         first = (
@@ -369,17 +378,33 @@ def run_host_episode(
             )
         else:
             step_act = first if t == 0 else act
-            action, ctrl_state, _ = step_act(
+            action, ctrl_state, info = step_act(
                 key_plan, ctrl_state, jnp.asarray(state), model
             )
             action = np.asarray(action, np.float32)
+            num_finite.append(int(info.num_finite))
         times.append((time.perf_counter() - start) * 1e3)
         state = env.step(key_env, action)
         states.append(state)
         actions.append(action)
+        reward = getattr(env, "reward", None)
+        if reward is not None:
+            env_rewards.append(reward)
         if step_fn is not None:
             step_fn(t, state)
+        if getattr(env, "done", False):
+            break
     states_arr = np.stack(states).astype(np.float32)
     actions_arr = np.stack(actions).astype(np.float32)
-    rewards = episode_rewards(task, states_arr, actions_arr)
-    return Episode(states_arr, actions_arr, rewards, np.asarray(times))
+    if len(env_rewards) == len(actions):
+        rewards = np.asarray(env_rewards, np.float64)
+    else:
+        rewards = episode_rewards(task, states_arr, actions_arr)
+    return Episode(
+        states_arr,
+        actions_arr,
+        rewards,
+        np.asarray(times),
+        terminated=bool(getattr(env, "terminated", False)),
+        num_finite=np.asarray(num_finite, np.int64) if controller is not None else None,
+    )

@@ -239,6 +239,39 @@ TUNING: dict[str, dict[str, Mapping[str, Any]]] = {
     "ant": _locomotion(),
     "hopper": _locomotion(),
     "walker2d": _locomotion(),
+    # Gymnasium environments (vimpc.tasks.gym_env), named by their env id.
+    "Pendulum-v1": {
+        # 20 steps (1 s; mbrl-lib: 15): from some random starts hanging down a
+        # shorter plan never swings up. 100 samples x 5 iterations fit a 2-core
+        # CPU.
+        "pets": {"num_samples": 100, "horizon": 20},
+    },
+    "InvertedPendulum-v5": {
+        # The motor's gear is 100: at the default std 0.5 (1.5 of the [-3, 3]
+        # range) sampled sequences topple the pole within a few steps. The alive
+        # reward ties every sequence that survives, so the terminal cost (below
+        # one step's reward) is what ranks them; the min-max normalisation would
+        # squash it next to the spread of the failing ones, hence raw costs and a
+        # temperature of 0.02 (a terminal difference of 0.1 weighs e^5).
+        "mppi": {
+            "num_samples": 64,
+            "num_iterations": 1,
+            "init_std": 0.1,
+            "normalize": False,
+            "temperature": 0.02,
+            "horizon": 10,
+        },
+    },
+}
+
+#: Settings of the MBRL loop (``vimpc train``) per task, in ``--set`` form
+#: (``LoopConfig`` fields, ``train.<field>``), applied to a new run before the
+#: user's ``--set``. The loop's defaults are table 4's (P = 20, members 4 x 200),
+#: sized for MuJoCo locomotion on a GPU.
+LOOP_TUNING: dict[str, tuple[str, ...]] = {
+    # mbrl-lib's PETS on Pendulum: members 3 x 200; P = 5 particles (mbrl-lib:
+    # 20) fit a 2-core CPU.
+    "Pendulum-v1": ("rollouts_per_sample=5", "hidden=200,200,200"),
 }
 
 
@@ -280,6 +313,14 @@ def tuned_settings(task: Any, planner: str) -> dict[str, Any]:
     return dict(entry)
 
 
+def tuned_loop_settings(task: Any) -> tuple[str, ...]:
+    """The tuned MBRL loop settings of ``task`` (a task or its name; ``()`` if none).
+
+    The strings have the ``--set`` form of :func:`vimpc.rl.config.apply_overrides`.
+    """
+    return tuple(LOOP_TUNING.get(_task_name(task), ()))
+
+
 def tuned_planners(task: Any) -> tuple[str, ...]:
     """The planners that have tuned settings for ``task`` (a task or its name)."""
     return tuple(sorted(TUNING.get(_task_name(task), {})))
@@ -294,11 +335,27 @@ def check_tuning() -> None:
     """Look up every entry of :data:`TUNING`, so that a bad key raises.
 
     Raises:
-        ValueError: the first entry with a key its factory does not accept.
+        ValueError: the first entry with a key its factory does not accept, or a
+            loop setting that ``LoopConfig`` does not have.
     """
+    from vimpc.rl.config import LoopConfig, apply_overrides
+
     for name, row in TUNING.items():
         for planner in row:
             tuned_settings(name, planner)
+    for name, settings in LOOP_TUNING.items():
+        try:
+            apply_overrides(LoopConfig(), settings)
+        except ValueError as err:
+            raise ValueError(f"loop tuning for task {name!r}: {err}") from None
 
 
-__all__ = ["TUNING", "check_tuning", "tuned_planners", "tuned_settings", "tuned_tasks"]
+__all__ = [
+    "LOOP_TUNING",
+    "TUNING",
+    "check_tuning",
+    "tuned_loop_settings",
+    "tuned_planners",
+    "tuned_settings",
+    "tuned_tasks",
+]

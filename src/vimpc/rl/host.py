@@ -4,9 +4,11 @@ The MBRL loop acts in the true environment one step at a time (Okada & Taniguchi
 2019, https://arxiv.org/abs/1907.04202, alg. 1): the planner call is jitted, the
 environment step is whatever the task provides. A JAX task is wrapped by
 :class:`JaxEnv` (its true dynamics, jitted); a simulator task (``is_jax = False``)
-provides ``make_env()`` (MuJoCo behind :mod:`vimpc.models.mujoco`). Both envs expose
-``reset(key) -> state`` and ``step(key, action) -> next_state`` on NumPy arrays; the
-per-step reward is the task's JAX cost, evaluated once per episode (STYLE.md 10).
+provides ``make_env()`` (MuJoCo behind :mod:`vimpc.models.mujoco`, gymnasium behind
+:mod:`vimpc.tasks.gym_env`). Every env exposes ``reset(key) -> state`` and
+``step(key, action) -> next_state`` on NumPy arrays; the per-step reward is the
+task's JAX cost, evaluated once per episode (STYLE.md 10), unless the env reports its
+own (``reward`` and ``done`` attributes, see :func:`vimpc.control.run_host_episode`).
 """
 
 from __future__ import annotations
