@@ -20,7 +20,7 @@ import jax.numpy as jnp
 
 from vimpc.models.analytic import AnalyticModel
 from vimpc.rollout import ModelProblem
-from vimpc.types import Array, Key
+from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,3 +113,22 @@ class Planar(Task):
     def route_points(self) -> tuple[tuple[float, float], ...]:
         """Points whose winding numbers define a route's homotopy class."""
         return tuple((cx, cy) for cx, cy, _ in self.obstacles)
+
+
+def to_physical(action: Array, low: Any, high: Any) -> Array:
+    """Map a normalised ``action[nu]`` (clipped to ``[-1, 1]``) into ``[low, high]``.
+
+    The interpolation ``low (1 - t) + high t`` with ``t = (action + 1) / 2`` hits
+    both bounds exactly at ``t = 0`` and ``t = 1``.
+    """
+    low = jnp.asarray(low, action.dtype)
+    high = jnp.asarray(high, action.dtype)
+    fraction = 0.5 * (jnp.clip(action, CONTROL_LOW, CONTROL_HIGH) + 1.0)
+    return low * (1.0 - fraction) + high * fraction
+
+
+def to_normalised(action: Array, low: Any, high: Any) -> Array:
+    """Map a physical ``action[nu]`` in ``[low, high]`` to normalised units (not clipped)."""
+    low = jnp.asarray(low, action.dtype)
+    high = jnp.asarray(high, action.dtype)
+    return 2.0 * (action - low) / (high - low) - 1.0

@@ -17,8 +17,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vimpc.tasks.base import Task
-from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
+from vimpc.tasks.base import Task, to_normalised, to_physical
+from vimpc.types import Array, Key
 
 DynamicsFn = Callable[[Array, Array], Array]
 CostFn = Callable[[Array, Array, Array], Array]
@@ -83,16 +83,11 @@ class FunctionTask(Task):
         The interpolation ``low (1 - t) + high t`` with ``t = (action + 1) / 2`` hits
         both bounds exactly at ``t = 0`` and ``t = 1``.
         """
-        low = jnp.asarray(self.action_low, action.dtype)
-        high = jnp.asarray(self.action_high, action.dtype)
-        fraction = 0.5 * (jnp.clip(action, CONTROL_LOW, CONTROL_HIGH) + 1.0)
-        return low * (1.0 - fraction) + high * fraction
+        return to_physical(action, self.action_low, self.action_high)
 
     def normalised_action(self, action: Array) -> Array:
         """Map a physical ``action[nu]`` to normalised units (inverse, not clipped)."""
-        low = jnp.asarray(self.action_low, action.dtype)
-        high = jnp.asarray(self.action_high, action.dtype)
-        return 2.0 * (action - low) / (high - low) - 1.0
+        return to_normalised(action, self.action_low, self.action_high)
 
     def initial_state(self, key: Key) -> Array:
         """The given start state ``[nx]`` (deterministic)."""

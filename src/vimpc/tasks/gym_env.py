@@ -40,7 +40,7 @@ import numpy as np
 
 from vimpc.models.analytic import AnalyticModel
 from vimpc.rollout import ModelProblem
-from vimpc.tasks.base import Task
+from vimpc.tasks.base import Task, to_normalised, to_physical
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
 
 #: ``make_task(GYM_PREFIX + env_id)`` builds a :class:`GymTask`.
@@ -372,17 +372,11 @@ class GymTask(Task):
 
     def physical_action(self, action: Array) -> Array:
         """Normalised ``action[nu]`` (clipped to ``[-1, 1]``) to the env's units."""
-        low = jnp.asarray(self.action_low, action.dtype)
-        high = jnp.asarray(self.action_high, action.dtype)
-        fraction = 0.5 * (jnp.clip(action, CONTROL_LOW, CONTROL_HIGH) + 1.0)
-        # low (1 - t) + high t hits both bounds exactly at t = 0 and t = 1.
-        return low * (1.0 - fraction) + high * fraction
+        return to_physical(action, self.action_low, self.action_high)
 
     def normalised_action(self, action: Array) -> Array:
         """The env's ``action[nu]`` to normalised units (inverse, not clipped)."""
-        low = jnp.asarray(self.action_low, action.dtype)
-        high = jnp.asarray(self.action_high, action.dtype)
-        return 2.0 * (action - low) / (high - low) - 1.0
+        return to_normalised(action, self.action_low, self.action_high)
 
     def observation(self, state: Array) -> Array:
         """The observation ``[obs_dim]`` of a state ``[nx]``."""
