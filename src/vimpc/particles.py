@@ -315,5 +315,5 @@ def particle_components(particles: Array, log_weights: Array) -> tuple[Array, Ar
     large costs lose digits, so they sum to 1 only to about 1e-5); this is
     :attr:`vimpc.types.Planner.components` of the particle planners.
     """
-    weights = jnp.exp(log_weights - jax.nn.logsumexp(log_weights))
+    weights = jnp.exp(opt.normalize(log_weights))
     return jnp.clip(particles, CONTROL_LOW, CONTROL_HIGH), weights
