@@ -11,7 +11,8 @@ Okada & Taniguchi 2019 (https://arxiv.org/abs/1907.04202), alg. 1 / sec. 5:
 directory holds ``config.json``, ``checkpoint.pkl`` (after every episode, written
 atomically), ``metrics.jsonl`` and ``learning_curve.png``; ``--resume DIR`` continues
 the run stored there (its config, updated by ``--episodes``/``--set`` only where the
-values agree, must match). Bad input prints one line on stderr and returns 2.
+values agree, must match). ``--planner sac`` runs Soft Actor-Critic alone
+(:mod:`vimpc.experiments.sac_train`). Bad input prints one line on stderr and returns 2.
 """
 
 from __future__ import annotations
@@ -44,7 +45,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--env", metavar="GYM_ID", help="a gymnasium environment id (task gym:ID)"
     )
-    parser.add_argument("--planner", help="planner name (pets, paets, mppi, cem, ...)")
+    parser.add_argument(
+        "--planner", help="planner name (pets, paets, mppi, cem, ...) or sac"
+    )
     parser.add_argument(
         "--episodes", type=int, help="MPC episodes after the random one(s)"
     )
@@ -114,10 +117,22 @@ def _validate(config: LoopConfig) -> None:
         )
 
 
+def _is_sac_run(directory: str) -> bool:
+    from vimpc.experiments.sac_train import is_sac_run
+
+    return is_sac_run(directory)
+
+
 def main(argv: list[str]) -> int:
     """Run ``vimpc train`` with the arguments after ``train``; the exit status."""
     try:
         args = _parser().parse_args(argv)
+        if args.planner == "sac" or (
+            args.resume and not args.planner and _is_sac_run(args.resume)
+        ):
+            from vimpc.experiments import sac_train
+
+            return sac_train.main(args)
         config, out, seed, resume = _resolve(args)
         if not resume:  # the task's tuned loop settings, under the user's --set
             from vimpc.tasks import make_task

@@ -22,6 +22,7 @@ Interfaces (batched over particles, actions in normalised units ``[-1, 1]``):
 Shipped: :class:`GaussianProposal` (isotropic, the paper's toy proposal, sec. 4.1),
 :class:`PlanProposal` (isotropic around the shifted previous plan),
 :class:`UniformProposal`, :class:`MixtureProposal` (a defensive mixture of proposals),
+:class:`TanhGaussianProposal` (a squashed Gaussian policy, SAC's, sec. 3.4),
 :class:`ZeroValue` (``V = 0``, sec. 4.1) and :class:`FunctionValue`.
 """
 
@@ -301,13 +302,99 @@ class MixtureProposal(Proposal):
         return jax.nn.logsumexp(per + self.log_mix.astype(per.dtype)[:, None], axis=0)
 
 
+def _log_one_minus_tanh_sq(pre_tanh: Array) -> Array:
+    # log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2 u)) (the form of OpenAI Spinning
+    # Up's SAC and TFP's tanh bijector): finite where tanh(u) rounds to +-1 in
+    # float32 (|u| > 9), unlike log(1 - a^2).
+    return 2.0 * (math.log(2.0) - pre_tanh - jax.nn.softplus(-2.0 * pre_tanh))
+
+
+def tanh_gaussian_log_prob(pre_tanh: Array, mean: Array, log_std: Array) -> Array:
+    """Log-density of ``a = tanh(u)``, ``u ~ N(mean, exp(log_std)^2)`` diagonal.
+
+    The change of variables (Haarnoja et al. 2018, https://arxiv.org/abs/1801.01290,
+    app. C): ``log pi(a) = log N(u) - sum_d log(1 - tanh(u_d)^2)``, evaluated
+    at the pre-squash sample ``u`` so that it stays finite at the box edges.
+
+    Args:
+        pre_tanh: ``[..., nu]`` the Gaussian sample ``u``.
+        mean: ``[..., nu]`` the Gaussian mean.
+        log_std: ``[..., nu]`` its log standard deviation.
+
+    Returns:
+        ``[...]`` the log-density of ``tanh(u)`` on ``(-1, 1)^nu``.
+    """
+    z = (pre_tanh - mean) * jnp.exp(-log_std)
+    per_axis = -0.5 * z**2 - log_std - 0.5 * math.log(2 * math.pi)
+    return jnp.sum(per_axis - _log_one_minus_tanh_sq(pre_tanh), axis=-1)
+
+
+def tanh_gaussian_sample(
+    key: Key, mean: Array, log_std: Array
+) -> tuple[Array, Array, Array]:
+    """Reparameterised draw ``a = tanh(mean + std * eps)`` with its log-density.
+
+    Args:
+        key: randomness of ``eps ~ N(0, I)``.
+        mean: ``[..., nu]`` Gaussian mean.
+        log_std: ``[..., nu]`` Gaussian log standard deviation.
+
+    Returns:
+        ``(actions[..., nu], log_prob[...], pre_tanh[..., nu])``.
+    """
+    eps = jax.random.normal(key, mean.shape, mean.dtype)
+    pre_tanh = mean + jnp.exp(log_std) * eps
+    return jnp.tanh(pre_tanh), tanh_gaussian_log_prob(pre_tanh, mean, log_std), pre_tanh
+
+
+#: ``atanh`` is taken of actions clipped this far inside the box (float32 rounding).
+_ATANH_MARGIN = 1e-6
+
+
+class TanhGaussianProposal(Proposal):
+    """A squashed Gaussian policy ``a = tanh(u)``, ``u ~ N(mu(s), sigma(s)^2)``.
+
+    The proposal of SMCP with SAC (sec. 3.4): ``policy`` maps one state to the mean
+    and log standard deviation of ``u``; its log-density is that of the squashed
+    action (:func:`tanh_gaussian_log_prob`), so the ``-log pi`` of eq. (3.3) is the
+    density of the action that is executed. The nominal is ignored.
+
+    Attributes:
+        policy: ``(state[nx]) -> (mean[nu], log_std[nu])``; an
+            :class:`equinox.Module` keeps its parameters as leaves of this pytree.
+    """
+
+    policy: Callable[[Array], tuple[Array, Array]]
+
+    def sample(self, key: Key, states: Array, nominal: Array) -> tuple[Array, Array]:
+        """Draw one squashed action per state: ``(actions[N, nu], log_prob[N])``."""
+        mean, log_std = jax.vmap(self.policy)(states)
+        actions, log_prob, _ = tanh_gaussian_sample(
+            key, mean.astype(nominal.dtype), log_std.astype(nominal.dtype)
+        )
+        return actions, log_prob
+
+    def log_prob(self, states: Array, actions: Array, nominal: Array) -> Array:
+        """Log-density ``[N]`` of ``actions`` (clipped just inside the box)."""
+        del nominal
+        mean, log_std = jax.vmap(self.policy)(states)
+        bound = CONTROL_HIGH - _ATANH_MARGIN
+        pre_tanh = jnp.arctanh(jnp.clip(actions, -bound, bound))
+        return tanh_gaussian_log_prob(
+            pre_tanh, mean.astype(actions.dtype), log_std.astype(actions.dtype)
+        )
+
+
 __all__ = [
     "FunctionValue",
     "GaussianProposal",
     "MixtureProposal",
     "PlanProposal",
     "Proposal",
+    "TanhGaussianProposal",
     "UniformProposal",
     "Value",
     "ZeroValue",
+    "tanh_gaussian_log_prob",
+    "tanh_gaussian_sample",
 ]
