@@ -70,7 +70,27 @@ def make(
         defaults=tuned_settings(task, planner_name),
         overrides=overrides,
     )
+    _check_planner_value(planner, task)
     return task, planner
+
+
+def _check_planner_value(planner: Planner, task: Task) -> None:
+    """A planner that keeps a value (SMC) must give one per state: check the shape.
+
+    JAX tasks only (their planning state is known without an environment); for the
+    others the planner's own check raises the same error at the first plan.
+
+    Raises:
+        ValueError: naming the value and its shape, before any episode runs.
+    """
+    from vimpc.planners.proposals import Value
+    from vimpc.planners.smc import check_value
+
+    value = getattr(planner.init(jax.random.key(0)), "value", None)
+    if not isinstance(value, Value) or not task.is_jax:
+        return  # a host task's planning state is known only once its env is made
+    state = task.problem(task.initial_state(jax.random.key(0))).state
+    check_value(value, jax.ShapeDtypeStruct((2,) + state.shape, state.dtype))
 
 
 def open_loop(

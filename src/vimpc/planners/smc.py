@@ -54,6 +54,7 @@ from vimpc.particles import (
 )
 from vimpc.planners._info import plan_info
 from vimpc.planners.proposals import (
+    FunctionValue,
     GaussianProposal,
     MixtureProposal,
     PlanProposal,
@@ -161,6 +162,65 @@ def _check_proposal(
         )
 
 
+def _value_name(value: Value) -> str:
+    fn = getattr(value, "fn", None)
+    inner = getattr(fn, "__name__", None) or (type(fn).__name__ if fn else None)
+    return f"{type(value).__name__}({inner})" if inner else type(value).__name__
+
+
+def check_value(value: Value, states: Array) -> None:
+    """Raise a ValueError unless ``value.value(states[N, nx])`` has shape ``[N]``.
+
+    Only shapes are computed (``jax.eval_shape``), so this is cheap and also holds
+    under ``jit``: a value returning ``[N, 1]`` would otherwise broadcast against
+    the ``[N]`` weights into ``[N, N]``.
+
+    Args:
+        value: the value module.
+        states: ``[N, nx]`` states (or their shape-dtype structs).
+
+    Raises:
+        ValueError: naming the value and the shape it returned.
+    """
+    try:
+        shape = tuple(jax.eval_shape(value.value, states).shape)
+    except (TypeError, ValueError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else repr(err)
+        raise ValueError(
+            f"value {_value_name(value)} failed on states of shape "
+            f"{tuple(states.shape)}: {first}"
+        ) from None
+    if shape != tuple(states.shape[:1]):
+        raise ValueError(
+            f"value {_value_name(value)} must return one value per particle, shape "
+            f"[N={states.shape[0]}], got shape {shape}"
+        )
+
+
+def load_value(spec: str) -> Value:
+    """The value that a ``MODULE:NAME`` reference names.
+
+    NAME is a :class:`~vimpc.planners.proposals.Value` module, or a function of one
+    state ``(state[nx]) -> []`` (wrapped in
+    :class:`~vimpc.planners.proposals.FunctionValue`).
+
+    Raises:
+        ValueError: a reference that does not resolve or names something else.
+    """
+    from vimpc._loading import load_attribute
+
+    _, found = load_attribute(
+        spec, "value", lambda v: isinstance(v, Value) or callable(v)
+    )
+    if isinstance(found, Value):
+        return found
+    if isinstance(found, type) or not callable(found):
+        raise ValueError(
+            f"value {spec!r} is a {type(found).__name__}, not a Value or a function"
+        )
+    return FunctionValue(found)
+
+
 def smc_particles(
     key: Key,
     problem: Any,
@@ -260,6 +320,7 @@ def smc_particles(
     key_steps, key_draw = jax.random.split(key)
     # One key per depth, and one more for what stays fixed along each particle.
     keys = jax.random.split(key_steps, horizon + 1)
+    check_value(value, states0)
     v0 = value.value(states0).astype(dtype)
     init = (
         states0,
@@ -337,7 +398,7 @@ def smc(
     noise_std: float | Array = 0.5,
     resampling: str | None = "multinomial",
     proposal: str | Proposal = "plan",
-    value: Value | None = None,
+    value: Value | str | None = None,
     plan_fraction: float = 0.5,
     init_mean: float = 0.0,
     fill: str = "last",
@@ -357,7 +418,8 @@ def smc(
             particles around the previous plan, the rest around 0),
             ``"gaussian"`` (isotropic around 0, the paper's toy), ``"uniform"``, or
             any :class:`~vimpc.planners.proposals.Proposal`.
-        value: ``V(s)``; default :class:`~vimpc.planners.proposals.ZeroValue`.
+        value: ``V(s)``, or a ``MODULE:NAME`` reference to one
+            (:func:`load_value`); default :class:`~vimpc.planners.proposals.ZeroValue`.
         plan_fraction: in ``[0, 1]``, the previous plan's share in ``"mixture"``.
         init_mean: the constant control of ``init`` when it gets no nominal, and
             what ``fill="init"`` appends (default 0, the mean of the built-in
@@ -395,6 +457,8 @@ def smc(
             f"ess_threshold must be in (0, 1] or None, got {ess_threshold}"
         )
     proposal_module = _make_proposal(proposal, noise_std, plan_fraction)
+    if isinstance(value, str):
+        value = load_value(value)
     value_module = ZeroValue() if value is None else value
     if not isinstance(value_module, Value):
         raise ValueError(
@@ -486,7 +550,7 @@ def smc_sir(
     noise_std: float | Array = 0.5,
     resampling: str = "multinomial",
     proposal: str | Proposal = "plan",
-    value: Value | None = None,
+    value: Value | str | None = None,
     plan_fraction: float = 0.5,
     init_mean: float = 0.0,
     fill: str = "last",
@@ -504,7 +568,8 @@ def smc_sir(
         proposal: ``"plan"`` (around the shifted previous plan), ``"mixture"``,
             ``"gaussian"`` (around 0), ``"uniform"`` or a
             :class:`~vimpc.planners.proposals.Proposal`.
-        value: ``V(s)``; default :class:`~vimpc.planners.proposals.ZeroValue`.
+        value: ``V(s)``, or a ``MODULE:NAME`` reference to one
+            (:func:`load_value`); default :class:`~vimpc.planners.proposals.ZeroValue`.
         plan_fraction: in ``[0, 1]``, the previous plan's share in ``"mixture"``.
         init_mean: the constant control of ``init`` when it gets no nominal, and
             what ``fill="init"`` appends (default 0, the mean of the built-in
@@ -545,7 +610,7 @@ def smc_sis(
     temperature: float | Array = 1.0,
     noise_std: float | Array = 0.5,
     proposal: str | Proposal = "plan",
-    value: Value | None = None,
+    value: Value | str | None = None,
     plan_fraction: float = 0.5,
     init_mean: float = 0.0,
     fill: str = "last",
@@ -561,7 +626,8 @@ def smc_sis(
         proposal: ``"plan"`` (around the shifted previous plan), ``"mixture"``,
             ``"gaussian"`` (around 0), ``"uniform"`` or a
             :class:`~vimpc.planners.proposals.Proposal`.
-        value: ``V(s)``; default :class:`~vimpc.planners.proposals.ZeroValue`.
+        value: ``V(s)``, or a ``MODULE:NAME`` reference to one
+            (:func:`load_value`); default :class:`~vimpc.planners.proposals.ZeroValue`.
         plan_fraction: in ``[0, 1]``, the previous plan's share in ``"mixture"``.
         init_mean: the constant control of ``init`` when it gets no nominal, and
             what ``fill="init"`` appends (default 0, the mean of the built-in
@@ -591,6 +657,8 @@ __all__ = [
     "RESAMPLINGS",
     "SMCParticles",
     "SMCState",
+    "check_value",
+    "load_value",
     "normalized_ess",
     "resample",
     "smc",

@@ -808,6 +808,13 @@ class SACLoopState(NamedTuple):
     metrics: list[dict[str, Any]]
 
 
+def _learner_arrays(learner: SACState) -> Any:
+    # The MLPs hold their activation functions: a checkpoint stores the arrays only.
+    return eqx.filter(
+        (learner.networks, learner.target_value, learner.step), eqx.is_array
+    )
+
+
 def _save(out: Path, state: SACLoopState, config: SACLoopConfig) -> None:
     learner = state.learner
     ckpt.save(
@@ -816,7 +823,7 @@ def _save(out: Path, state: SACLoopState, config: SACLoopConfig) -> None:
             "config": config.to_dict(),
             "episode": state.episode,
             "key": state.key,
-            "model": (learner.networks, learner.target_value, learner.step),
+            "model": _learner_arrays(learner),
             "opt_state": learner.opt_state,
             "buffer": {
                 **state.buffer.as_dict(),
@@ -830,13 +837,15 @@ def _save(out: Path, state: SACLoopState, config: SACLoopConfig) -> None:
 
 
 def _load(out: Path, config: SACLoopConfig, template: SACState) -> SACLoopState:
-    episode, key, model, opt_state, buffer, metrics = ckpt.load(
-        out,
-        config.to_dict(),
-        (template.networks, template.target_value, template.step),
-        template.opt_state,
+    episode, key, arrays, opt_state, buffer, metrics = ckpt.load(
+        out, config.to_dict(), _learner_arrays(template), template.opt_state
     )
-    networks, target_value, step = model
+    static = eqx.filter(
+        (template.networks, template.target_value, template.step),
+        eqx.is_array,
+        inverse=True,
+    )
+    networks, target_value, step = eqx.combine(arrays, static)
     return SACLoopState(
         int(episode),
         int(buffer["steps"]),
