@@ -42,6 +42,7 @@ def _locomotion() -> dict[str, dict[str, Any]]:
         # 500 samples x 5 iterations at std 0.5 (table 4).
         "cem": _TABLE4,
         "mppi": _TABLE4,
+        "mppi_fixed_cov": _TABLE4,
         "prop_cem": _TABLE4,
         "cmaes": _TABLE4,
         "pets": _TABLE4,
@@ -82,6 +83,13 @@ _NAV_SVMPC = {
     "prior_std": _PLANAR_NAV_SIGMA,
     "init_std": _PLANAR_NAV_SIGMA,
 }
+_NAV_MPPI = {
+    "num_samples": 32,
+    "num_iterations": 1,
+    "init_std": _PLANAR_NAV_SIGMA,
+    "temperature": 1e3,
+    "normalize": False,
+}
 _MOTION = {"num_samples": 256, "num_iterations": 5, "init_std": 0.5}
 _MOTION_SVMPC = {"num_particles": 8, "samples_per_particle": 32, "noise_std": 0.3}
 _CARTPOLE = {"num_samples": 100, "num_iterations": 5, "init_std": 1.0}
@@ -98,6 +106,7 @@ TUNING: dict[str, dict[str, Mapping[str, Any]]] = {
         # range of eq. (34); lambda 0.01 keeps the contrast among the
         # collision-free ones, which lambda 0.1 would leave near uniform.
         "mppi": {**_OBSTACLES, "temperature": 0.01},
+        "mppi_fixed_cov": {**_OBSTACLES, "temperature": 0.01},
         # More elites and fewer EM steps per MPC step, so the components keep
         # their routes until the per-step reset of pi (alg. 2, l. 12); executing
         # the best-scoring component keeps the closed loop on one route.
@@ -123,6 +132,7 @@ TUNING: dict[str, dict[str, Mapping[str, Any]]] = {
         # 500 samples x 5 iterations at std 0.5 in normalised units.
         "cem": _OBSTACLES,
         "mppi": _OBSTACLES,
+        "mppi_fixed_cov": _OBSTACLES,
         "prop_cem": _OBSTACLES,
         "cmaes": _OBSTACLES,
         "pets": _OBSTACLES,
@@ -151,15 +161,10 @@ TUNING: dict[str, dict[str, Mapping[str, Any]]] = {
         "svmpc": _NAV_SVMPC,
         "svmpc_plc": _NAV_SVMPC,
         # Table 3: 32 samples, fixed sigma, one iteration per step, alpha = 1e-3
-        # on raw costs, no smoothing.
-        "mppi": {
-            "num_samples": 32,
-            "num_iterations": 1,
-            "init_std": _PLANAR_NAV_SIGMA,
-            "temperature": 1e3,
-            "normalize": False,
-            "smoothing": 0.0,
-        },
+        # on raw costs: the MPPI baseline of table 6.
+        "mppi_fixed_cov": _NAV_MPPI,
+        # Table 3's budget under the VI-MPC rules (sigma matched, reset per step).
+        "mppi": _NAV_MPPI,
         # Table 3 as for MPPI, fixed sigma; the elite fraction is not in table 3
         # and is 10 %.
         "cem": {
@@ -204,6 +209,7 @@ TUNING: dict[str, dict[str, Mapping[str, Any]]] = {
         # 256 samples x 5 iterations at std 0.5.
         "cem": _MOTION,
         "mppi": _MOTION,
+        "mppi_fixed_cov": _MOTION,
         "prop_cem": _MOTION,
         "cmaes": _MOTION,
         "pets": _MOTION,
@@ -220,6 +226,7 @@ TUNING: dict[str, dict[str, Mapping[str, Any]]] = {
         # much reward, and the oracle can stay hanging.
         "cem": _CARTPOLE,
         "mppi": _CARTPOLE,
+        "mppi_fixed_cov": _CARTPOLE,
         "prop_cem": _CARTPOLE,
         "cmaes": _CARTPOLE,
         "pets": _CARTPOLE,

@@ -68,7 +68,8 @@ def test_table6_rows_use_table3_sample_counts():
     assert len(rows) == len(configs) and set(rows) <= set(PAPER_TABLE6)
     assert {"svmpc-32", "svmpc-12", "svmpc-6", "mppi", "cem"} <= set(rows)
     # The baselines run their tuned settings untouched (table 3).
-    assert rows["mppi"] == ("mppi", {}) and rows["cem"] == ("cem", {})
+    # Table 3's MPPI keeps sigma fixed (the pytorch_mppi-style preset).
+    assert rows["mppi"] == ("mppi_fixed_cov", {}) and rows["cem"] == ("cem", {})
     assert rows["svmpc-32-tf"][1]["kernel"] == "time_factorised"
     for m in (32, 12, 6):
         name, extra = rows[f"svmpc-{m}"]
@@ -83,7 +84,7 @@ def test_table6_rows_use_table3_sample_counts():
         30,
         1,
     )
-    for name in ("mppi", "cem"):
+    for name in ("mppi_fixed_cov", "cem"):
         defaults = tuned_settings(task, name)
         assert defaults["num_samples"] == 32 and defaults["num_iterations"] == 1
         np.testing.assert_allclose((defaults["init_std"] * task.max_accel) ** 2, 100.0)

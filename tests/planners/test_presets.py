@@ -14,12 +14,16 @@ H, NU = 6, 2
 # Each preset and the VIMPC(<optimality>, <distribution>, <max_ent>) call it stands for,
 # with the preset's own defaults written out (Okada & Taniguchi 2019, sec. 3 and 5).
 NOTATION = {
-    "cem": (("CEM", "Gaussian", False), {"smoothing": 0.1}),
-    "mppi": (("MPPI", "Gaussian", False), {"temperature": 0.1, "update_std": False}),
+    "cem": (("CEM", "Gaussian", False), {}),
+    "mppi": (("MPPI", "Gaussian", False), {"temperature": 0.1}),
+    "mppi_fixed_cov": (
+        ("MPPI", "Gaussian", False),
+        {"temperature": 0.1, "update_std": False},
+    ),
     "prop_cem": (("PROP", "Gaussian", False), {}),
     "cmaes": (("CMAES", "Gaussian", False), {}),
-    "pets": (("CEM", "GMM(M=1)", False), {"smoothing": 0.1}),
-    "paets": (("CEM", "GMM(M=5)", True), {"kappa": 0.5, "smoothing": 0.1}),
+    "pets": (("CEM", "GMM(M=1)", False), {}),
+    "paets": (("CEM", "GMM(M=5)", True), {"kappa": 0.5}),
 }
 
 

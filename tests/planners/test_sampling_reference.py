@@ -5,8 +5,9 @@
   of eq. (35)-(36) under the mixture density, and weighted EM, eq. (29)-(33), written
   with explicit loops over components and samples.
 * The mixture's per-component sample counts (systematic and categorical).
-* MPPI with ``update_std=True`` (eq. 4 with the variance), ``include_nominal`` and
-  the mixture ``selection`` options.
+* MPPI with ``update_std=True`` (eq. 4 with the variance), the default MPPI as one EM
+  step of a Gaussian followed by the reset of Sigma (alg. 2, l. 12), ``include_nominal``
+  and the mixture ``selection`` options.
 
 Only the random numbers come from JAX, along the key path that ``plan`` documents.
 """
@@ -312,8 +313,8 @@ def test_mppi_with_update_std_matches_weighted_moments():
     np.testing.assert_allclose(new_state.dist.mean, mean, atol=1e-5)
     np.testing.assert_allclose(new_state.dist.std, std, atol=1e-5)
     np.testing.assert_allclose(controls, mean, atol=1e-5)
-    # With the default update_std=False the spread stays at init_std.
-    fixed = presets.mppi(
+    # The fixed-covariance MPPI (Williams et al.) keeps its spread at init_std.
+    fixed = presets.mppi_fixed_cov(
         horizon=H, action_dim=NU, num_samples=N, num_iterations=1, init_std=0.4
     )
     with r1, r2:
@@ -323,6 +324,72 @@ def test_mppi_with_update_std_matches_weighted_moments():
     np.testing.assert_array_equal(
         fixed_state.dist.std, np.full((H, NU), 0.4, np.float32)
     )
+
+
+def np_gaussian_em_step(samples, costs, temperature):
+    """One EM step of a diagonal Gaussian under MPPI's weights (eq. 34), by loops."""
+    lo, hi = min(costs), max(costs)
+    logits = [-(c - lo) / ((hi - lo) * temperature) for c in costs]
+    top = max(logits)
+    unnorm = [math.exp(x - top) for x in logits]
+    w = [u / sum(unnorm) for u in unnorm]
+    mean = sum(wk * a for wk, a in zip(w, samples, strict=True))
+    var = sum(wk * (a - mean) ** 2 for wk, a in zip(w, samples, strict=True))
+    return np.array(w), mean, np.sqrt(var)
+
+
+def test_default_mppi_is_one_em_step_of_a_gaussian_then_resets_sigma():
+    # The paper's MPPI, VIMPC('MPPI', 'Gaussian', False), with the preset's plain
+    # defaults: eq. (4) matches mean and variance under exponential weights with no
+    # smoothing, and alg. 2, l. 12 resets Sigma at the next MPC step.
+    key, init_std = jax.random.key(11), 0.5
+    planner = presets.mppi(horizon=H, action_dim=NU, num_samples=N, num_iterations=1)
+    r1, r2 = _standard()
+    with r1, r2:
+        controls, state, info = jax.jit(planner.plan)(
+            key, planner.init(jax.random.key(0)), Quad()
+        )
+        shifted = planner.shift(state, 1)
+    noise = np.asarray(jax.random.normal(iteration_keys(key)[0], (N, H, NU)), np.float64)
+    samples = list(np.clip(init_std * noise, -1.0, 1.0))
+    costs = [float(np.sum((a - TARGET) ** 2)) for a in samples]
+    w, mean, std = np_gaussian_em_step(samples, costs, temperature=0.1)
+    np.testing.assert_allclose(np.exp(info.log_weights), w, atol=1e-6)
+    np.testing.assert_allclose(state.dist.mean, mean, atol=1e-5)
+    np.testing.assert_allclose(state.dist.std, np.maximum(std, 1e-3), atol=1e-5)
+    np.testing.assert_allclose(controls, mean, atol=1e-5)
+    assert np.mean(np.asarray(state.dist.std)) < 0.9 * init_std  # the variance moved
+    # The shift: the mean moves one step and repeats its last entry; Sigma is reset.
+    np.testing.assert_allclose(shifted.dist.mean[:-1], mean[1:], atol=1e-5)
+    np.testing.assert_allclose(shifted.dist.mean[-1], mean[-1], atol=1e-5)
+    np.testing.assert_array_equal(shifted.dist.std, np.full((H, NU), init_std))
+
+
+@pytest.mark.parametrize("name", ["cem", "mppi", "prop_cem", "cmaes"])
+def test_gaussian_presets_reset_sigma_unless_asked_not_to(name):
+    r1, r2 = _standard()
+    stds = {}
+    for reset in (True, False):
+        planner = getattr(presets, name)(
+            horizon=H,
+            action_dim=NU,
+            num_samples=N,
+            num_iterations=2,
+            init_std=0.4,
+            reset_std=reset,
+        )
+        with r1, r2:
+            _, state, _ = jax.jit(planner.plan)(
+                jax.random.key(2), planner.init(jax.random.key(0)), Quad()
+            )
+            stds[reset] = np.asarray(planner.shift(state, 1).dist.std)
+        matched = np.asarray(state.dist.std)
+    np.testing.assert_array_equal(stds[True], np.full((H, NU), 0.4, np.float32))
+    # reset_std=False carries the matched spread of the remaining steps and gives
+    # the filled step the initial one.
+    np.testing.assert_array_equal(stds[False][:-1], matched[1:])
+    np.testing.assert_array_equal(stds[False][-1], np.full((NU,), 0.4, np.float32))
+    assert np.all(matched < 0.4)
 
 
 @pytest.mark.parametrize("name", ["cem", "paets"])

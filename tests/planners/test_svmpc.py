@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from vimpc.planners import PLANNERS, build_planner
-from vimpc.planners.presets import cem, mppi
+from vimpc.planners.presets import cem, mppi_fixed_cov
 from vimpc.planners.svmpc import SVMPCState, mixture_log_prob, svmpc
 from vimpc.tasks import make_task
 
@@ -61,14 +61,14 @@ def test_one_particle_eu_equals_mppi(num_iterations):
         init_std=0.0,
         num_iterations=num_iterations,
     )
-    mp = mppi(
+    # App. F's MPPI has a fixed sigma.
+    mp = mppi_fixed_cov(
         horizon=H,
         action_dim=NU,
         num_samples=64,
         init_std=sigma,
         temperature=temperature,
         normalize=False,
-        smoothing=0.0,
         num_iterations=num_iterations,
     )
     key, problem = jax.random.key(7), _problem()

@@ -4,6 +4,9 @@ Okada & Taniguchi 2019, eq. (4) and the variance update after eq. (3)
 (https://arxiv.org/abs/1907.04202): ``mu <- sum_k w_k a_k``,
 ``Sigma <- sum_k w_k (a_k - mu)^2``, optionally smoothed, ``new = smoothing * old +
 (1 - smoothing) * matched`` (the CEM smoothing of PETS), and floored at ``std_min``.
+At each MPC step (``shift``) the mean is shifted and ``Sigma`` is reset to its initial
+value, as alg. 2, l. 12 does for the mixture; ``reset_std=False`` keeps the matched
+spread of the steps that remain (only the filled steps get the initial spread back).
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ def gaussian(
     update_std: bool = True,
     fill: str = "last",
     init_mean: float = 0.0,
+    reset_std: bool = True,
 ) -> Distribution:
     """A diagonal Gaussian per time step (VIMPC(*, 'Gaussian', *)).
 
@@ -67,6 +71,9 @@ def gaussian(
         fill: ``"last"`` repeats the last mean when shifting, ``"init"`` uses
             ``init_mean``.
         init_mean: the mean at init when no nominal is given.
+        reset_std: reset the standard deviation to ``init_std`` at every shift (alg.
+            2, l. 12); False resets only the filled steps and carries the matched
+            spread of the others into the next MPC step.
 
     Returns:
         The distribution.
@@ -108,6 +115,8 @@ def gaussian(
         mean = shift_sequences(
             params.mean, num_steps, fill, shape=shape, init_value=init_mean
         )
+        if reset_std:
+            return GaussianParams(mean=mean, std=jnp.full_like(params.std, init_std))
         # The filled steps get the initial spread back; the others keep theirs.
         std = shift_sequences(
             params.std, num_steps, "init", shape=shape, init_value=init_std

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 from vimpc.experiments.bench import Case
 from vimpc.models.analytic import AnalyticModel
-from vimpc.planners.presets import mppi
+from vimpc.planners.presets import mppi_fixed_cov
 from vimpc.rollout import ModelProblem
 
 DT = 0.05
@@ -41,7 +41,7 @@ def double_integrator_cost(state, action, next_state):
 
 
 def _mppi_case(num_samples: int, horizon: int) -> Case:
-    planner = mppi(
+    planner = mppi_fixed_cov(
         horizon=horizon,
         action_dim=2,
         num_samples=num_samples,
@@ -49,7 +49,6 @@ def _mppi_case(num_samples: int, horizon: int) -> Case:
         temperature=1.0,
         normalize=False,
         init_std=1.0 / U_MAX,
-        smoothing=0.0,
     )
     problem = ModelProblem(
         model=AnalyticModel(double_integrator),

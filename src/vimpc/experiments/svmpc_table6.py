@@ -218,7 +218,7 @@ def table6_configs(quick: bool) -> list[tuple[str, str, dict[str, Any]]]:
     rows += [
         ("svmpc-32-tf", "svmpc", {"num_particles": 32, "kernel": "time_factorised"})
     ]
-    rows += [("mppi", "mppi", {}), ("cem", "cem", {})]
+    rows += [("mppi", "mppi_fixed_cov", {}), ("cem", "cem", {})]
     del quick  # the quick run keeps every row and cuts the trials
     return rows
 

@@ -17,6 +17,7 @@ from vimpc.planners.presets import (
     cem,
     cmaes,
     mppi,
+    mppi_fixed_cov,
     paets,
     pets,
     prop_cem,
@@ -32,6 +33,7 @@ from vimpc.types import Planner
 PLANNERS: dict[str, Callable[..., Planner]] = {
     "cem": cem,
     "mppi": mppi,
+    "mppi_fixed_cov": mppi_fixed_cov,
     "prop_cem": prop_cem,
     "cmaes": cmaes,
     "pets": pets,

@@ -7,11 +7,19 @@ public pieces with an explicit signature; :func:`vimpc` takes the paper's notati
 itself as a convenience:
 
 * ``cem``      = VIMPC('CEM', 'Gaussian', False)
-* ``mppi``     = VIMPC('MPPI', 'Gaussian', False), fixed covariance as in Williams et al.
+* ``mppi``     = VIMPC('MPPI', 'Gaussian', False): mean and covariance by moment
+  matching (eq. 4), the covariance reset at each MPC step
+* ``mppi_fixed_cov``: MPPI with a fixed covariance, as in Williams et al. and
+  pytorch_mppi (not a member of the family's moment matching of the covariance)
 * ``prop_cem`` = VIMPC('PROP', 'Gaussian', False)
 * ``cmaes``    = VIMPC('CMAES', 'Gaussian', False) (rank weights, diagonal covariance)
 * ``pets``     = VIMPC('CEM', 'GMM(M=1)', False)
 * ``paets``    = VIMPC('CEM', 'GMM(M=5)', True)
+
+The defaults are the paper's rules: plain moment matching or EM (no smoothing, eq. 4
+and 29-33) and, for the Gaussian ones, the covariance reset to ``init_std`` at each
+MPC step (alg. 2, l. 12). ``smoothing`` and ``reset_std=False`` are options; their
+measured effect is in ``docs/planners.md``.
 
 All take keyword arguments only; the shape-defining ints are Python ints.
 """
@@ -94,6 +102,7 @@ def vimpc(
     std_min: float = 1e-3,
     smoothing: float = 0.0,
     update_std: bool = True,
+    reset_std: bool = True,
     fill: str = "last",
     selection: str = "heaviest",
     aggregation: str = "mean_cost",
@@ -119,6 +128,8 @@ def vimpc(
         std_min: variance floor.
         smoothing: share of the old parameters kept in the moment update (PETS uses 0.1).
         update_std: match the variance (Gaussian only; a mixture always does).
+        reset_std: reset the variance at each MPC step (Gaussian only; a mixture
+            always does, alg. 2, l. 12).
         fill: shift fill, ``"last"`` or ``"init"``.
         selection: mixture action selection: ``"heaviest"``, ``"weighted"``,
             ``"sample"`` (see :func:`vimpc.distributions.mixture`) or ``"best"``, the
@@ -146,6 +157,7 @@ def vimpc(
             std_min=std_min,
             smoothing=smoothing,
             update_std=update_std,
+            reset_std=reset_std,
             fill=fill,
         )
     else:
@@ -182,6 +194,7 @@ def _gaussian_planner(
     std_min: float,
     smoothing: float,
     update_std: bool,
+    reset_std: bool,
     fill: str,
     aggregation: str,
     include_nominal: bool,
@@ -195,6 +208,7 @@ def _gaussian_planner(
             std_min=std_min,
             smoothing=smoothing,
             update_std=update_std,
+            reset_std=reset_std,
             fill=fill,
         ),
         transform=transform,
@@ -215,13 +229,14 @@ def cem(
     num_elites: int | None = None,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    smoothing: float = 0.1,
+    smoothing: float = 0.0,
     update_std: bool = True,
+    reset_std: bool = True,
     fill: str = "last",
     aggregation: str = "mean_cost",
     include_nominal: bool = False,
 ) -> Planner:
-    """CEM: VIMPC('CEM', 'Gaussian', False); top 10 % elites, smoothing 0.1.
+    """CEM: VIMPC('CEM', 'Gaussian', False); top 10 % elites, eq. (4) unsmoothed.
 
     Args:
         horizon: H.
@@ -232,9 +247,12 @@ def cem(
         num_elites: the elite count (overrides ``elite_fraction``).
         init_std: initial standard deviation (normalised units).
         std_min: floor of the updated standard deviation.
-        smoothing: share of the old parameters kept in the moment update.
+        smoothing: share of the old parameters kept in the moment update (PETS's
+            CEM keeps 0.1).
         update_std: match the variance (False keeps the sampling spread fixed, as
             the CEM baseline of SV-MPC's table 6 does).
+        reset_std: reset the spread to ``init_std`` at each MPC step (alg. 2,
+            l. 12); False carries the matched spread into the next step.
         fill: shift fill, ``"last"`` or ``"init"``.
         aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
@@ -252,6 +270,7 @@ def cem(
         std_min=std_min,
         smoothing=smoothing,
         update_std=update_std,
+        reset_std=reset_std,
         fill=fill,
         aggregation=aggregation,
         include_nominal=include_nominal,
@@ -269,15 +288,17 @@ def mppi(
     init_std: float = 0.5,
     std_min: float = 1e-3,
     smoothing: float = 0.0,
-    update_std: bool = False,
+    update_std: bool = True,
+    reset_std: bool = True,
     fill: str = "last",
     aggregation: str = "mean_cost",
     include_nominal: bool = False,
 ) -> Planner:
     """MPPI: VIMPC('MPPI', 'Gaussian', False); λ = 0.1 on normalised costs (app. G).
 
-    The covariance stays fixed by default, as in Williams et al.; ``update_std=True``
-    gives the moment-matched variant of the paper's eq. (4).
+    Mean and covariance by moment matching under exponential weights (eq. 4), the
+    covariance reset at each MPC step (alg. 2, l. 12), as the paper's MPPI is;
+    :func:`mppi_fixed_cov` is the fixed-covariance MPPI of Williams et al.
 
     Args:
         horizon: H.
@@ -286,10 +307,13 @@ def mppi(
         num_iterations: U, iterations per MPC step.
         temperature: λ > 0.
         normalize: the min-max cost normalisation of eq. (34).
-        init_std: the sampling standard deviation (normalised units).
+        init_std: the initial (and reset) standard deviation (normalised units).
         std_min: floor of the updated standard deviation (with ``update_std``).
         smoothing: share of the old parameters kept in the moment update.
-        update_std: match the variance too.
+        update_std: match the variance too (False: the fixed covariance of
+            :func:`mppi_fixed_cov`).
+        reset_std: reset the spread to ``init_std`` at each MPC step (alg. 2,
+            l. 12); False carries the matched spread into the next step.
         fill: shift fill, ``"last"`` or ``"init"``.
         aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
@@ -307,6 +331,57 @@ def mppi(
         std_min=std_min,
         smoothing=smoothing,
         update_std=update_std,
+        reset_std=reset_std,
+        fill=fill,
+        aggregation=aggregation,
+        include_nominal=include_nominal,
+    )
+
+
+def mppi_fixed_cov(
+    *,
+    horizon: int,
+    action_dim: int,
+    num_samples: int = 500,
+    num_iterations: int = 1,
+    temperature: float = 0.1,
+    normalize: bool = True,
+    init_std: float = 0.5,
+    fill: str = "last",
+    aggregation: str = "mean_cost",
+    include_nominal: bool = False,
+) -> Planner:
+    """MPPI with a fixed sampling covariance (Williams et al. 2017; pytorch_mppi).
+
+    Only the mean moves (eq. 4's mean under exponential weights); the spread is
+    ``init_std`` throughout, and one iteration per MPC step is the classic setting.
+
+    Args:
+        horizon: H.
+        action_dim: nu.
+        num_samples: K, sequences per iteration.
+        num_iterations: U, iterations per MPC step.
+        temperature: λ > 0.
+        normalize: the min-max cost normalisation of eq. (34).
+        init_std: the fixed sampling standard deviation (normalised units).
+        fill: shift fill, ``"last"`` or ``"init"``.
+        aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
+        include_nominal: evaluate the current mean as sample 0.
+
+    Returns:
+        The planner.
+    """
+    return _gaussian_planner(
+        opt.exponential(temperature=temperature, normalize=normalize),
+        horizon=horizon,
+        action_dim=action_dim,
+        num_samples=num_samples,
+        num_iterations=num_iterations,
+        init_std=init_std,
+        std_min=0.0,
+        smoothing=0.0,
+        update_std=False,
+        reset_std=False,
         fill=fill,
         aggregation=aggregation,
         include_nominal=include_nominal,
@@ -322,6 +397,7 @@ def prop_cem(
     init_std: float = 0.5,
     std_min: float = 1e-3,
     smoothing: float = 0.0,
+    reset_std: bool = True,
     fill: str = "last",
     aggregation: str = "mean_cost",
     include_nominal: bool = False,
@@ -336,6 +412,8 @@ def prop_cem(
         init_std: initial standard deviation (normalised units).
         std_min: floor of the updated standard deviation.
         smoothing: share of the old parameters kept in the moment update.
+        reset_std: reset the spread to ``init_std`` at each MPC step (alg. 2,
+            l. 12); False carries the matched spread into the next step.
         fill: shift fill, ``"last"`` or ``"init"``.
         aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
@@ -353,6 +431,7 @@ def prop_cem(
         std_min=std_min,
         smoothing=smoothing,
         update_std=True,
+        reset_std=reset_std,
         fill=fill,
         aggregation=aggregation,
         include_nominal=include_nominal,
@@ -369,6 +448,7 @@ def cmaes(
     init_std: float = 0.5,
     std_min: float = 1e-3,
     smoothing: float = 0.0,
+    reset_std: bool = True,
     fill: str = "last",
     aggregation: str = "mean_cost",
     include_nominal: bool = False,
@@ -384,6 +464,8 @@ def cmaes(
         init_std: initial standard deviation (normalised units).
         std_min: floor of the updated standard deviation.
         smoothing: share of the old parameters kept in the moment update.
+        reset_std: reset the spread to ``init_std`` at each MPC step (alg. 2,
+            l. 12); False carries the matched spread into the next step.
         fill: shift fill, ``"last"`` or ``"init"``.
         aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
@@ -401,6 +483,7 @@ def cmaes(
         std_min=std_min,
         smoothing=smoothing,
         update_std=True,
+        reset_std=reset_std,
         fill=fill,
         aggregation=aggregation,
         include_nominal=include_nominal,
@@ -419,7 +502,7 @@ def paets(
     num_elites: int | None = None,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    smoothing: float = 0.1,
+    smoothing: float = 0.0,
     fill: str = "last",
     selection: str = "heaviest",
     aggregation: str = "mean_cost",
@@ -438,7 +521,8 @@ def paets(
         num_elites: the elite count (overrides ``elite_fraction``).
         init_std: initial (and reset) standard deviation (normalised units).
         std_min: floor of the updated standard deviations.
-        smoothing: share of the old parameters kept in the EM update.
+        smoothing: share of the old parameters kept in the EM update (eq. 29-33
+            have none; PETS's CEM keeps 0.1).
         fill: shift fill, ``"last"`` or ``"init"``.
         selection: the executed sequence: ``"heaviest"``, ``"weighted"``,
             ``"sample"`` (see :func:`vimpc.distributions.mixture`) or ``"best"``,
@@ -481,7 +565,7 @@ def pets(
     num_elites: int | None = None,
     init_std: float = 0.5,
     std_min: float = 1e-3,
-    smoothing: float = 0.1,
+    smoothing: float = 0.0,
     fill: str = "last",
     aggregation: str = "mean_cost",
     include_nominal: bool = False,
@@ -497,7 +581,8 @@ def pets(
         num_elites: the elite count (overrides ``elite_fraction``).
         init_std: initial (and reset) standard deviation (normalised units).
         std_min: floor of the updated standard deviation.
-        smoothing: share of the old parameters kept in the EM update.
+        smoothing: share of the old parameters kept in the EM update (eq. 29-33
+            have none; PETS's CEM keeps 0.1).
         fill: shift fill, ``"last"`` or ``"init"``.
         aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the current mean as sample 0.
