@@ -174,6 +174,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+#: ``vimpc plan --warm-start``: plans at the start state before the read plan.
+PLAN_WARM_START = 10
+
+
 def _plan_json(
     plan: dict[str, Any], args: argparse.Namespace, figure: Path | None
 ) -> dict:
@@ -183,6 +187,8 @@ def _plan_json(
         "seed": args.seed,
         "modes": plan.get("modes"),
         "mode_mass": plan.get("mode_mass"),
+        "routes_to_goal": plan.get("routes_to_goal"),
+        "warm_start": plan["warm_start"],
         "best_cost": plan["best_cost"],
         "ess": plan["ess"],
         "compile_s": plan["compile_s"],
@@ -196,8 +202,14 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from vimpc.plotting.planar import plan_figure
 
     _check_names(args.task, args.planner)
+    if args.warm_start < 0:
+        raise UsageError(f"--warm-start must be >= 0, got {args.warm_start}")
     plan = open_loop(
-        args.task, args.planner, seed=args.seed, overrides=parse_settings(args.set)
+        args.task,
+        args.planner,
+        seed=args.seed,
+        overrides=parse_settings(args.set),
+        warm_start=args.warm_start,
     )
     name = f"{plan['task'].name}-{args.planner}-s{args.seed}.png"
     # --out is the figure's path, or a folder (no suffix) to put it in.
@@ -385,6 +397,15 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--json", action="store_true")
         if name == "run":
             p.add_argument("--episodes", type=int, default=10)
+        else:
+            p.add_argument(
+                "--warm-start",
+                type=int,
+                default=PLAN_WARM_START,
+                metavar="N",
+                help="plans at the start state before the one that is read "
+                f"(default {PLAN_WARM_START})",
+            )
 
     p = sub.add_parser("demo", help="the embedded demo (about a minute)")
     p.add_argument("--seed", type=int, default=0)

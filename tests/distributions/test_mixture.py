@@ -128,8 +128,16 @@ def test_gaussian_shift_fills():
     s = g.shift(p, 1)
     np.testing.assert_allclose(s.mean[:-1], p.mean[1:])
     np.testing.assert_allclose(s.mean[-1], p.mean[-1])
+    # Alg. 2, l. 12: the whole spread is reset at each MPC step by default.
+    np.testing.assert_allclose(s.std, 0.5)
+    # reset_std=False resets only the filled step and carries the others.
+    kept = gaussian(horizon=H, action_dim=NU, init_std=0.5, reset_std=False)
+    s = kept.shift(p, 1)
     np.testing.assert_allclose(s.std[-1], 0.5)
     np.testing.assert_allclose(s.std[:-1], 0.1)
+    # No step, no change.
+    same = g.shift(p, 0)
+    np.testing.assert_array_equal(same.std, p.std)
     init_fill = gaussian(horizon=H, action_dim=NU, fill="init").shift(p, H)
     np.testing.assert_allclose(init_fill.mean, 0.0)
 

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from vimpc.experiments.planning import cost_summary, open_loop
+from vimpc.experiments.planning import cost_summary, open_loop, routes_to_goal
 from vimpc.types import PlanInfo, Planner
 
 
@@ -105,3 +105,51 @@ def test_without_components_the_modes_are_those_of_the_posterior_draws(monkeypat
     assert "component_states" not in out
     assert out["modes"] == 2
     assert out["mode_mass"] == pytest.approx({"above": 0.7, "below": 0.3}, abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    "labels, weights, reached, expected",
+    [
+        # Two heavy components on opposite sides, both at the goal: two routes.
+        (["LR", "RR"], [0.6, 0.4], [True, True], 2),
+        # The same route twice is one class.
+        (["LR", "LR", "RR"], [0.5, 0.3, 0.2], [True, True, False], 1),
+        # A component under 10 % of the mass does not count, wherever it goes.
+        (["LR", "RR"], [0.95, 0.05], [True, True], 1),
+        # Unnormalised weights are normalised first: 9 / 10 and 1 / 10.
+        (["L", "R"], [9.0, 1.0], [True, True], 2),
+        # Nothing reaches the goal.
+        (["L", "R"], [0.5, 0.5], [False, False], 0),
+    ],
+)
+def test_routes_to_goal_counts_heavy_successful_route_classes(
+    labels, weights, reached, expected
+):
+    got = routes_to_goal(labels, np.array(weights), np.array(reached))
+    assert got == expected
+
+
+def test_warm_start_is_that_many_plans_at_the_start_state_before_the_read():
+    import equinox as eqx
+    import jax
+
+    from vimpc.experiments.planning import make
+
+    settings = {"num_samples": 16, "num_iterations": 1}
+    out = open_loop(
+        "pointmass_obstacles", "cem", seed=3, overrides=settings, warm_start=2
+    )
+    # The same chain by hand: three plans on the start state, no shift between.
+    task, planner = make("pointmass_obstacles", "cem", settings)
+    key_init, key_reset, key_plan, _, _ = jax.random.split(jax.random.key(3), 5)
+    problem = task.problem(task.initial_state(key_reset))
+    state = planner.init(key_init)
+    plan = eqx.filter_jit(planner.plan)
+    for key in [*jax.random.split(key_plan, 3)[:-1], key_plan]:
+        controls, state, _ = plan(key, state, problem)
+    np.testing.assert_array_equal(out["controls"], np.asarray(controls))
+    cold = open_loop("pointmass_obstacles", "cem", seed=3, overrides=settings)
+    assert not np.array_equal(cold["controls"], out["controls"])
+    assert (out["warm_start"], cold["warm_start"]) == (2, 0)
+    with pytest.raises(ValueError, match="warm_start must be >= 0, got -1"):
+        open_loop("pointmass_obstacles", "cem", overrides=settings, warm_start=-1)

@@ -115,6 +115,8 @@ def gaussian(
         mean = shift_sequences(
             params.mean, num_steps, fill, shape=shape, init_value=init_mean
         )
+        if num_steps == 0:
+            return params
         if reset_std:
             return GaussianParams(mean=mean, std=jnp.full_like(params.std, init_std))
         # The filled steps get the initial spread back; the others keep theirs.

@@ -80,6 +80,7 @@ def open_loop(
     seed: int = 0,
     overrides: Mapping[str, Any] | None = None,
     num_posterior: int = POSTERIOR_SAMPLES,
+    warm_start: int = 0,
 ) -> dict[str, Any]:
     """One plan from the start state, its posterior samples and their routes.
 
@@ -89,6 +90,9 @@ def open_loop(
         seed: PRNG seed.
         overrides: planner settings (task fields as ``task.<field>``).
         num_posterior: samples drawn from the posterior to measure route mass.
+        warm_start: calls of ``plan`` at the start state before the one that is
+            read (each runs the planner's own iterations), without a shift between
+            them, so that the posterior has converged when it is drawn.
 
     Returns:
         A dict with ``task``, ``planner_name``, ``controls[H, nu]``,
@@ -96,9 +100,16 @@ def open_loop(
         ``sample_weights[S]`` (the posterior draws), ``component_states[K, H + 1,
         nx]`` and ``component_weights[K]`` (for a planner with
         :attr:`~vimpc.types.Planner.components`), ``best_cost``, ``ess``,
-        ``num_finite``, ``compile_s`` and, for a 2-D task, ``modes`` and
-        ``mode_mass`` (counted on the components, else on the draws).
+        ``num_finite``, ``compile_s``, ``warm_start`` and, for a 2-D task,
+        ``modes`` and ``mode_mass`` (counted on the components, else on the
+        draws) and, for a 2-D task with a success criterion, ``routes_to_goal``
+        (:func:`routes_to_goal`).
+
+    Raises:
+        ValueError: a negative ``warm_start``.
     """
+    if warm_start < 0:
+        raise ValueError(f"warm_start must be >= 0, got {warm_start}")
     task, planner = make(task_name, planner_name, overrides)
     key = jax.random.key(seed)
     key_init, key_reset, key_plan, key_post, key_roll = jax.random.split(key, 5)
@@ -110,6 +121,8 @@ def open_loop(
         eqx.filter_jit(planner.plan).lower(key_plan, planner_state, problem).compile()
     )
     compile_s = time.perf_counter() - start
+    for key_warm in jax.random.split(key_plan, warm_start + 1)[:-1]:
+        _, planner_state, _ = plan(key_warm, planner_state, problem)
     controls, planner_state, info = plan(key_plan, planner_state, problem)
     samples, log_w = eqx.filter_jit(planner.posterior)(
         key_post, planner_state, num_posterior
@@ -128,6 +141,7 @@ def open_loop(
         "ess": float(info.ess),
         "num_finite": int(info.num_finite),
         "compile_s": compile_s,
+        "warm_start": warm_start,
     }
     # The posterior's modes: the planner's components (a mixture's components
     # weighted by pi, a Gaussian's mean, weighted particles), else its draws.
@@ -145,7 +159,38 @@ def open_loop(
         names = task.route_names() if hasattr(task, "route_names") else {}
         out["modes"] = modes
         out["mode_mass"] = {names.get(k, k): v for k, v in mass.items()}
+        if task.has_success:
+            reached = np.asarray(eqx.filter_vmap(task.success)(mode_states))
+            out["routes_to_goal"] = routes_to_goal(labels, mode_weights, reached)
     return out
+
+
+def routes_to_goal(
+    labels: list[str],
+    weights: np.ndarray,
+    reached: np.ndarray,
+    *,
+    threshold: float = 0.1,
+) -> int:
+    """Distinct routes among the heavy components whose mean reaches the goal.
+
+    A component counts if it carries at least ``threshold`` of the (normalised)
+    mass and its mean trajectory succeeds (ends within the goal radius without a
+    collision); the answer is the number of distinct route labels among those.
+
+    Args:
+        labels: one route label per component.
+        weights: ``[K]`` non-negative component weights.
+        reached: ``[K]`` bool, whether each component's mean trajectory succeeds.
+        threshold: the least mass of a counted component.
+
+    Returns:
+        The number of route classes.
+    """
+    w = np.asarray(weights, np.float64)
+    w = w / w.sum() if w.sum() > 0 else np.full(len(labels), 1.0 / len(labels))
+    heavy = (w >= threshold - 1e-9) & np.asarray(reached, bool)
+    return len({label for label, keep in zip(labels, heavy, strict=True) if keep})
 
 
 def cost_summary(episode_costs: np.ndarray) -> tuple[float, float]:
