@@ -158,6 +158,11 @@ def test_proportional_matches_table_1():
     assert got[2] == -np.inf and got[5] == -np.inf and got[4] == -np.inf
     # All costs equal: every weight is 1 (log 0).
     np.testing.assert_array_equal(opt.proportional()(jnp.full((4,), 2.5)), np.zeros(4))
+    # A span below 1 is divided by too (no threshold at 1).
+    small = np.array([0.1, 0.3, 0.2, 0.15])
+    got = np.asarray(opt.proportional()(jnp.asarray(small)), np.float64)
+    expected = _np_log((small.max() - small) / (small.max() - small.min()))
+    np.testing.assert_allclose(got, expected, atol=1e-6)
 
 
 def test_exponential_raw_is_minus_cost_over_lambda():

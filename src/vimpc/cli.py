@@ -188,7 +188,7 @@ def _plan_json(
         "modes": plan.get("modes"),
         "mode_mass": plan.get("mode_mass"),
         "routes_to_goal": plan.get("routes_to_goal"),
-        "warm_start": plan["warm_start"],
+        "warm_start": args.warm_start,
         "best_cost": plan["best_cost"],
         "ess": plan["ess"],
         "compile_s": plan["compile_s"],

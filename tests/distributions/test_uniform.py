@@ -91,3 +91,12 @@ def test_random_shooting_executes_the_best_sample():
 def test_bad_shape_arguments(horizon, action_dim):
     with pytest.raises(ValueError, match="horizon and action_dim must be >= 1"):
         uniform(horizon=horizon, action_dim=action_dim)
+
+
+def test_one_step_one_dimension_is_a_valid_shape():
+    dist = uniform(horizon=1, action_dim=1)
+    params = dist.init(jax.random.key(0))
+    noise = jax.random.normal(jax.random.key(1), (5, 1, 1))
+    samples = dist.sample(jax.random.key(2), params, noise)
+    assert samples.shape == (5, 1, 1)
+    assert np.all(np.abs(np.asarray(samples)) <= 1.0)
