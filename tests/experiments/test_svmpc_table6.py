@@ -1,6 +1,7 @@
 """svmpc-table6 settings and the episode-cost lower bound (Lambert et al. 2020)."""
 
 import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
@@ -9,6 +10,7 @@ import pytest
 
 from vimpc.experiments.svmpc_table6 import (
     PAPER_TABLE6,
+    add_rate_tests,
     episode_cost_lower_bound,
     first_arrival,
     table6_configs,
@@ -177,7 +179,13 @@ def test_trial_stats_on_a_hand_made_table():
         "mean_cost_to_goal": (1.0 + 0.0 + 66.0) / 3,
         "mean_steps_to_goal": (2 + 0 + 4) / 3,
     }
+    interval = stats.pop("success_ci95")
+    assert stats.pop("successes") == 2
     assert stats == pytest.approx(expected, rel=1e-12)
+    # Wilson's interval of 2 / 4: the roots of (p - 1/2)^2 = z^2 p (1 - p) / 4.
+    z2 = 1.959963984540054**2
+    roots = np.roots([1 + z2 / 4, -(1 + z2 / 4), 0.25])
+    np.testing.assert_allclose(interval, sorted(roots), rtol=1e-9)
 
 
 def test_trial_stats_without_successes_or_arrivals_gives_none():
@@ -193,3 +201,18 @@ def test_trial_stats_without_successes_or_arrivals_gives_none():
     assert stats["mean_steps_to_goal"] is None
     assert stats["crash_rate"] == 1.0 and stats["mean_cost_all"] == 4.0
     assert stats["median_final_dist"] == 2.0
+
+
+def test_svmpc_rows_get_two_proportion_p_values_against_the_baselines():
+    rows = [
+        {"label": "svmpc-32", "successes": 24, "trials": 25},
+        {"label": "mppi", "successes": 16, "trials": 25},
+        {"label": "cem", "successes": 24, "trials": 25},
+    ]
+    add_rate_tests(rows)
+    p = rows[0]["p_value_vs"]
+    # z = (0.96 - 0.64) / sqrt(0.8 * 0.2 * 2 / 25); equal rates give z = 0.
+    z = 0.32 / math.sqrt(0.8 * 0.2 * 2 / 25)
+    assert p["mppi"] == pytest.approx(2 * (1 - 0.5 * (1 + math.erf(z / math.sqrt(2)))))
+    assert p["cem"] == pytest.approx(1.0)
+    assert "p_value_vs" not in rows[1] and "p_value_vs" not in rows[2]

@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vimpc import control
+from vimpc import control, stats
 from vimpc.experiments._lambert import scalar_settings, tuned_planner
 from vimpc.io import write_json
 from vimpc.tasks import make_task
@@ -122,7 +122,8 @@ def trial_stats(
         final_dist: ``[E]`` final distance to the goal.
 
     Returns:
-        ``success_rate``, ``mean_cost`` (of the successful trials, None if none),
+        ``success_rate`` with ``successes`` and its 95 % Wilson interval
+        ``success_ci95``, ``mean_cost`` (of the successful trials, None if none),
         ``crash_rate``, ``mean_cost_all``, ``median_final_dist``, ``reach_rate``,
         ``mean_cost_to_goal`` (the costs of the steps before the arrival) and
         ``mean_steps_to_goal`` (both None if no trial arrives).
@@ -138,6 +139,8 @@ def trial_stats(
     )
     return {
         "success_rate": float(success.mean()),
+        "successes": int(success.sum()),
+        "success_ci95": list(stats.wilson_interval(int(success.sum()), success.size)),
         "mean_cost": float(episode_cost[success].mean()) if success.any() else None,
         "crash_rate": float(crashed.mean()),
         "mean_cost_all": float(episode_cost.mean()),
@@ -152,7 +155,7 @@ def trial_stats(
 
 def _rows_to_console(rows: list[dict[str, Any]]) -> str:
     lines = [
-        f"{'row':<14} {'success':>8} {'paper':>6} {'cost(succ)':>11} "
+        f"{'row':<14} {'success':>8} {'95% CI':>12} {'paper':>6} {'cost(succ)':>11} "
         f"{'paper':>8} {'crash':>6} {'reach':>6} {'cost(reach)':>11}"
     ]
     for row in rows:
@@ -161,6 +164,7 @@ def _rows_to_console(rows: list[dict[str, Any]]) -> str:
         pcost = paper.get("mean_cost")
         lines.append(
             f"{row['label']:<14} {row['success_rate']:>8.2f} "
+            f"{'{:.2f}-{:.2f}'.format(*row['success_ci95']):>12} "
             f"{paper['success_rate']:>6.2f} "
             f"{(f'{cost:.0f}' if cost is not None else '-'):>11} "
             f"{(f'{pcost:.0f}' if pcost is not None else '-'):>8} "
@@ -300,6 +304,7 @@ def run_table6(
             file=sys.stderr,
             flush=True,
         )
+    add_rate_tests(rows)
     total_wall = time.perf_counter() - total_start
     result = {
         "name": "svmpc-table6",
@@ -323,6 +328,29 @@ def run_table6(
         flush=True,
     )
     return result
+
+
+#: The rows each SV-MPC row is tested against (two-proportion z-test).
+BASELINES = ("mppi", "cem")
+
+
+def add_rate_tests(rows: list[dict[str, Any]]) -> None:
+    """Give each SV-MPC row ``p_value_vs``: baseline label -> two-sided p-value.
+
+    The pooled two-proportion z-test of the row's success count against each
+    baseline row present (:data:`BASELINES`), in place.
+    """
+    by_label = {row["label"]: row for row in rows}
+    for row in rows:
+        if not row["label"].startswith("svmpc"):
+            continue
+        row["p_value_vs"] = {
+            base: stats.two_proportion_test(
+                row["successes"], row["trials"], other["successes"], other["trials"]
+            )
+            for base, other in by_label.items()
+            if base in BASELINES
+        }
 
 
 def _num(value: float | None) -> str:

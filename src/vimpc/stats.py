@@ -1,0 +1,128 @@
+"""The statistics of the papers' tables: rates with intervals and two-sample tests.
+
+* :func:`wilson_interval`: the 95 % score interval of a success rate (Wilson 1927),
+  which stays inside [0, 1] and is not degenerate at 0 or n successes.
+* :func:`two_proportion_test`: the two-sided pooled z-test of two success rates.
+* :func:`welch_test`: Welch's unequal-variance t-test of two means (PaETS sec. 5,
+  SMCP app. A.7), with the Student-t tail from the regularised incomplete beta
+  function of :mod:`jax.scipy.special`.
+
+Everything takes and returns plain Python and NumPy values.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+#: The two-sided 95 % quantile of the standard normal.
+Z95 = 1.959963984540054
+
+
+def _check_counts(successes: int, trials: int) -> None:
+    if trials < 1 or not 0 <= successes <= trials:
+        raise ValueError(
+            f"need 0 <= successes <= trials and trials >= 1, got {successes} of {trials}"
+        )
+
+
+def wilson_interval(successes: int, trials: int) -> tuple[float, float]:
+    """The 95 % Wilson score interval of a success rate.
+
+    Args:
+        successes: k.
+        trials: n >= 1.
+
+    Returns:
+        ``(low, high)`` in [0, 1].
+
+    Raises:
+        ValueError: counts outside ``0 <= k <= n``, ``n >= 1``.
+    """
+    _check_counts(successes, trials)
+    p, n, z2 = successes / trials, trials, Z95**2
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = Z95 * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
+    # At k = 0 (k = n) the lower (upper) end is exactly 0 (1); rounding may miss it.
+    low = 0.0 if successes == 0 else max(0.0, centre - half)
+    high = 1.0 if successes == trials else min(1.0, centre + half)
+    return low, high
+
+
+def two_proportion_test(k1: int, n1: int, k2: int, n2: int) -> float:
+    """Two-sided p-value of the pooled z-test of two success rates.
+
+    Args:
+        k1: successes of the first sample.
+        n1: its trials.
+        k2: successes of the second sample.
+        n2: its trials.
+
+    Returns:
+        The p-value; 1.0 when the pooled rate is 0 or 1 (no variance to test with).
+    """
+    _check_counts(k1, n1)
+    _check_counts(k2, n2)
+    pooled = (k1 + k2) / (n1 + n2)
+    var = pooled * (1 - pooled) * (1 / n1 + 1 / n2)
+    if var <= 0:
+        return 1.0
+    z = (k1 / n1 - k2 / n2) / math.sqrt(var)
+    return math.erfc(abs(z) / math.sqrt(2))
+
+
+def student_t_sf(t: float, df: float) -> float:
+    """``P(T > t)`` of Student's t with ``df`` degrees of freedom (any real ``df > 0``).
+
+    ``P(T > |t|) = I_x(df / 2, 1 / 2) / 2`` with ``x = df / (df + t^2)``, the
+    regularised incomplete beta function (float32: about 7 significant digits).
+    """
+    import jax.numpy as jnp
+    from jax.scipy.special import betainc
+
+    if not df > 0:
+        raise ValueError(f"degrees of freedom must be > 0, got {df}")
+    x = jnp.float32(df / (df + t * t))
+    tail = 0.5 * float(betainc(jnp.float32(df / 2), jnp.float32(0.5), x))
+    return tail if t >= 0 else 1.0 - tail
+
+
+def welch_test(a: Sequence[float], b: Sequence[float]) -> dict[str, float]:
+    """Welch's two-sided t-test of ``mean(a) = mean(b)``.
+
+    Args:
+        a: the first sample (at least 2 values).
+        b: the second sample (at least 2 values).
+
+    Returns:
+        ``t``, ``df`` (Welch-Satterthwaite) and ``p_value``; with both variances 0
+        the p-value is 1 for equal means and 0 otherwise.
+
+    Raises:
+        ValueError: a sample of fewer than 2 values or with a non-finite value.
+    """
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    for name, x in (("a", a), ("b", b)):
+        if x.ndim != 1 or x.size < 2 or not np.all(np.isfinite(x)):
+            raise ValueError(
+                f"welch_test needs at least 2 finite values in {name}, got {x.tolist()}"
+            )
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    diff = a.mean() - b.mean()
+    if va + vb == 0:
+        t = math.copysign(math.inf, diff) if diff else 0.0
+        return {"t": t, "df": math.nan, "p_value": 0.0 if diff else 1.0}
+    t = diff / math.sqrt(va + vb)
+    df = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
+    return {"t": float(t), "df": float(df), "p_value": 2.0 * student_t_sf(abs(t), df)}
+
+
+__all__ = [
+    "Z95",
+    "student_t_sf",
+    "two_proportion_test",
+    "welch_test",
+    "wilson_interval",
+]
