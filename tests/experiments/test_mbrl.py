@@ -184,12 +184,16 @@ def test_a_cached_result_of_another_config_is_recomputed(tmp_path, fake_train):
     assert "marker" not in _run_one(tmp_path) and len(fake_train.calls) == 1
 
 
+@pytest.mark.parametrize("name", ["checkpoint.json", "checkpoint.pkl"])
 @pytest.mark.parametrize("same", [True, False])
-def test_checkpoint_is_resumed_only_for_the_same_code(tmp_path, fake_train, same):
-    (tmp_path / "checkpoint.pkl").write_bytes(b"episodes of some code")
+def test_checkpoint_is_resumed_only_for_the_same_code(tmp_path, fake_train, same, name):
+    # checkpoint.json is the manifest of the current format, checkpoint.pkl format 1.
+    (tmp_path / name).write_bytes(b"episodes of some code")
+    (tmp_path / "checkpoint-0123456789abcdef.npz").write_bytes(b"their data")
     stored = code_version() if same else "0.0.1+0123456789abcdef"
     (tmp_path / "config.json").write_text(json.dumps({"code_version": stored}))
     _run_one(tmp_path)
     assert fake_train.calls[0]["resume"] is same
     # A stale checkpoint is removed, so that a killed run cannot resume it later.
-    assert (tmp_path / "checkpoint.pkl").is_file() is same
+    assert (tmp_path / name).is_file() is same
+    assert (tmp_path / "checkpoint-0123456789abcdef.npz").is_file() is same

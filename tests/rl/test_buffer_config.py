@@ -85,7 +85,7 @@ def test_checkpoint_roundtrip(tmp_path):
     assert episode == 4 and metrics == [{"x": 1}]
     np.testing.assert_array_equal(jax.random.key_data(key2), jax.random.key_data(key))
     np.testing.assert_array_equal(model["b"][0], tree["b"][0])
-    with pytest.raises(ValueError, match="structure"):
+    with pytest.raises(ValueError, match=r"model array 0 has shape \(3,\)"):
         ckpt.load(
             tmp_path, cfg, {"a": np.zeros(4, np.float32), "b": (np.ones((2, 2)),)}, ()
         )

@@ -24,7 +24,7 @@ import numpy as np
 from vimpc.experiments.bench import git_commit
 from vimpc.experiments.provenance import code_version
 from vimpc.io import write_json
-from vimpc.rl.checkpoint import CHECKPOINT
+from vimpc.rl import checkpoint as ckpt
 from vimpc.rl.config import LoopConfig, apply_overrides
 from vimpc.rl.loop import CONFIG_FILE, oracle_episodes, train
 
@@ -92,11 +92,10 @@ def run_one(
             )
 
     key = jax.random.key(seed)
-    checkpoint = out_dir / CHECKPOINT
-    resume = checkpoint.is_file() and _run_code_version(out_dir) == version
-    if checkpoint.is_file() and not resume:
+    resume = ckpt.exists(out_dir) and _run_code_version(out_dir) == version
+    if ckpt.exists(out_dir) and not resume:
         # Episodes of other code must not be continued (nor survive a kill).
-        checkpoint.unlink()
+        ckpt.remove(out_dir)
     _, metrics = train(
         key,
         config,

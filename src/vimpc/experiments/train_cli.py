@@ -8,10 +8,12 @@ Okada & Taniguchi 2019 (https://arxiv.org/abs/1907.04202), alg. 1 / sec. 5:
 ``T`` is a registered task or ``MODULE:NAME`` (see :func:`vimpc.tasks.make_task`).
 ``--set`` takes the keys of :class:`vimpc.rl.config.LoopConfig` (``rollouts_per_sample=5``,
 ``hidden=64,64``), ``train.<field>``, ``planner.<field>`` and ``task.<field>``. The run
-directory holds ``config.json``, ``checkpoint.pkl`` (after every episode, written
-atomically), ``metrics.jsonl`` and ``learning_curve.png``; ``--resume DIR`` continues
-the run stored there (its config, updated by ``--episodes``/``--set`` only where the
-values agree, must match). Bad input prints one line on stderr and returns 2.
+directory holds ``config.json``, the checkpoint (``checkpoint.json`` and its data file,
+:mod:`vimpc.rl.checkpoint`, after every episode, written atomically),
+``metrics.jsonl`` and ``learning_curve.png``; ``--resume DIR`` continues the run
+stored there (its config, updated by ``--episodes``/``--set`` only where the values
+agree, must match). Bad input, and a checkpoint that is damaged, foreign or of the
+old pickle format, print one line on stderr and return 2.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from vimpc.rl import checkpoint as ckpt
 from vimpc.rl.config import LoopConfig, apply_overrides
 
 
@@ -129,7 +132,7 @@ def main(argv: list[str]) -> int:
             config = apply_overrides(config, [f"episodes={args.episodes}"])
         config = apply_overrides(config, args.set)
         _validate(config)
-        if not resume and (out / "checkpoint.pkl").exists():
+        if not resume and ckpt.exists(out):
             raise ValueError(
                 f"{str(out)!r} already holds a run; use --resume {out} or another --out"
             )

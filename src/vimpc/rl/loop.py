@@ -197,7 +197,11 @@ def train(
     task, controller = built.task, built.controller
     if resume:
         episode, key_loop, model, opt_state, buffer, metrics = ckpt.load(
-            out, config.to_dict(), built.model, built.opt_state
+            out,
+            config.to_dict(),
+            built.model,
+            built.opt_state,
+            ReplayBuffer.empty(task.state_dim, task.action_dim)._asdict(),
         )
         state = LoopState(
             episode, key_loop, model, opt_state, ReplayBuffer(**buffer), list(metrics)
