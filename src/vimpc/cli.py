@@ -422,7 +422,21 @@ COMMANDS = {
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``vimpc`` console script."""
+    """Entry point of the ``vimpc`` console script.
+
+    SIGINT and SIGTERM end any command with one line on stderr and exit status 130
+    or 143 (:mod:`vimpc._signals`); completed checkpoints stay.
+    """
+    from vimpc import _signals
+
+    try:
+        with _signals.handled():
+            return _main(argv)
+    except _signals.Interrupted as stop:
+        _signals.exit_interrupted(stop)
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         if argv and argv[0] == "train":

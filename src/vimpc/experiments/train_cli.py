@@ -13,7 +13,9 @@ directory holds ``config.json``, the checkpoint (``checkpoint.json`` and its dat
 ``metrics.jsonl`` and ``learning_curve.png``; ``--resume DIR`` continues the run
 stored there (its config, updated by ``--episodes``/``--set`` only where the values
 agree, must match). Bad input, and a checkpoint that is damaged, foreign or of the
-old pickle format, print one line on stderr and return 2.
+old pickle format, print one line on stderr and return 2. SIGINT or SIGTERM (under
+:func:`vimpc.cli.main`) ends the run after its last completed episode, with a line
+that says how to resume.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from vimpc import _signals
 from vimpc.rl import checkpoint as ckpt
 from vimpc.rl.config import LoopConfig, apply_overrides
 
@@ -148,8 +151,10 @@ def main(argv: list[str]) -> int:
     from vimpc.rl.loop import train
 
     started = time.perf_counter()
+    line_open = [False]  # a step line without its newline is on stderr
 
     def progress(event):
+        line_open[0] = event["event"] == "step"
         if event["event"] == "step":
             if event["t"] % 10 == 0 or event["t"] + 1 == event["length"]:
                 print(
@@ -186,6 +191,13 @@ def main(argv: list[str]) -> int:
         message = err.args[0] if isinstance(err, KeyError) and err.args else str(err)
         print(f"vimpc train: error: {message}", file=sys.stderr)
         return 2
+    except _signals.Interrupted as stop:
+        stop.line_open = line_open[0]
+        stop.hint = (
+            f"the completed episodes are kept: continue with 'vimpc train --resume "
+            f"{out}'"
+        )
+        raise
     kinds = metrics["kind"]
     returns = metrics["return"][kinds == "mpc"]
     figure = None
