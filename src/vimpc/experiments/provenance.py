@@ -13,7 +13,7 @@ import hashlib
 import importlib.metadata
 from pathlib import Path
 
-#: The ``vimpc`` package directory (a namespace package: it has no ``__init__``).
+#: The ``vimpc`` package directory.
 PACKAGE_ROOT = Path(__file__).resolve().parents[1]
 
 
