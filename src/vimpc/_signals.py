@@ -1,14 +1,14 @@
 """SIGINT and SIGTERM end a ``vimpc`` command: one line on stderr, exit 128 + N.
 
-:func:`handled` installs handlers that raise :class:`Interrupted` (a
-``BaseException``, like ``KeyboardInterrupt``, so ``except Exception`` does not
-swallow it) in the main thread. The exception unwinds the command, so every
-``finally`` runs: an atomic write in progress removes its temporary file, and the
-last checkpoint stays as it was. :func:`exit_interrupted` then prints one line and
-leaves with ``os._exit``. Leaving without the interpreter's shutdown is deliberate:
-a normal exit while XLA's and MuJoCo's threads are still running is where the
-segmentation fault after Ctrl-C came from, and nothing is left to clean up once the
-exception has unwound.
+:func:`run` runs a command under :func:`handled`, whose handlers raise
+:class:`Interrupted` in the main thread. It is a ``BaseException``, like
+``KeyboardInterrupt``, so ``except Exception`` does not swallow it, and it unwinds
+the command, so every ``finally`` runs: an atomic write in progress removes its
+temporary file and the last checkpoint stays as it was. :func:`exit_interrupted`
+then prints one line and leaves with ``os._exit``. Skipping the interpreter's
+shutdown is deliberate: shutting down while XLA's and MuJoCo's threads still run
+can crash (the segmentation fault reported after Ctrl-C), and nothing is left to
+clean up once the exception has unwound.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Iterator
-from typing import NoReturn
+from collections.abc import Callable, Iterator
+from typing import Any, NoReturn
 
 #: The signals handled and their names in the message.
 SIGNALS = {signal.SIGINT: "SIGINT", signal.SIGTERM: "SIGTERM"}
@@ -46,16 +46,20 @@ class Interrupted(BaseException):  # noqa: N818 (named like KeyboardInterrupt)
         return 128 + self.signum
 
 
-_first: list[int] = []
+class _State:
+    installed = False  # inside handled()
+    received: int | None = None  # the first signal since handled() began
+    deferring = 0  # depth of deferred() blocks
 
 
-def _raise(signum: int, frame) -> None:
+def _handle(signum: int, frame) -> None:
     del frame
-    if _first:
+    if _State.received is not None:
         # A second signal while the first unwinds: leave at once.
-        os._exit(128 + _first[0])
-    _first.append(signum)
-    raise Interrupted(signum)
+        os._exit(128 + _State.received)
+    _State.received = signum
+    if not _State.deferring:
+        raise Interrupted(signum)
 
 
 @contextlib.contextmanager
@@ -69,14 +73,62 @@ def handled() -> Iterator[None]:
         yield
         return
     previous = {signum: signal.getsignal(signum) for signum in SIGNALS}
-    _first.clear()
+    _State.received = None
     for signum in SIGNALS:
-        signal.signal(signum, _raise)
+        signal.signal(signum, _handle)
+    _State.installed = True
     try:
         yield
     finally:
+        _State.installed = False
         for signum, handler in previous.items():
             signal.signal(signum, handler)
+
+
+@contextlib.contextmanager
+def deferred() -> Iterator[None]:
+    """A block that a handled signal does not cut: it raises when the block ends.
+
+    For writes that belong together (a checkpoint and its metrics file), so that an
+    interrupted run leaves both of the same episode. A no-op outside
+    :func:`handled`; a second signal still ends the process at once.
+    """
+    _State.deferring += 1
+    try:
+        yield
+    finally:
+        _State.deferring -= 1
+    if _State.installed and not _State.deferring and _State.received is not None:
+        raise Interrupted(_State.received)
+
+
+def run(main_fn: Callable[..., int], *args: Any) -> int:
+    """``main_fn(*args)`` under :func:`handled`; a signal ends it with one line.
+
+    Code that a signal interrupts inside a callback from compiled code (a
+    ``jax.pure_callback``) may see the exception wrapped in another, or swallowed;
+    so whenever a signal arrived, the command ends as interrupted, whatever
+    ``main_fn`` raised or returned.
+
+    Args:
+        main_fn: the command; returns its exit status.
+        *args: its arguments.
+
+    Returns:
+        ``main_fn``'s exit status when no signal arrived.
+    """
+    try:
+        with handled():
+            status = main_fn(*args)
+    except Interrupted as stop:
+        exit_interrupted(stop)
+    except BaseException:
+        if _State.received is not None:
+            exit_interrupted(Interrupted(_State.received))
+        raise
+    if _State.received is not None:
+        exit_interrupted(Interrupted(_State.received))
+    return status
 
 
 def message(stop: Interrupted, prog: str = "vimpc") -> str:

@@ -429,11 +429,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     from vimpc import _signals
 
-    try:
-        with _signals.handled():
-            return _main(argv)
-    except _signals.Interrupted as stop:
-        _signals.exit_interrupted(stop)
+    return _signals.run(_main, argv)
 
 
 def _main(argv: Sequence[str] | None = None) -> int:

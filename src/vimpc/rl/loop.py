@@ -27,6 +27,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
+from vimpc._signals import deferred as deferred_signals
 from vimpc.control import Episode, make_controller, run_host_episode
 from vimpc.io import write_json, write_json_lines
 from vimpc.models.ensemble import ProbabilisticEnsemble, ensemble
@@ -125,19 +126,22 @@ def _summary(episode: Episode) -> dict[str, Any]:
 
 
 def _write_outputs(out_dir: Path, state: LoopState, config: LoopConfig) -> None:
-    ckpt.save(
-        out_dir,
-        {
-            "config": config.to_dict(),
-            "episode": state.episode,
-            "key": state.key,
-            "model": state.model,
-            "opt_state": state.opt_state,
-            "buffer": state.buffer._asdict(),
-            "metrics": state.metrics,
-        },
-    )
-    write_json_lines(out_dir / METRICS_FILE, state.metrics)
+    # A SIGINT/SIGTERM of the CLI waits for both files, so that an interrupted run
+    # leaves the checkpoint and metrics.jsonl of the same episode.
+    with deferred_signals():
+        ckpt.save(
+            out_dir,
+            {
+                "config": config.to_dict(),
+                "episode": state.episode,
+                "key": state.key,
+                "model": state.model,
+                "opt_state": state.opt_state,
+                "buffer": state.buffer._asdict(),
+                "metrics": state.metrics,
+            },
+        )
+        write_json_lines(out_dir / METRICS_FILE, state.metrics)
 
 
 @functools.lru_cache(maxsize=32)
