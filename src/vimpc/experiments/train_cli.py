@@ -14,14 +14,15 @@ directory holds ``config.json``, the checkpoint (``checkpoint.json`` and its dat
 stored there (its config, updated by ``--episodes``/``--set`` only where the values
 agree, must match). Bad input, and a checkpoint that is damaged, foreign or of the
 old pickle format, print one line on stderr and return 2. SIGINT or SIGTERM (under
-:func:`vimpc.cli.main`) ends the run after its last completed episode, with a line
-that says how to resume.
+:func:`vimpc.cli.main`) ends the run at once; the completed episodes are kept and the
+one line says how to resume.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -194,8 +195,10 @@ def main(argv: list[str]) -> int:
     except _signals.Interrupted as stop:
         stop.line_open = line_open[0]
         stop.hint = (
-            f"the completed episodes are kept: continue with 'vimpc train --resume "
-            f"{out}'"
+            "the completed episodes are kept: continue with "
+            f"'vimpc train --resume {shlex.quote(str(out))}'"
+            if ckpt.exists(out)
+            else "no episode was completed"
         )
         raise
     kinds = metrics["kind"]

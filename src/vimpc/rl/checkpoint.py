@@ -183,7 +183,7 @@ def _read_manifest(path: Path) -> tuple[Path, dict[str, Any]]:
         manifest = json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, ValueError, RecursionError):
         raise ValueError(
-            f"{where} is not a vimpc checkpoint manifest (not JSON of that form)"
+            f"{where} is not a vimpc checkpoint manifest (not JSON)"
         ) from None
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise ValueError(f"{where} is not a vimpc checkpoint manifest")
