@@ -443,7 +443,17 @@ COMMANDS = {
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``vimpc`` console script."""
+    """Entry point of the ``vimpc`` console script.
+
+    SIGINT and SIGTERM end any command with one line on stderr and exit status 130
+    or 143 (:mod:`vimpc._signals`); completed checkpoints stay.
+    """
+    from vimpc import _signals
+
+    return _signals.run(_main, argv)
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         if argv and argv[0] == "train":
