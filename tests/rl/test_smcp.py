@@ -252,9 +252,7 @@ def test_model_nll_is_the_member_mean_of_the_gaussian_nll(key):
     got = smcp.model_nll(model, states, actions, next_states, pad_to=16)
     mean, logvar = model.predict_all(jnp.asarray(states), jnp.asarray(actions))
     target = jnp.asarray(next_states - states)
-    want = np.mean(
-        [float(gaussian_nll(mean[e], logvar[e], target)) for e in range(3)]
-    )
+    want = np.mean([float(gaussian_nll(mean[e], logvar[e], target)) for e in range(3)])
     assert got == pytest.approx(want, rel=1e-5)
 
 

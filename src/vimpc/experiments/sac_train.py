@@ -9,8 +9,9 @@ Haarnoja et al. 2018 (https://arxiv.org/abs/1801.01290) as set up by Piché et a
 ``--set`` takes the fields of :class:`vimpc.rl.sac.SACLoopConfig` (``total_steps``,
 ``random_steps``, ``eval_episodes``), ``sac.<field>`` (``sac.reward_scale=5``,
 ``sac.learn_entropy_weight=true``) and ``task.<field>``. ``--episodes`` caps the
-policy episodes. The run directory holds ``config.json``, ``checkpoint.pkl`` (after
-every episode, atomically), ``metrics.jsonl`` and ``learning_curve.png``; the JSON
+policy episodes. The run directory holds ``config.json``, the checkpoint
+(:mod:`vimpc.rl.checkpoint`, after every episode, atomically), ``metrics.jsonl`` and
+``learning_curve.png``; the JSON
 summary has the fields of ``vimpc train`` (``returns`` are the policy episodes'
 returns) plus ``eval_returns`` (the deterministic policy after each episode) and
 ``total_steps``. Bad input prints one line on stderr and returns 2.
@@ -19,6 +20,7 @@ returns) plus ``eval_returns`` (the deterministic policy after each episode) and
 from __future__ import annotations
 
 import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -27,6 +29,8 @@ from typing import Any
 import jax
 import numpy as np
 
+from vimpc import _signals
+from vimpc.rl import checkpoint as ckpt
 from vimpc.rl.sac import SACLoopConfig, apply_sac_overrides, make_rl_task
 
 
@@ -94,7 +98,7 @@ def main(args) -> int:
             config = apply_sac_overrides(config, [f"episodes={args.episodes}"])
         config = apply_sac_overrides(config, args.set)
         make_rl_task(config.task, dict(config.task_overrides))  # fails before output
-        if not resume and (out / "checkpoint.pkl").exists():
+        if not resume and ckpt.exists(out):
             raise ValueError(
                 f"{str(out)!r} already holds a run; use --resume {out} or another --out"
             )
@@ -132,6 +136,14 @@ def main(args) -> int:
         message = err.args[0] if isinstance(err, KeyError) and err.args else str(err)
         print(f"vimpc train: error: {message}", file=sys.stderr)
         return 2
+    except _signals.Interrupted as stop:
+        stop.hint = (
+            "the completed episodes are kept: continue with "
+            f"'vimpc train --resume {shlex.quote(str(out))}'"
+            if ckpt.exists(out)
+            else "no episode was completed"
+        )
+        raise
     result = summary(config, rows, seed, out)
     figure = None
     try:

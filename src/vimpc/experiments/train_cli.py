@@ -8,17 +8,22 @@ Okada & Taniguchi 2019 (https://arxiv.org/abs/1907.04202), alg. 1 / sec. 5:
 ``T`` is a registered task or ``MODULE:NAME`` (see :func:`vimpc.tasks.make_task`).
 ``--set`` takes the keys of :class:`vimpc.rl.config.LoopConfig` (``rollouts_per_sample=5``,
 ``hidden=64,64``), ``train.<field>``, ``planner.<field>`` and ``task.<field>``. The run
-directory holds ``config.json``, ``checkpoint.pkl`` (after every episode, written
-atomically), ``metrics.jsonl`` and ``learning_curve.png``; ``--resume DIR`` continues
-the run stored there (its config, updated by ``--episodes``/``--set`` only where the
-values agree, must match). ``--planner sac`` runs Soft Actor-Critic alone
-(:mod:`vimpc.experiments.sac_train`). Bad input prints one line on stderr and returns 2.
+directory holds ``config.json``, the checkpoint (``checkpoint.json`` and its data file,
+:mod:`vimpc.rl.checkpoint`, after every episode, written atomically),
+``metrics.jsonl`` and ``learning_curve.png``; ``--resume DIR`` continues the run
+stored there (its config, updated by ``--episodes``/``--set`` only where the values
+agree, must match). Bad input, and a checkpoint that is damaged, foreign or of the
+old pickle format, print one line on stderr and return 2. SIGINT or SIGTERM (under
+:func:`vimpc.cli.main`) ends the run at once; the completed episodes are kept and the
+one line says how to resume. ``--planner sac`` runs Soft Actor-Critic alone
+(:mod:`vimpc.experiments.sac_train`).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -26,6 +31,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from vimpc import _signals
+from vimpc.rl import checkpoint as ckpt
 from vimpc.rl.config import LoopConfig, apply_overrides
 
 
@@ -144,7 +151,7 @@ def main(argv: list[str]) -> int:
             config = apply_overrides(config, [f"episodes={args.episodes}"])
         config = apply_overrides(config, args.set)
         _validate(config)
-        if not resume and (out / "checkpoint.pkl").exists():
+        if not resume and ckpt.exists(out):
             raise ValueError(
                 f"{str(out)!r} already holds a run; use --resume {out} or another --out"
             )
@@ -160,8 +167,10 @@ def main(argv: list[str]) -> int:
     from vimpc.rl.loop import train
 
     started = time.perf_counter()
+    line_open = [False]  # a step line without its newline is on stderr
 
     def progress(event):
+        line_open[0] = event["event"] == "step"
         if event["event"] == "step":
             if event["t"] % 10 == 0 or event["t"] + 1 == event["length"]:
                 print(
@@ -198,6 +207,15 @@ def main(argv: list[str]) -> int:
         message = err.args[0] if isinstance(err, KeyError) and err.args else str(err)
         print(f"vimpc train: error: {message}", file=sys.stderr)
         return 2
+    except _signals.Interrupted as stop:
+        stop.line_open = line_open[0]
+        stop.hint = (
+            "the completed episodes are kept: continue with "
+            f"'vimpc train --resume {shlex.quote(str(out))}'"
+            if ckpt.exists(out)
+            else "no episode was completed"
+        )
+        raise
     kinds = metrics["kind"]
     returns = metrics["return"][kinds == "mpc"]
     figure = None

@@ -871,7 +871,7 @@ def train(
     Args:
         key: the run's key (ignored when resuming).
         config: the run's settings.
-        out_dir: where ``config.json``, ``checkpoint.pkl`` and ``metrics.jsonl``
+        out_dir: where ``config.json``, the checkpoint and ``metrics.jsonl``
             go (None: nothing is written).
         resume: continue from ``out_dir``'s checkpoint.
         progress_fn: called with ``{"event": "step", ...}`` after every step and

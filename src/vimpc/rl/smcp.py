@@ -55,7 +55,7 @@ from vimpc.control import Controller, ControllerState, run_host_episode
 from vimpc.io import as_tuples, parse_assignment, write_json, write_json_lines
 from vimpc.models.ensemble import ProbabilisticEnsemble, ensemble
 from vimpc.models.normalizer import STD_FLOOR, Normalizer
-from vimpc.models.train import TrainConfig, fit, gaussian_nll, init_optimizer
+from vimpc.models.train import TrainConfig, fit, init_optimizer
 from vimpc.planners import build_planner
 from vimpc.planners.proposals import FunctionValue, TanhGaussianProposal
 from vimpc.planners.smc import SMCState, normalized_ess
@@ -580,8 +580,10 @@ def _pairs(mapping: Mapping[str, Any]) -> tuple[tuple[str, Any], ...]:
 
 
 def apply_smcp_overrides(config: SMCPConfig, settings: Iterable[str]) -> SMCPConfig:
-    """Apply ``key=value`` strings: loop fields, ``sac.``, ``train.``, ``planner.``,
-    ``task.`` fields.
+    """Apply ``key=value`` strings to a config.
+
+    Keys are the loop fields and ``sac.<field>``, ``train.<field>``,
+    ``planner.<field>``, ``task.<field>``.
 
     Raises:
         ValueError: a malformed setting or an unknown key (the message names it).
@@ -837,7 +839,7 @@ def train(
         ) - state.steps
         infos: list[Array] = []
 
-        def act_fn(*args):
+        def act_fn(*args, infos=infos):
             out = act_jit(*args)
             infos.append(getattr(out[2], "ess_per_depth", None))
             return out
