@@ -97,12 +97,12 @@ def test_tanh_gaussian_proposal_log_prob_matches_its_samples(key):
     proposal = TanhGaussianProposal(policy)
     states = jax.random.normal(key, (50, 3))
     nominal = jnp.zeros((2,))
-    actions, log_prob = proposal.sample(k_draw, states, nominal)
+    actions, log_prob = eqx.filter_jit(proposal.sample)(k_draw, states, nominal)
     assert actions.shape == (50, 2) and log_prob.shape == (50,)
     assert bool(jnp.all(jnp.abs(actions) < 1.0))
     # Re-evaluated from the actions through atanh (float32: 1e-3).
     np.testing.assert_allclose(
-        np.asarray(proposal.log_prob(states, actions, nominal)),
+        np.asarray(eqx.filter_jit(proposal.log_prob)(states, actions, nominal)),
         np.asarray(log_prob),
         rtol=1e-3,
         atol=1e-3,
@@ -157,7 +157,7 @@ def test_each_loss_trains_only_its_own_network(key):
     state = sac.init(key, state_dim=3, action_dim=2, config=config)
     batch = _batch(jax.random.fold_in(key, 4), 16, 3, 2)
     k_loss = jax.random.fold_in(key, 5)
-    grads, _ = eqx.filter_grad(sac.losses, has_aux=True)(
+    grads, _ = eqx.filter_jit(eqx.filter_grad(sac.losses, has_aux=True))(
         state.networks, state.target_value, k_loss, batch, config
     )
     y_q = sac.q_target(
@@ -169,14 +169,14 @@ def test_each_loss_trains_only_its_own_network(key):
         pred = nets.q_values(batch.states, batch.actions)
         return 0.5 * jnp.mean(jnp.sum((pred - y_q[None]) ** 2, axis=0))
 
-    y_v, _ = sac.value_target(k_loss, state.networks, batch.states)
+    y_v, _ = eqx.filter_jit(sac.value_target)(k_loss, state.networks, batch.states)
 
     def v_only(value):
         return 0.5 * jnp.mean((jax.vmap(value)(batch.states) - y_v) ** 2)
 
     for got, want in [
-        (grads.q, eqx.filter_grad(q_only)(state.networks.q)),
-        (grads.value, eqx.filter_grad(v_only)(state.networks.value)),
+        (grads.q, eqx.filter_jit(eqx.filter_grad(q_only))(state.networks.q)),
+        (grads.value, eqx.filter_jit(eqx.filter_grad(v_only))(state.networks.value)),
     ]:
         for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-5)
@@ -184,11 +184,20 @@ def test_each_loss_trains_only_its_own_network(key):
     assert float(grads.log_entropy_weight) == 0.0
 
 
-def test_update_moves_the_target_by_polyak_averaging(key):
-    config = sac.SACConfig(hidden_width=8, batch_size=8, target_smoothing=0.9)
-    state = sac.init(key, state_dim=2, action_dim=1, config=config)
-    batch = _batch(jax.random.fold_in(key, 6), 8, 2, 1)
-    new, _ = sac.update(jax.random.fold_in(key, 7), state, batch, config)
+def test_one_update_polyak_averages_the_target_and_moves_the_entropy_weight(key):
+    config = sac.SACConfig(
+        hidden_width=8,
+        batch_size=8,
+        target_smoothing=0.9,
+        learn_entropy_weight=True,
+        entropy_weight=1.0,
+    )
+    state = sac.init(key, state_dim=1, action_dim=1, config=config)
+    batch = _batch(jax.random.fold_in(key, 6), 8, 1, 1)
+    new, metrics = eqx.filter_jit(sac.update)(
+        jax.random.fold_in(key, 7), state, batch, config
+    )
+    # V_psibar <- 0.9 V_psibar + 0.1 V_psi (the new V_psi), leaf by leaf.
     old_t = jax.tree.leaves(eqx.filter(state.target_value, eqx.is_array))
     new_v = jax.tree.leaves(eqx.filter(new.networks.value, eqx.is_array))
     new_t = jax.tree.leaves(eqx.filter(new.target_value, eqx.is_array))
@@ -197,6 +206,11 @@ def test_update_moves_the_target_by_polyak_averaging(key):
             np.asarray(t), 0.9 * np.asarray(o) + 0.1 * np.asarray(v), atol=1e-7
         )
     assert int(new.step) == 1
+    # The policy is far more random than the target entropy -nu = -1 nats, so
+    # d J / d log b = -E[log pi + target] < 0 ... and Adam's first step lowers the
+    # weight by about the learning rate.
+    assert float(metrics["entropy"]) > -1.0
+    assert float(new.networks.entropy_weight()) < 1.0
 
 
 def test_sac_solves_a_one_step_bandit(key):
@@ -243,20 +257,6 @@ def test_sac_solves_a_one_step_bandit(key):
     v = float(state.networks.value(jnp.zeros((1,))))
     assert abs(v - v_star) < 0.05, (v, v_star)
     assert np.isfinite(float(metrics["q_loss"]))
-
-
-def test_learned_entropy_weight_moves_towards_the_target_entropy(key):
-    # A policy far more random than the target (-nu = -1 nats on a 1-D action whose
-    # initial entropy is ~ +0.6) makes d J / d log b = -(log pi + target) > 0 ...
-    # so the weight must fall.
-    config = sac.SACConfig(
-        hidden_width=8, batch_size=32, learn_entropy_weight=True, entropy_weight=1.0
-    )
-    state = sac.init(key, state_dim=1, action_dim=1, config=config)
-    batch = _batch(jax.random.fold_in(key, 8), 32, 1, 1)
-    new, metrics = sac.update(jax.random.fold_in(key, 9), state, batch, config)
-    assert float(metrics["entropy"]) > -1.0
-    assert float(new.networks.entropy_weight()) < 1.0
 
 
 def test_transition_buffer_marks_only_terminated_last_steps():

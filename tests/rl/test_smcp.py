@@ -27,6 +27,8 @@ from vimpc.rl import sac, smcp
 from vimpc.rollout import ModelProblem
 
 TEMPERATURE = 0.5
+# Jitted: op-by-op dispatch of a whole sweep is slower than one compile.
+_sweep = eqx.filter_jit(smc_particles)
 
 
 def _dynamics(key, state, action):
@@ -70,7 +72,7 @@ def test_horizon_one_weights_are_the_softmax_of_soft_q_values(key, resampling):
     # exactly softmax(Q(s, a_n)); the subtracted V(s) cancels in the normalisation.
     # SIR's final weights are those before the last resampling (alg. 1, line 10).
     state = jnp.asarray([0.2, -0.4])
-    parts = smc_particles(
+    parts = _sweep(
         key,
         _problem(state),
         proposal=UniformProposal(),
@@ -95,7 +97,7 @@ def test_horizon_one_weights_with_the_sac_proposal_divide_by_its_density(key):
         key, state_dim=2, action_dim=2, config=sac.SACConfig(hidden_width=8)
     ).networks.policy
     state = jnp.asarray([0.5, 0.1])
-    parts = smc_particles(
+    parts = _sweep(
         jax.random.fold_in(key, 1),
         _problem(state),
         proposal=TanhGaussianProposal(policy),
@@ -145,7 +147,7 @@ def test_the_soft_optimal_proposal_gives_uniform_weights(key):
     policy = sac.init(
         key, state_dim=1, action_dim=1, config=sac.SACConfig(hidden_width=8)
     ).networks.policy
-    parts = smc_particles(
+    parts = _sweep(
         jax.random.fold_in(key, 2),
         _SoftOptimalPolicyProblem(policy, jnp.asarray([0.3])),
         proposal=TanhGaussianProposal(policy),
@@ -233,12 +235,18 @@ def test_learned_problem_evaluate_sums_its_steps(key):
     state = jnp.asarray([0.3, -0.2])
     problem = smcp.LearnedProblem(model, reward, state, 1, 1)
     controls = jax.random.uniform(key, (5, 4, 1), minval=-1.0, maxval=1.0)
-    costs = problem.evaluate(key, controls)
-    states = jnp.broadcast_to(state, (5, 2))
-    total = jnp.zeros((5,))
-    for t in range(4):
-        states, step_costs = problem.step(key, None, states, controls[:, t])
-        total = total + step_costs
+    costs = eqx.filter_jit(problem.evaluate)(key, controls)
+
+    @eqx.filter_jit
+    def stepped(problem, controls):
+        states = jnp.broadcast_to(problem.state, (5, 2))
+        total = jnp.zeros((5,))
+        for t in range(4):
+            states, step_costs = problem.step(key, None, states, controls[:, t])
+            total = total + step_costs
+        return total
+
+    total = stepped(problem, controls)
     assert costs.shape == (5, 1)
     np.testing.assert_allclose(np.asarray(costs[:, 0]), np.asarray(total), rtol=1e-5)
 

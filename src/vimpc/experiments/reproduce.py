@@ -25,6 +25,7 @@ REPRODUCTIONS: dict[str, str] = {
     "svmpc-table6": "vimpc.experiments.svmpc_table6:run_table6",
     "svtrajopt-fig5": "vimpc.experiments.svtrajopt_fig5:run_fig5",
     "smcp-toy": "vimpc.experiments.smcp_toy:run",
+    "smcp-mujoco": "vimpc.experiments.smcp_mujoco:run",
 }
 
 
