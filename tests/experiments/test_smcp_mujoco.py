@@ -81,3 +81,55 @@ def test_run_settings_follow_table_a3_and_the_particle_budget():
 
 def test_smcp_mujoco_is_registered():
     assert reproduce.get("smcp-mujoco") is smcp_mujoco.run
+
+
+@pytest.mark.slow
+def test_tiny_reproduction_writes_rows_figures_and_reuses_its_runs(
+    tmp_path, monkeypatch
+):
+    # Every method for 2 seeds of 60 Pendulum steps (40 random), tiny networks.
+    tiny = smcp_mujoco.Budget(
+        envs=("Pendulum-v1",),
+        seeds=2,
+        total_steps=60,
+        num_samples=8,
+        cem_samples=4,
+        cem_iterations=2,
+        horizon=2,
+        settings=(
+            "random_steps=40",
+            "task.episode_length=20",
+            "num_members=2",
+            "hidden=8",
+            "reward_width=8",
+            "reward_depth=1",
+            "sac.hidden_width=8",
+            "sac.batch_size=8",
+        ),
+    )
+    monkeypatch.setattr(smcp_mujoco, "QUICK", tiny)
+    original = smcp_mujoco.sac.SACLoopConfig
+
+    def short_sac(**kwargs):
+        return original(
+            **kwargs,
+            random_steps=40,
+            task_overrides=(("episode_length", 20),),
+            sac=smcp_mujoco.sac.SACConfig(hidden_width=8, batch_size=8),
+        )
+
+    monkeypatch.setattr(smcp_mujoco.sac, "SACLoopConfig", short_sac)
+    result = smcp_mujoco.run(quick=True, out_dir=tmp_path, seed=0)
+    labels = [row["label"] for row in result["rows"]]
+    assert labels == [*smcp_mujoco.METHODS, "sir-vs-sac"]
+    welch = result["rows"][-1]
+    assert welch["n_sir"] == welch["n_sac"] == 2
+    assert 0.0 <= welch["p_value"] <= 1.0
+    assert len(result["figures"]) == 3
+    sir = result["rows"][0]
+    assert len(sir["normalized_ess_mean"]) == len(sir["steps"])
+    # A second call reads every run's cached result.json instead of training.
+    monkeypatch.setattr(smcp_mujoco.smcp, "train", None)
+    monkeypatch.setattr(smcp_mujoco.sac, "train", None)
+    again = smcp_mujoco.run(quick=True, out_dir=tmp_path, seed=0)
+    assert again["rows"][0]["mean_return"] == sir["mean_return"]

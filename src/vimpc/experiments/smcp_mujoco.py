@@ -297,7 +297,8 @@ def summarize_env(
         ``(rows, curves)``, curves keyed by figure (``"return"``, ``"ess"``,
         ``"nll"``) then by label.
     """
-    step = 200 if env_id == "Pendulum-v1" else 1000
+    # One point per (first) episode length: 200 steps on Pendulum, 1000 on MuJoCo.
+    step = max(1, int(next(iter(results.values()))[0]["rows"][0]["steps"]))
     grid = np.arange(step, budget.total_steps + 1, step, dtype=np.float64)
     rows, curves = [], {"return": {}, "ess": {}, "nll": {}}
     late: dict[str, list[float]] = {}
