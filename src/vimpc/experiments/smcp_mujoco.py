@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 import time
 import warnings
 from collections.abc import Sequence
@@ -179,9 +180,11 @@ def run_one(
 
     def show(event):
         if event["event"] == "episode":
+            # stderr: with --json, stdout holds the one JSON object.
             print(
                 f"[{env_id} {method} seed {seed}] steps {event['total_steps']} "
                 f"return {event['return']:.1f} ({time.perf_counter() - start:.0f} s)",
+                file=sys.stderr,
                 flush=True,
             )
 
