@@ -10,9 +10,7 @@ from vimpc.rl import smcp
 
 
 def _rows(ends, returns):
-    return [
-        {"total_steps": e, "return": r} for e, r in zip(ends, returns, strict=True)
-    ]
+    return [{"total_steps": e, "return": r} for e, r in zip(ends, returns, strict=True)]
 
 
 def test_step_curve_holds_the_last_ended_episode():
