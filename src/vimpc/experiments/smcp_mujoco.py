@@ -403,6 +403,7 @@ def run(*, quick: bool, out_dir: Path, seed: int) -> dict[str, Any]:
                             out_dir / f"{stem}_{env_id}.png",
                             title=f"{env_id} (mean, 95 % bootstrap CI)",
                             ylabel=ylabel,
+                            colors={m: f"C{i}" for i, m in enumerate(METHODS)},
                         )
                     )
                 )

@@ -23,6 +23,7 @@ def band_curves(
     title: str = "",
     xlabel: str = "environment steps",
     ylabel: str = "episode return",
+    colors: Mapping[str, str] | None = None,
 ) -> Path:
     """Mean curves with shaded bands, one per method, saved as a PNG.
 
@@ -33,6 +34,8 @@ def band_curves(
         title: figure title.
         xlabel: x-axis label.
         ylabel: y-axis label.
+        colors: label -> matplotlib colour (default: the cycle, in order), so that
+            a method keeps its colour across figures.
 
     Returns:
         The path written.
@@ -50,7 +53,7 @@ def band_curves(
         mean, low, high = values("mean"), values("low"), values("high")
         if not np.isfinite(mean).any():
             continue
-        color = f"C{index}"
+        color = (colors or {}).get(label, f"C{index}")
         ax.plot(x, mean, color=color, label=f"{label} ({curve['seeds']} seeds)")
         ax.fill_between(x, low, high, color=color, alpha=0.2, linewidth=0)
     ax.set_xlabel(xlabel)
