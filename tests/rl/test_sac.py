@@ -216,15 +216,16 @@ def test_one_update_polyak_averages_the_target_and_moves_the_entropy_weight(key)
 def test_sac_solves_a_one_step_bandit(key):
     # One step, always terminal: Q(a) = c r(a) with r(a) = -4 (a - 0.5)^2, so the
     # soft-optimal policy exp(Q / b) peaks at a* = 0.5 with a standard deviation of
-    # sqrt(b / 8c) ~ 0.08 (c = 1, b = 0.05). Data: uniform random actions. 1500 steps
-    # of Adam at 1e-3 on 32-unit networks; tolerance 0.1 on the greedy action
-    # (measured error 0.007 for this key).
+    # sqrt(b / 8c) ~ 0.08 (c = 1, b = 0.05). Data: uniform random actions. 500 steps
+    # of Adam at 3e-3 (3 x the paper's rate, for a short test) on 32-unit networks;
+    # tolerance 0.1 on the greedy action (measured error 0.010 for this key).
     config = sac.SACConfig(
         hidden_width=32,
         batch_size=64,
         reward_scale=1.0,
         entropy_weight=0.05,
         target_smoothing=0.0,
+        learning_rate=3e-3,
     )
     num = 512
     k_a, k_init, k_train = jax.random.split(key, 3)
@@ -239,7 +240,7 @@ def test_sac_solves_a_one_step_bandit(key):
     state = sac.init(k_init, state_dim=1, action_dim=1, config=config)
     train = eqx.filter_jit(
         lambda k, s: sac.update_many(
-            k, s, data, jnp.asarray(num, jnp.int32), config=config, num_updates=1500
+            k, s, data, jnp.asarray(num, jnp.int32), config=config, num_updates=500
         )
     )
     state, metrics = train(k_train, state)
@@ -248,7 +249,7 @@ def test_sac_solves_a_one_step_bandit(key):
     )
     assert abs(float(greedy[0]) - 0.5) < 0.1
     # The soft value of the state, V* = b log int exp(Q(a) / b) da over (-1, 1) (the
-    # normaliser of the soft-optimal policy, -0.081), within 0.05 (measured 0.010;
+    # normaliser of the soft-optimal policy, -0.081), within 0.05 (measured 0.0095;
     # the squashed Gaussian is not exactly exp(Q / b), and V is fitted to
     # one-sample targets).
     grid = np.linspace(-1, 1, 20_001)
