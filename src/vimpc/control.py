@@ -166,14 +166,24 @@ class EpisodeResult(NamedTuple):
 
 
 def _episode(
-    controller: Controller, key: Key, model: Any, length: int
+    controller: Controller,
+    key: Key,
+    model: Any,
+    length: int,
+    progress_fn: Callable[[int], None] | None = None,
 ) -> EpisodeResult:
     task = controller.task
     key_init, key_reset, key_loop = jax.random.split(key, 3)
     state0 = task.initial_state(key_reset)
     keys = jax.random.split(key_loop, length)
+    # The step index is the same in every episode (not batched under vmap), so the
+    # host callback runs once per step for all episodes together.
+    steps = jnp.arange(1, length + 1)
 
-    def body(act, carry, key_t):
+    def body(act, carry, xs):
+        key_t, step_t = xs
+        if progress_fn is not None:
+            jax.debug.callback(lambda done: progress_fn(int(done)), step_t)
         ctrl_state, state = carry
         key_plan, key_env = jax.random.split(key_t)
         action, ctrl_state, info = act(key_plan, ctrl_state, state, model)
@@ -184,12 +194,16 @@ def _episode(
 
     carry = (controller.init(key_init), state0)
     if controller.first_act is None:
-        _, outputs = jax.lax.scan(functools.partial(body, controller.act), carry, keys)
+        _, outputs = jax.lax.scan(
+            functools.partial(body, controller.act), carry, (keys, steps)
+        )
     else:
         # The first step apart: under vmap a lax.cond on the step would run the
         # warm start's iterations at every step.
-        carry, first = body(controller.first_act, carry, keys[0])
-        _, rest = jax.lax.scan(functools.partial(body, controller.act), carry, keys[1:])
+        carry, first = body(controller.first_act, carry, (keys[0], steps[0]))
+        _, rest = jax.lax.scan(
+            functools.partial(body, controller.act), carry, (keys[1:], steps[1:])
+        )
         outputs = jax.tree.map(
             lambda a, b: jnp.concatenate([a[None], b], axis=0), first, rest
         )
@@ -206,6 +220,7 @@ def run_episodes(
     num_episodes: int = 1,
     model: Any = None,
     episode_length: int | None = None,
+    progress_fn: Callable[[int], None] | None = None,
 ) -> EpisodeResult:
     """Run independent closed-loop episodes of a JAX task, vmapped and jitted.
 
@@ -220,6 +235,8 @@ def run_episodes(
         num_episodes: E >= 1.
         model: the planner's model (None: the task's oracle model).
         episode_length: T (default: the task's).
+        progress_fn: called on the host with the number of steps begun, ``1 ..
+            T``, once per step of all episodes together (``jax.debug.callback``).
 
     Returns:
         The stacked episodes.
@@ -234,7 +251,10 @@ def run_episodes(
     length = task.episode_length if episode_length is None else episode_length
 
     run = eqx.filter_jit(
-        jax.vmap(lambda k, m: _episode(controller, k, m, length), in_axes=(0, None))
+        jax.vmap(
+            lambda k, m: _episode(controller, k, m, length, progress_fn),
+            in_axes=(0, None),
+        )
     )
     return run(jax.random.split(key, num_episodes), model)
 

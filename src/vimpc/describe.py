@@ -158,6 +158,42 @@ def signature_settings(
     return rows
 
 
+def dataclass_settings(obj: Any) -> list[dict[str, Any]]:
+    """Every field of a dataclass (or instance): name, type, default, settable, meaning.
+
+    Args:
+        obj: a dataclass or an instance of one (a task); for an instance the
+            default is the instance's value.
+
+    Returns:
+        One dict per field, in definition order; ``settable`` is whether the field
+        is an ``__init__`` argument, and the meaning comes from the ``Attributes``
+        sections of the class and its bases.
+    """
+    cls = obj if isinstance(obj, type) else type(obj)
+    meanings: dict[str, str] = {}
+    for base in reversed(cls.__mro__):
+        meanings.update(docstring_section(base, "Attributes"))
+    rows = []
+    for field in dataclasses.fields(obj):
+        if obj is cls:
+            value = field.default
+            if field.default_factory is not dataclasses.MISSING:
+                value = field.default_factory()
+        else:
+            value = getattr(obj, field.name)
+        rows.append(
+            {
+                "name": field.name,
+                "type": _type_name(field.type),
+                "default": None if value is dataclasses.MISSING else jsonable(value),
+                "settable": field.init,
+                "meaning": meanings.get(field.name, ""),
+            }
+        )
+    return rows
+
+
 def describe_planner(name: str) -> dict[str, Any]:
     """The settings of registered planner ``name`` and the tasks tuned for it."""
     from vimpc.planners import get_factory
@@ -180,19 +216,6 @@ def describe_task(name: str) -> dict[str, Any]:
     from vimpc.tuning import tuned_planners, tuned_settings
 
     task = make_task(name)
-    meanings: dict[str, str] = {}
-    for cls in reversed(type(task).__mro__):
-        meanings.update(docstring_section(cls, "Attributes"))
-    fields = [
-        {
-            "name": field.name,
-            "type": _type_name(field.type),
-            "default": jsonable(getattr(task, field.name)),
-            "settable": field.init,
-            "meaning": meanings.get(field.name, ""),
-        }
-        for field in dataclasses.fields(task)
-    ]
     return {
         "kind": "task",
         "name": name,
@@ -202,7 +225,7 @@ def describe_task(name: str) -> dict[str, Any]:
         "state_dim": int(task.state_dim),
         "action_dim": int(task.action_dim),
         "is_jax": bool(task.is_jax),
-        "fields": fields,
+        "fields": dataclass_settings(task),
         "tuning": {
             planner: jsonable(tuned_settings(task, planner))
             for planner in tuned_planners(task)

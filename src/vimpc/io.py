@@ -22,12 +22,90 @@ import contextlib
 import json
 import math
 import os
+import stat
 import tempfile
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+
+def current_umask() -> int:
+    """The process's file-mode creation mask (read without changing it on Linux)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    # Elsewhere the mask can only be read by setting it (and setting it back).
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _final_mode(path: Path) -> int:
+    try:
+        return stat.S_IMODE(path.stat().st_mode)
+    except OSError:
+        return 0o666 & ~current_umask()
+
+
+def ensure_dir(path: str | os.PathLike, *, what: str = "--out") -> list[Path]:
+    """Create the folder ``path`` (and its parents) and check that files can be written there.
+
+    Checked before any work, so that a command with an unusable ``--out`` fails at
+    once instead of after computing its results.
+
+    Args:
+        path: the folder.
+        what: the option's name, for the message.
+
+    Returns:
+        The folders this call created, parents first (for a caller that removes them
+        again if the command fails).
+
+    Raises:
+        ValueError: a part of the path is a file, or the folder cannot be created or
+            written to (the message names the path and the reason).
+    """
+    path = Path(path)
+    missing = []
+    probe = path
+    while not probe.exists() and not probe.is_symlink():
+        missing.append(probe)
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        kind = "the file" if probe == path else "under the file"
+        raise ValueError(
+            f"{what} {str(path)!r} must be a folder; it is {kind} {str(probe)!r}"
+        )
+    created: list[Path] = []
+    try:
+        for folder in reversed(missing):
+            folder.mkdir()
+            created.append(folder)
+        fd, name = tempfile.mkstemp(dir=path, prefix=".vimpc-write-test.")
+        os.close(fd)
+        os.unlink(name)
+    except OSError as err:
+        remove_empty_dirs(created)
+        reason = err.strerror or type(err).__name__
+        raise ValueError(
+            f"{what} {str(path)!r}: cannot write there ({reason})"
+        ) from None
+    return created
+
+
+def remove_empty_dirs(folders: Iterable[Path]) -> None:
+    """Remove the given folders, deepest first, where they are (still) empty."""
+    for folder in sorted(folders, key=lambda p: len(p.parts), reverse=True):
+        with contextlib.suppress(OSError):
+            folder.rmdir()
 
 
 @contextlib.contextmanager
@@ -56,6 +134,9 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         yield tmp
         with open(tmp, "rb") as handle:
             os.fsync(handle.fileno())
+        # mkstemp creates the file 0600; the result gets the mode that open() would
+        # give it: an existing file's own, else 0666 less the umask.
+        os.chmod(tmp, _final_mode(path))
         os.replace(tmp, path)
     finally:
         if tmp.exists():
@@ -80,6 +161,21 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def write_npz(path: str | os.PathLike, arrays: Mapping[str, Any]) -> Path:
+    """Write arrays to ``path`` as one uncompressed ``.npz`` atomically.
+
+    Args:
+        path: the destination (its name is kept as given, no suffix is added).
+        arrays: ``{name: array}``.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+    """
+    with atomic_path(path) as tmp, open(tmp, "wb") as handle:
+        np.savez(handle, **{name: np.asarray(a) for name, a in arrays.items()})
+    return Path(path)
 
 
 def json_safe(value: Any) -> Any:
@@ -201,11 +297,15 @@ __all__ = [
     "atomic_path",
     "atomic_write_bytes",
     "atomic_write_text",
+    "current_umask",
     "dumps",
+    "ensure_dir",
     "json_safe",
     "parse_assignment",
     "parse_assignments",
     "parse_value",
+    "remove_empty_dirs",
     "write_json",
     "write_json_lines",
+    "write_npz",
 ]

@@ -14,13 +14,14 @@ Cases register in ``CASES`` as ``name -> "module:function"``; the function takes
 from __future__ import annotations
 
 import importlib
-import subprocess
 import time
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import jax
 import numpy as np
+
+from vimpc.experiments.provenance import installed_version, package_commit
 
 
 class Case(NamedTuple):
@@ -53,18 +54,13 @@ CASES: dict[str, str] = {
 }
 
 
-def git_commit() -> str:
-    """The current commit, or ``"unknown"`` outside a git checkout."""
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-        )
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
+def git_commit() -> str | None:
+    """The short commit of the running vimpc's source, or None where it is unknown.
+
+    See :func:`vimpc.experiments.provenance.package_commit` (the checkout that holds
+    the package, not the working directory).
+    """
+    return package_commit()
 
 
 def run_case(name: str, *, repeats: int = 20, seed: int = 0) -> dict[str, Any]:
@@ -111,6 +107,7 @@ def run_case(name: str, *, repeats: int = 20, seed: int = 0) -> dict[str, Any]:
         "platform": jax.devices()[0].platform,
         "jax_version": jax.__version__,
         "commit": git_commit(),
+        "version": installed_version(),
         **case.extra,
     }
     if case.quality_fn is not None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -25,6 +26,35 @@ from vimpc.tuning import tuned_settings
 from vimpc.types import Planner
 
 POSTERIOR_SAMPLES = 256
+
+
+class NonFiniteCostWarning(RuntimeWarning):
+    """A run in which the task's cost was NaN or infinite at some steps."""
+
+
+def flag_nonfinite(costs: np.ndarray, task_name: str) -> int:
+    """The number of non-finite step costs of a run, warned about once if any.
+
+    Args:
+        costs: the true step costs of every episode (any shape).
+        task_name: named in the warning.
+
+    Returns:
+        How many entries of ``costs`` are NaN or infinite.
+
+    Warns:
+        NonFiniteCostWarning: one warning for the run when the count is not 0.
+    """
+    costs = np.asarray(costs, np.float64)
+    count = int(np.sum(~np.isfinite(costs)))
+    if count:
+        warnings.warn(
+            f"{count} of {costs.size} step costs of task {task_name!r} are not finite "
+            "(NaN or inf); the cost summaries of the run are then null",
+            NonFiniteCostWarning,
+            stacklevel=3,
+        )
+    return count
 
 
 def split_settings(
@@ -172,6 +202,7 @@ def closed_loop(
     seed: int = 0,
     overrides: Mapping[str, Any] | None = None,
     timing_steps: int = 20,
+    progress_fn: Callable[[int], None] | None = None,
 ) -> dict[str, Any]:
     """Closed-loop episodes and the summary fields of ``vimpc run --json``.
 
@@ -182,18 +213,28 @@ def closed_loop(
         seed: PRNG seed.
         overrides: planner settings (task fields as ``task.<field>``).
         timing_steps: jitted single steps timed for ``ms_per_step_median``.
+        progress_fn: called with the steps begun (``1 .. T``, all episodes run
+            together), see :func:`vimpc.control.run_episodes`.
 
     Returns:
-        The JSON fields of DESIGN.md section 5 plus ``result`` (the EpisodeResult);
-        ``task`` is the task's own name and ``success_rate`` is None for a task
-        without a success criterion.
+        The JSON fields of DESIGN.md section 5 plus ``nonfinite_costs`` (the step
+        costs, over all episodes, that are NaN or infinite), ``num_costs`` (all
+        step costs) and ``result`` (the EpisodeResult); ``task`` is the task's own
+        name and ``success_rate`` is None for a task without a success criterion.
+
+    Warns:
+        NonFiniteCostWarning: once, when some step cost is not finite.
     """
     task, planner = make(task_name, planner_name, overrides)
     controller = control.make_controller(planner, task)
     key_time, key_run = jax.random.split(jax.random.key(seed))
     timing = control.time_steps(key_time, controller, num_steps=timing_steps)
-    result = control.run_episodes(key_run, controller, num_episodes=episodes)
-    costs = np.asarray(result.costs, np.float64).sum(axis=1)
+    result = control.run_episodes(
+        key_run, controller, num_episodes=episodes, progress_fn=progress_fn
+    )
+    step_costs = np.asarray(result.costs, np.float64)
+    nonfinite = flag_nonfinite(step_costs, task.name)
+    costs = step_costs.sum(axis=1)
     nonfinite_steps = int(np.sum(np.asarray(result.info.num_finite) == 0))
     mean_cost, ci = cost_summary(costs)
     return {
@@ -210,6 +251,8 @@ def closed_loop(
         "ms_per_step_median": float(np.median(timing.ms_per_step)),
         "compile_s": float(timing.compile_s),
         "steps_without_finite_cost": nonfinite_steps,
+        "nonfinite_costs": nonfinite,
+        "num_costs": int(step_costs.size),
         "result": result,
     }
 
@@ -235,12 +278,15 @@ def host_closed_loop(
         episodes: episodes, run one after another.
         seed: PRNG seed (each episode's env reset is seeded from it).
         overrides: planner settings (task fields as ``task.<field>``).
-        progress_fn: called with ``(episode, step)`` every 50 steps.
+        progress_fn: called with ``(episode, steps done)`` after every step.
 
     Returns:
         The fields of :func:`closed_loop` (``ms_per_step_median`` over every step
         of every episode, ``success_rate`` None) plus ``returns``, ``steps`` and
         ``terminated`` per episode; ``result`` is the list of episodes.
+
+    Warns:
+        NonFiniteCostWarning: once, when some step's reward is not finite.
     """
     from vimpc.rl.host import make_env
 
@@ -259,7 +305,7 @@ def host_closed_loop(
     for index, key in enumerate(jax.random.split(key_run, episodes)):
 
         def step_fn(t, _, index=index):
-            if progress_fn is not None and (t + 1) % 50 == 0:
+            if progress_fn is not None:
                 progress_fn(index, t + 1)
 
         runs.append(
@@ -275,6 +321,8 @@ def host_closed_loop(
             )
         )
     returns = np.asarray([run.total_return for run in runs])
+    rewards = np.concatenate([run.rewards for run in runs])
+    nonfinite = flag_nonfinite(rewards, task.name)
     mean_cost, ci = cost_summary(-returns)
     return {
         "task": task.name,
@@ -292,6 +340,8 @@ def host_closed_loop(
         "steps_without_finite_cost": int(
             sum(np.sum(run.num_finite == 0) for run in runs)
         ),
+        "nonfinite_costs": nonfinite,
+        "num_costs": int(rewards.size),
         "returns": returns.tolist(),
         "steps": [int(run.actions.shape[0]) for run in runs],
         "terminated": [bool(run.terminated) for run in runs],

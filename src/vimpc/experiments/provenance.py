@@ -11,6 +11,8 @@ from __future__ import annotations
 import functools
 import hashlib
 import importlib.metadata
+import json
+import subprocess
 from pathlib import Path
 
 #: The ``vimpc`` package directory (a namespace package: it has no ``__init__``).
@@ -51,3 +53,57 @@ def package_version() -> str:
 def code_version() -> str:
     """``"<version>+<source hash>"`` of the running ``vimpc`` (computed once)."""
     return f"{package_version()}+{source_hash()}"
+
+
+def _git_commit(root: Path) -> str | None:
+    # The commit of the checkout that holds the package's source (not of the
+    # working directory, which may be any other repository or none).
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    commit = out.stdout.strip()
+    return commit if out.returncode == 0 and commit else None
+
+
+def _installed_commit() -> str | None:
+    # pip records the commit of a package installed from a VCS URL (PEP 610).
+    try:
+        text = importlib.metadata.distribution("vimpc").read_text("direct_url.json")
+    except importlib.metadata.PackageNotFoundError:
+        return None
+    if not text:
+        return None
+    try:
+        commit = json.loads(text).get("vcs_info", {}).get("commit_id")
+    except (ValueError, AttributeError):
+        return None
+    return commit[:7] if isinstance(commit, str) and commit else None
+
+
+def package_commit(root: Path | str = PACKAGE_ROOT) -> str | None:
+    """The short git commit of the running ``vimpc``, or None where it is unknown.
+
+    Read from the git checkout that holds the package's source, else from the
+    install record of a package installed from a git URL.
+
+    Args:
+        root: the package directory.
+
+    Returns:
+        Seven or more hex digits, or None (no checkout, no record, no git).
+    """
+    return _git_commit(Path(root)) or _installed_commit()
+
+
+def installed_version() -> str | None:
+    """The installed version of ``vimpc``, or None when it is not installed."""
+    try:
+        return importlib.metadata.version("vimpc")
+    except importlib.metadata.PackageNotFoundError:
+        return None
