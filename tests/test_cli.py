@@ -97,7 +97,7 @@ def test_plan_json_mode_mass_of_a_multimodal_planner(capsys, tmp_path):
         "--set",
         "num_iterations=2",
         "--out",
-        str(tmp_path / "p.png"),
+        str(tmp_path / "p"),
     )
     payload = json.loads(out, parse_constant=_reject)
     assert code == 0
@@ -117,27 +117,39 @@ def test_plan_json_mode_mass_of_a_multimodal_planner(capsys, tmp_path):
     assert len(mass) >= 2
     assert math.isfinite(payload["best_cost"]) and payload["ess"] >= 1.0 - 1e-6
     assert payload["compile_s"] > 0
-    assert payload["figure"] == str(tmp_path / "p.png")
-    assert (tmp_path / "p.png").stat().st_size > 0
+    # --out is the folder of the figure and the summary.
+    assert payload["figure"] == str(tmp_path / "p" / "plan.png")
+    assert (tmp_path / "p" / "plan.png").stat().st_size > 0
+    summary = json.loads((tmp_path / "p" / "summary.json").read_text())
+    assert {k: summary[k] for k in payload} == payload
 
 
-def test_plan_out_folder_and_bad_figure_format(capsys, tmp_path):
-    # --out without a suffix is a folder for the default file name; an unknown
-    # format is one error line naming it, and nothing half-written is left.
+def test_plan_out_folder_and_figure_format(capsys, tmp_path):
+    # --out is always a folder (a suffix does not make it a file name); --format
+    # picks the figure's format, and an unknown one is one error line naming it,
+    # before any work, with nothing left behind.
     argv = ["plan", "--task", "pointmass_wall", "--planner", "cem", "--json"]
     argv += ["--set", "num_samples=32", "--set", "num_iterations=1"]
-    code, out, _ = run(capsys, *argv, "--out", str(tmp_path / "figs"))
+    code, out, _ = run(capsys, *argv, "--out", str(tmp_path / "figs.png"))
     assert code == 0
     payload = json.loads(out)
-    assert payload["figure"] == str(tmp_path / "figs" / "pointmass_wall-cem-s0.png")
+    assert payload["figure"] == str(tmp_path / "figs.png" / "plan.png")
     # A Gaussian's plan is one route, named by the task.
     ((route, mass),) = payload["mode_mass"].items()
     assert route in ("above", "below") and mass == 1.0 and payload["modes"] == 1
-    assert (tmp_path / "figs" / "pointmass_wall-cem-s0.png").exists()
-    code, _, err = run(capsys, *argv, "--out", str(tmp_path / "bad" / "p.xyz"))
+    assert sorted(p.name for p in (tmp_path / "figs.png").iterdir()) == [
+        "plan.png",
+        "summary.json",
+    ]
+    code, out, _ = run(capsys, *argv, "--out", str(tmp_path / "svg"), "--format", "svg")
+    assert code == 0 and json.loads(out)["figure"] == str(tmp_path / "svg" / "plan.svg")
+    assert (tmp_path / "svg" / "plan.svg").read_text().lstrip().startswith("<?xml")
+    code, _, err = run(
+        capsys, *argv, "--out", str(tmp_path / "bad" / "p"), "--format", "xyz"
+    )
     lines = [line for line in err.splitlines() if line.startswith("vimpc: error")]
     assert code == 2 and len(lines) == 1 and "xyz" in lines[0]
-    assert list((tmp_path / "bad").iterdir()) == []
+    assert not (tmp_path / "bad").exists()
 
 
 def test_run_json_fields(capsys, tmp_path):
@@ -216,7 +228,13 @@ def test_plotting_writes_figures(tmp_path):
 def test_non_finite_numbers_are_null_in_stdout_and_files(capsys, tmp_path, monkeypatch):
     # A run whose costs are not finite (a broken task): the summary on stdout and
     # summary.json are strict JSON with null where the numbers are NaN or infinite.
+    import numpy as np
+
+    from vimpc.control import EpisodeResult
     from vimpc.experiments import planning
+
+    costs = np.array([[np.nan, 1.0, np.inf]])  # [E, T]: two of three non-finite
+    result = EpisodeResult(np.zeros((1, 4, 3)), np.zeros((1, 3, 2)), costs, None, None)
 
     def broken_closed_loop(task_name, planner_name, **kwargs):
         return {
@@ -231,7 +249,9 @@ def test_non_finite_numbers_are_null_in_stdout_and_files(capsys, tmp_path, monke
             "ms_per_step_median": 1.0,
             "compile_s": 1.0,
             "steps_without_finite_cost": 3,
-            "result": None,
+            "nonfinite_costs": 2,
+            "num_costs": 3,
+            "result": result,
         }
 
     monkeypatch.setattr(planning, "closed_loop", broken_closed_loop)
@@ -242,3 +262,5 @@ def test_non_finite_numbers_are_null_in_stdout_and_files(capsys, tmp_path, monke
         payload = json.loads(text, parse_constant=_reject)
         assert payload["mean_cost"] is None and payload["cost_ci95"] is None
         assert payload["mean_return"] is None and payload["success_rate"] == 0.0
+    # Some costs were finite: the run is not a failure.
+    assert payload["nonfinite_costs"] == 2

@@ -208,7 +208,9 @@ def test_bad_task_field_exits_2(capsys, modules, monkeypatch):
         "--set",
         "task.nope=1",
     )
-    assert code == 2 and "bad task setting" in err and "nope" in err
+    # One line naming the field and listing the task's settable ones.
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "has no field 'nope'" in err and "episode_length" in err
 
 
 def test_train_accepts_a_module_reference(capsys, modules, monkeypatch):

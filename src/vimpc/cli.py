@@ -1,26 +1,66 @@
 """The ``vimpc`` command line (DESIGN.md section 5; JSON field names are a contract).
 
-Bad input gets one line on stderr naming the bad value and exit status 2. Results are
+Every input is checked before any work: names, ``--set`` keys and the types of
+their values (against the factory's signature and the task's fields, through
+:mod:`vimpc.settings`), and that ``--out`` is a folder that can be written. Bad
+input gets one line on stderr naming the bad value and exit status 2; a run whose
+costs were all non-finite, or any other failure, gets one line and exit status 1; no
+Python traceback reaches the user (set ``VIMPC_DEBUG=1`` to see it). Results are
 written atomically and as strict JSON (:mod:`vimpc.io`), so nothing half-written is
-left and a non-finite number is null.
+left and a non-finite number is null. Progress goes to stderr
+(:mod:`vimpc.progress`): a bar on a terminal, timestamped lines otherwise, nothing
+with ``--quiet``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from vimpc.io import dumps, parse_assignments, write_json
+from vimpc import progress
+from vimpc.io import (
+    dumps,
+    ensure_dir,
+    remove_empty_dirs,
+    write_json,
+    write_npz,
+)
+from vimpc.settings import (
+    SettingError,
+    check_run_settings,
+    parse_items,
+    task_fields_of,
+)
 
 RUNS = Path("runs")
+
+#: Exit statuses (docs/cli.md): bad input, a failed run, stdout closed early.
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+EXIT_BROKEN_PIPE = 141
+
+FIGURE_FORMATS = ("png", "pdf", "svg")
+MAX_SEED = 2**63 - 1
+
+# Folders created by the --out checks of this invocation: removed again (where
+# still empty) when the command fails.
+_CREATED: list[Path] = []
+_NOTES: set[str] = set()
 
 
 class UsageError(Exception):
     """Bad input from the user: reported on one line, exit status 2."""
+
+
+class RunFailedError(Exception):
+    """The command ran but has no usable result (no finite cost): one line, exit 1."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -28,36 +68,58 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-def parse_settings(items: Sequence[str] | None) -> dict[str, Any]:
-    """Parse ``--set key=value`` pairs (:func:`vimpc.io.parse_assignment`).
+def single_line(text: str) -> str:
+    """``text`` on one line: lines joined, control characters escaped.
 
-    Args:
-        items: the raw ``key=value`` strings.
+    A user's value may hold line breaks or terminal escapes; a message that quotes
+    it stays one line on any terminal.
+    """
+    return "".join(
+        char if char.isprintable() or char == " " else repr(char)[1:-1]
+        for char in " ".join(str(text).strip().splitlines())
+    )
 
-    Returns:
-        The settings.
+
+def note_once(message: str) -> None:
+    """Print ``vimpc: warning: message`` on stderr, once per process."""
+    if message not in _NOTES:
+        _NOTES.add(message)
+        print(f"vimpc: warning: {single_line(message)}", file=sys.stderr)
+
+
+def seed_type(text: str) -> int:
+    """The ``--seed`` value: an integer in ``[0, 2**63 - 1]`` (argparse ``type``)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"must be in [0, 2**63 - 1], got {value}")
+    return value
+
+
+def positive_type(text: str) -> int:
+    """An integer >= 1 (argparse ``type``)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def prepare_out(path: str | os.PathLike) -> Path:
+    """Create the ``--out`` folder and check that it can be written, before any work.
 
     Raises:
-        UsageError: an item without ``=`` or with an empty key.
+        UsageError: the path is (under) a file or cannot be written.
     """
     try:
-        return parse_assignments(items)
+        _CREATED.extend(ensure_dir(path))
     except ValueError as err:
-        raise UsageError(f"--set {err}") from None
-
-
-def _progress(message: str) -> None:
-    if sys.stderr.isatty():
-        sys.stderr.write(f"\r\033[K{message}")
-    else:
-        sys.stderr.write(message + "\n")
-    sys.stderr.flush()
-
-
-def _done_progress() -> None:
-    if sys.stderr.isatty():
-        sys.stderr.write("\r\033[K")
-        sys.stderr.flush()
+        raise UsageError(str(err)) from None
+    return Path(path)
 
 
 def _check_names(task: str | None, planner: str | None) -> None:
@@ -75,6 +137,72 @@ def _check_names(task: str | None, planner: str | None) -> None:
             f"unknown planner {planner!r}; valid planners: {', '.join(sorted(PLANNERS))} "
             "(or MODULE:NAME)"
         )
+
+
+def _message(err: BaseException) -> str:
+    return str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
+
+
+def resolve_settings(
+    task_spec: str, planner: str, items: Sequence[str] | None, env: str | None = None
+) -> tuple[str, dict[str, Any]]:
+    """The task to make and the checked ``--set`` settings of ``run``/``plan``.
+
+    Args:
+        task_spec: ``--task`` (ignored with ``env``).
+        planner: ``--planner``.
+        items: the ``--set`` items.
+        env: ``--env GYM_ID``, the task ``gym:GYM_ID``.
+
+    Returns:
+        ``(task spec, settings)`` for :func:`vimpc.experiments.planning.make`.
+
+    Raises:
+        UsageError: an unknown name or reference, an unknown key or a value of the
+            wrong type (the line names it).
+    """
+    _check_names(None if env else task_spec, planner)
+    try:
+        parsed = parse_items(items)
+        if env is not None:
+            # The task gym:ID, planning with the env's own model (tasks/gym_env.py).
+            from vimpc.tasks.gym_env import GYM_PREFIX, run_settings
+
+            task_spec = GYM_PREFIX + env
+            values = {key: value for key, (_, value) in parsed.items()}
+            for key, value in run_settings(env, values).items():
+                parsed.setdefault(key, (repr(value), value))
+        fields_of = task_fields_of(task_spec)
+        return task_spec, check_run_settings(task_spec, fields_of, planner, parsed)
+    except (ValueError, KeyError) as err:
+        raise UsageError(_message(err)) from None
+
+
+def _make(task_spec: str, planner: str, settings: dict[str, Any]):
+    from vimpc.experiments.planning import make
+
+    try:
+        return make(task_spec, planner, settings)
+    except (ValueError, KeyError) as err:
+        raise UsageError(_message(err)) from None
+
+
+def _plotting() -> bool:
+    """Whether figures can be drawn; says once that matplotlib is missing if not."""
+    try:
+        import vimpc.plotting  # noqa: F401
+    except ImportError:
+        note_once(
+            "matplotlib is not installed (pip install 'vimpc[plot]'): figures are "
+            "not drawn; the data files are written"
+        )
+        return False
+    return True
+
+
+def _report_warnings(caught: list[warnings.WarningMessage]) -> None:
+    for item in caught:
+        print(f"vimpc: warning: {single_line(str(item.message))}", file=sys.stderr)
 
 
 def cmd_list(args: argparse.Namespace) -> int:
@@ -117,60 +245,161 @@ def _rate(value: float | None) -> str:
     return "n/a" if value is None else f"{value:.2f}"
 
 
+def _num(value: float | None, spec: str) -> str:
+    return "n/a" if value is None else format(value, spec)
+
+
+def _episode_arrays(summary: dict[str, Any], result: Any) -> dict[str, Any]:
+    """``states, actions, costs, steps`` of every episode, padded with NaN."""
+    import numpy as np
+
+    if isinstance(result, list):  # host episodes, one after another
+        steps = np.asarray([run.actions.shape[0] for run in result], np.int64)
+        length = int(steps.max())
+        nx = result[0].states.shape[-1]
+        nu = result[0].actions.shape[-1]
+        states = np.full((len(result), length + 1, nx), np.nan, np.float32)
+        actions = np.full((len(result), length, nu), np.nan, np.float32)
+        costs = np.full((len(result), length), np.nan, np.float64)
+        for index, run in enumerate(result):
+            count = run.actions.shape[0]
+            states[index, : count + 1] = run.states
+            actions[index, :count] = run.actions
+            costs[index, :count] = -np.asarray(run.rewards, np.float64)
+    else:
+        states = np.asarray(result.states, np.float32)
+        actions = np.asarray(result.actions, np.float32)
+        costs = np.asarray(result.costs, np.float64)
+        steps = np.full(states.shape[0], actions.shape[1], np.int64)
+    return {"states": states, "actions": actions, "costs": costs, "steps": steps}
+
+
+def _run_figures(task, arrays: dict[str, Any], out: Path, fmt: str, title: str):
+    figures: list[str] = []
+    if not _plotting():
+        return figures
+    from vimpc.plotting.timeseries import episodes_timeseries
+    from vimpc.tasks.base import Planar
+
+    figures.append(
+        str(
+            episodes_timeseries(
+                arrays["states"],
+                arrays["actions"],
+                arrays["costs"],
+                out / f"episodes.{fmt}",
+                title=title,
+                steps=arrays["steps"],
+            )
+        )
+    )
+    if isinstance(task, Planar):
+        import numpy as np
+
+        from vimpc import routes
+        from vimpc.plotting.planar import episodes_figure
+
+        states = arrays["states"]
+        points = task.route_points()
+        labels = None
+        if points:
+            names = task.route_names() if hasattr(task, "route_names") else {}
+            raw = routes.route_labels(np.asarray(task.positions(states)), points)
+            labels = {title: [names.get(label, label) for label in raw]}
+        figures.append(
+            str(
+                episodes_figure(
+                    task, {title: states}, out / f"paths.{fmt}", routes=labels
+                )
+            )
+        )
+    return figures
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """``vimpc run``: closed-loop episodes and their summary."""
-    from vimpc.experiments.planning import closed_loop, host_closed_loop, make
-
-    _check_names(args.task, args.planner)
-    if args.episodes < 1:
-        raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
-    settings = parse_settings(args.set)
-    if args.env is not None:
-        # The task gym:ID, planning with the env's own model (tasks/gym_env.py).
-        from vimpc.tasks.gym_env import GYM_PREFIX, run_settings
-
-        args.task = GYM_PREFIX + args.env
-        settings = run_settings(args.env, settings)
+    task_spec, settings = resolve_settings(args.task, args.planner, args.set, args.env)
     # Builds the task (a MODULE:NAME reference is loaded and checked here) and the
     # planner, so that bad input fails before any output.
-    task, _ = make(args.task, args.planner, settings)
+    task, _ = _make(task_spec, args.planner, settings)
     if not task.is_jax and args.env is None:
         raise UsageError(
-            f"task {args.task!r} runs on a simulator with a learned model; use 'vimpc train'"
+            f"task {task_spec!r} runs on a simulator with a learned model; use 'vimpc train'"
         )
-    _progress(f"running {args.episodes} episodes of {args.planner} on {args.task} ...")
-    summary = (closed_loop if args.env is None else host_closed_loop)(
-        args.task,
-        args.planner,
-        episodes=args.episodes,
-        seed=args.seed,
-        overrides=settings,
+    out = prepare_out(
+        args.out or RUNS / "run" / f"{task.name}-{args.planner}-s{args.seed}"
     )
-    _done_progress()
+    from vimpc.experiments.planning import (
+        NonFiniteCostWarning,
+        closed_loop,
+        host_closed_loop,
+    )
+
+    title = f"{args.planner} on {task.name}"
+    # The run's warnings are printed as one line each (others keep their filters).
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", NonFiniteCostWarning)
+        if args.env is None:
+            length = task.episode_length
+            bar = progress.Bar(
+                f"run: {args.episodes} episodes of {title}", total=length, unit="step"
+            )
+            with bar:
+                summary = closed_loop(
+                    task_spec,
+                    args.planner,
+                    episodes=args.episodes,
+                    seed=args.seed,
+                    overrides=settings,
+                    progress_fn=bar.update,
+                )
+        else:
+            length = task.episode_length
+            bar = progress.Bar(
+                f"run: {args.episodes} episodes of {title}",
+                total=args.episodes * length,
+                unit="step",
+            )
+            with bar:
+                summary = host_closed_loop(
+                    task_spec,
+                    args.planner,
+                    episodes=args.episodes,
+                    seed=args.seed,
+                    overrides=settings,
+                    progress_fn=lambda episode, step: bar.update(
+                        episode * length + step
+                    ),
+                )
+    _report_warnings(caught)
     result = summary.pop("result")
     if summary["steps_without_finite_cost"]:
         print(
-            f"warning: {summary['steps_without_finite_cost']} MPC steps had no finite cost "
-            "(the plan was kept unchanged there)",
+            f"vimpc: warning: {summary['steps_without_finite_cost']} MPC steps had no "
+            "finite cost (the plan was kept unchanged there)",
             file=sys.stderr,
         )
-    out = (
-        Path(args.out)
-        if args.out
-        else RUNS / "run" / f"{task.name}-{args.planner}-s{args.seed}"
-    )
+    arrays = _episode_arrays(summary, result)
+    write_npz(out / "trajectories.npz", arrays)
+    summary["out"] = str(out)
+    summary["figures"] = _run_figures(task, arrays, out, args.format, title)
     write_json(
-        out / "summary.json", {**summary, "task_spec": args.task, "settings": settings}
+        out / "summary.json", {**summary, "task_spec": task_spec, "settings": settings}
     )
     if args.json:
         print(dumps(summary))
     else:
         print(
-            f"{args.planner} on {task.name}: success {_rate(summary['success_rate'])}, cost "
-            f"{summary['mean_cost']:.3g} ± {summary['cost_ci95']:.2g}, "
-            f"{summary['ms_per_step_median']:.2f} ms/step (compile {summary['compile_s']:.1f} s)"
+            f"{title}: success {_rate(summary['success_rate'])}, cost "
+            f"{_num(summary['mean_cost'], '.3g')} ± {_num(summary['cost_ci95'], '.2g')}, "
+            f"{summary['ms_per_step_median']:.2f} ms/step "
+            f"(compile {summary['compile_s']:.1f} s); results in {out}"
         )
-    del result
+    if summary["num_costs"] and summary["nonfinite_costs"] == summary["num_costs"]:
+        raise RunFailedError(
+            f"no step cost of the run was finite ({summary['num_costs']} NaN or "
+            f"infinite); results in {out}"
+        )
     return 0
 
 
@@ -190,38 +419,64 @@ def _plan_json(
     }
 
 
-def cmd_plan(args: argparse.Namespace) -> int:
-    """``vimpc plan``: one open-loop plan from the start state, drawn."""
-    from vimpc.experiments.planning import open_loop
-    from vimpc.plotting.planar import plan_figure
-
-    _check_names(args.task, args.planner)
-    plan = open_loop(
-        args.task, args.planner, seed=args.seed, overrides=parse_settings(args.set)
-    )
-    name = f"{plan['task'].name}-{args.planner}-s{args.seed}.png"
-    # --out is the figure's path, or a folder (no suffix) to put it in.
-    figure = RUNS / "plan" / name if not args.out else Path(args.out)
-    if not figure.suffix:
-        figure = figure / name
-    if args.task == "planar_nav" and args.planner.startswith("svmpc"):
+def _plan_figure(plan: dict[str, Any], args, task_spec: str, path: Path) -> Path | None:
+    if not _plotting():
+        return None
+    if task_spec == "planar_nav" and args.planner.startswith("svmpc"):
         # Fig. 2 of Lambert et al. (each particle's rollouts in its own colour),
         # drawn from the plan that the JSON summarises.
         from vimpc.experiments.svmpc_fig2 import plan_figure as svmpc_figure
 
-        figure = Path(svmpc_figure(plan, figure))
-    elif "modes" in plan:
-        plan_figure([plan], figure)
-    else:
-        figure = None
+        return Path(svmpc_figure(plan, path))
+    if "modes" in plan:
+        from vimpc.plotting.planar import plan_figure
+
+        return plan_figure([plan], path)
+    from vimpc.plotting.timeseries import plan_timeseries
+
+    return plan_timeseries(
+        plan["plan_states"],
+        plan["controls"],
+        plan["sample_states"],
+        path,
+        title=f"{args.planner} on {plan['task'].name}: one open-loop plan",
+    )
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    """``vimpc plan``: one open-loop plan from the start state, drawn."""
+    task_spec, settings = resolve_settings(args.task, args.planner, args.set, args.env)
+    task, _ = _make(task_spec, args.planner, settings)
+    out = prepare_out(
+        args.out or RUNS / "plan" / f"{task.name}-{args.planner}-s{args.seed}"
+    )
+    from vimpc.experiments.planning import open_loop
+
+    with progress.Bar(f"plan: {args.planner} on {task.name}"):
+        plan = open_loop(task_spec, args.planner, seed=args.seed, overrides=settings)
+    figure = _plan_figure(plan, args, task_spec, out / f"plan.{args.format}")
     payload = _plan_json(plan, args, figure)
+    write_json(
+        out / "summary.json", {**payload, "task_spec": task_spec, "settings": settings}
+    )
     if args.json:
         print(dumps(payload))
     else:
+        mass = payload["mode_mass"]
+        routes = (
+            "routes n/a (not a 2-D task)"
+            if mass is None
+            else f"modes {payload['modes']}, mass "
+            + str({k: round(v, 2) for k, v in mass.items()})
+        )
         print(
-            f"{args.planner} on {payload['task']}: modes {payload['modes']}, mass "
-            f"{ {k: round(v, 2) for k, v in (payload['mode_mass'] or {}).items()} }, "
-            f"best cost {payload['best_cost']:.3g}; figure {figure}"
+            f"{args.planner} on {payload['task']}: {routes}, best cost "
+            f"{_num(payload['best_cost'], '.3g')}; results in {out}"
+        )
+    if plan["num_finite"] == 0:
+        raise RunFailedError(
+            "no sample of the plan had a finite cost (all NaN or infinite); "
+            f"results in {out}"
         )
     return 0
 
@@ -231,39 +486,44 @@ DEMO_PLANNERS = ("cem", "mppi", "pets", "paets", "smc_sir", "svmpc")
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """``vimpc demo``: several planners on the multimodal 2-D task."""
+    out = prepare_out(args.out or RUNS / "demo")
     from vimpc.experiments.planning import closed_loop, open_loop
     from vimpc.planners import PLANNERS
-    from vimpc.plotting.planar import episodes_figure, plan_figure
     from vimpc.tasks import make_task
 
     task_name = "pointmass_obstacles"
-    out = Path(args.out) if args.out else RUNS / "demo"
     planners = [p for p in DEMO_PLANNERS if p in PLANNERS]
     episodes = 2 if args.quick else 4
     start = time.perf_counter()
     rows, plans, runs = [], [], {}
-    for i, name in enumerate(planners):
-        _progress(
-            f"[{i + 1}/{len(planners)}] {name}: open-loop plan and {episodes} episodes"
-        )
-        plans.append(open_loop(task_name, name, seed=args.seed))
-        summary = closed_loop(
-            task_name, name, episodes=episodes, seed=args.seed, timing_steps=10
-        )
-        runs[name] = summary.pop("result").states
-        summary["modes"] = plans[-1].get("modes")
-        rows.append(summary)
-    _done_progress()
-    figures = [
-        str(plan_figure(plans, out / "plans.png")),
-        str(episodes_figure(make_task(task_name), runs, out / "episodes.png")),
-    ]
+    with progress.Bar("demo: planners", total=len(planners), unit="planner") as bar:
+        for name in planners:
+            bar.update(
+                bar.completed, description=f"demo: {name}, plan and {episodes} episodes"
+            )
+            plans.append(open_loop(task_name, name, seed=args.seed))
+            summary = closed_loop(
+                task_name, name, episodes=episodes, seed=args.seed, timing_steps=10
+            )
+            runs[name] = summary.pop("result").states
+            summary["modes"] = plans[-1].get("modes")
+            rows.append(summary)
+            bar.update()
+    figures: list[str] = []
+    if _plotting():
+        from vimpc.plotting.planar import episodes_figure, plan_figure
+
+        figures = [
+            str(plan_figure(plans, out / "plans.png")),
+            str(episodes_figure(make_task(task_name), runs, out / "episodes.png")),
+        ]
     write_json(out / "summary.json", {"rows": rows, "figures": figures})
     print(f"vimpc demo: {task_name}, {episodes} episodes per planner, seed {args.seed}")
     print(f"{'planner':<10} {'success':>8} {'cost':>10} {'ms/step':>9} {'modes':>6}")
     for row in rows:
         print(
-            f"{row['planner']:<10} {_rate(row['success_rate']):>8} {row['mean_cost']:>10.2f} "
+            f"{row['planner']:<10} {_rate(row['success_rate']):>8} "
+            f"{_num(row['mean_cost'], '.2f'):>10} "
             f"{row['ms_per_step_median']:>9.2f} {row['modes']!s:>6}"
         )
     print(f"figures: {', '.join(figures)}  ({time.perf_counter() - start:.0f} s)")
@@ -278,8 +538,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         run = reproduce.get(args.name)
     except KeyError as err:
         raise UsageError(str(err.args[0])) from None
-    out = Path(args.out) if args.out else RUNS / "reproduce" / args.name
-    result = run(quick=args.quick, out_dir=out, seed=args.seed)
+    out = prepare_out(args.out or RUNS / "reproduce" / args.name)
+    with progress.Bar(f"reproduce {args.name}{' --quick' if args.quick else ''}"):
+        result = run(quick=args.quick, out_dir=out, seed=args.seed)
     payload = {"name": args.name, "quick": args.quick, **result}
     write_json(out / "result.json", payload)
     if args.json:
@@ -336,13 +597,41 @@ def cmd_train(argv: Sequence[str]) -> int:
     return train_cli.main(list(argv))
 
 
+def _add_common(p: argparse.ArgumentParser, *, out: str | None, json: bool) -> None:
+    p.add_argument(
+        "--seed",
+        type=seed_type,
+        default=0,
+        help="PRNG seed, an integer in [0, 2**63 - 1] (default 0)",
+    )
+    if out is not None:
+        p.add_argument("--out", metavar="DIR", default=None, help=out)
+    if json:
+        p.add_argument(
+            "--json",
+            action="store_true",
+            help="print the result as one JSON object on stdout",
+        )
+    p.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress on stderr (warnings and errors are still printed)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``vimpc``."""
-    parser = _Parser(prog="vimpc", description="MPC as probabilistic inference (JAX).")
-    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
+    from vimpc.experiments.reproduce import REPRODUCTIONS
+
+    parser = _Parser(
+        prog="vimpc",
+        description="MPC as probabilistic inference (JAX).",
+        epilog="Exit status: 0 done, 1 failed (e.g. no finite cost), 2 bad input.",
+    )
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
 
     p = sub.add_parser("list", help="tasks, planners, reproductions, bench cases")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
 
     p = sub.add_parser(
         "describe",
@@ -355,54 +644,86 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("planner", "task", "reproduction", "bench"),
         help="where a name is registered under several kinds",
     )
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
 
-    for name, help_text in (
-        ("run", "closed-loop episodes"),
-        ("plan", "one open-loop plan"),
+    for name, help_text, default_out in (
+        ("run", "closed-loop episodes", "runs/run/<task>-<planner>-s<seed>"),
+        ("plan", "one open-loop plan, drawn", "runs/plan/<task>-<planner>-s<seed>"),
     ):
         p = sub.add_parser(name, help=help_text)
-        # run: a task or a gymnasium environment as the plant (docs/gym.md).
-        target = p.add_mutually_exclusive_group(required=True) if name == "run" else p
+        # A task or a gymnasium environment as the plant (docs/gym.md).
+        target = p.add_mutually_exclusive_group(required=True)
         target.add_argument(
-            "--task",
-            required=name != "run",
-            help="a registered task name or MODULE:NAME",
+            "--task", help="a registered task name (vimpc list) or MODULE:NAME"
         )
-        if name == "run":
-            target.add_argument(
-                "--env", metavar="GYM_ID", help="a gymnasium environment id"
-            )
-        p.add_argument("--planner", required=True)
-        p.add_argument("--seed", type=int, default=0)
+        target.add_argument(
+            "--env",
+            metavar="GYM_ID",
+            help="a gymnasium environment id, the task gym:GYM_ID (docs/gym.md)",
+        )
+        p.add_argument(
+            "--planner",
+            required=True,
+            help="a registered planner name (vimpc list) or MODULE:NAME",
+        )
         p.add_argument(
             "--set",
             action="append",
             metavar="KEY=VALUE",
-            help="planner setting, or task field as task.<field>",
+            help="a planner setting (KEY or planner.KEY) or a task field "
+            "(task.FIELD), repeatable; 'vimpc describe NAME' lists them with types",
         )
-        p.add_argument("--out", default=None)
-        p.add_argument("--json", action="store_true")
         if name == "run":
-            p.add_argument("--episodes", type=int, default=10)
+            p.add_argument(
+                "--episodes",
+                type=positive_type,
+                default=10,
+                help="closed-loop episodes, at least 1 (default 10)",
+            )
+        p.add_argument(
+            "--format",
+            choices=FIGURE_FORMATS,
+            default="png",
+            help="file format of the figures (default png)",
+        )
+        _add_common(
+            p,
+            out=f"folder for the results (created; default {default_out})",
+            json=True,
+        )
 
     p = sub.add_parser("demo", help="the embedded demo (about a minute)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default=None)
-    p.add_argument("--quick", action="store_true")
+    p.add_argument(
+        "--quick", action="store_true", help="2 episodes per planner instead of 4"
+    )
+    _add_common(p, out="folder for the results (default runs/demo)", json=False)
 
-    p = sub.add_parser("reproduce", help="a paper table or figure")
-    p.add_argument("name")
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default=None)
-    p.add_argument("--json", action="store_true")
+    names = ", ".join(sorted(REPRODUCTIONS))
+    p = sub.add_parser(
+        "reproduce",
+        help="a paper table or figure",
+        description=f"Reproduce a paper table or figure. NAME is one of: {names}.",
+    )
+    p.add_argument("name", metavar="NAME", help=f"one of: {names}")
+    p.add_argument("--quick", action="store_true", help="a reduced run that fits a CPU")
+    _add_common(
+        p, out="folder for the results (default runs/reproduce/NAME)", json=True
+    )
 
     p = sub.add_parser("bench", help="speed suites")
-    p.add_argument("--only", default=None)
-    p.add_argument("--repeats", type=int, default=20)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--json", action="store_true")
+    p.add_argument(
+        "--only", metavar="NAME", default=None, help="run only this case (vimpc list)"
+    )
+    p.add_argument(
+        "--repeats",
+        type=int,
+        default=20,
+        help="timed steps per case, at least 5 (default 20)",
+    )
+    p.add_argument("--seed", type=seed_type, default=0, help="PRNG seed (default 0)")
+    p.add_argument(
+        "--json", action="store_true", help="one JSON object per line and case"
+    )
 
     sub.add_parser(
         "train", help="model-based RL (see 'vimpc train --help')", add_help=False
@@ -410,7 +731,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-COMMANDS = {
+COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "list": cmd_list,
     "describe": cmd_describe,
     "run": cmd_run,
@@ -421,24 +742,81 @@ COMMANDS = {
 }
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``vimpc`` console script."""
-    argv = list(sys.argv[1:] if argv is None else argv)
+def silence_stdout() -> None:
+    """Point stdout at /dev/null after its reader has gone (``vimpc ... | head``).
+
+    The interpreter's final flush of stdout then does not fail a second time.
+    """
     try:
-        if argv and argv[0] == "train":
-            return cmd_train(argv[1:])
-        args = build_parser().parse_args(argv)
-        if args.command is None:
-            build_parser().print_help()
-            return 2
-        return COMMANDS[args.command](args)
-    except UsageError as err:
-        print(f"vimpc: error: {err}", file=sys.stderr)
-        return 2
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
+def _dispatch(argv: list[str]) -> int:
+    if argv and argv[0] == "train":
+        return cmd_train(argv[1:])
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_USAGE
+    progress.configure(quiet=getattr(args, "quiet", False))
+    return COMMANDS[args.command](args)
+
+
+def _error(message: str, code: int) -> int:
+    try:
+        print(f"vimpc: error: {single_line(message)}", file=sys.stderr)
+    except (OSError, ValueError):
+        pass
+    return code
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``vimpc`` console script; returns the exit status.
+
+    0: done; 1: the command failed (no finite cost, or an unexpected error, one
+    line each); 2: bad input (one line naming it); 130: interrupted; 141: stdout
+    was closed early (``vimpc ... | head``), quietly.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    _CREATED.clear()
+    try:
+        code = _main(argv)
+    finally:
+        progress.configure()
+    if code != 0:
+        remove_empty_dirs(_CREATED)
+    return code
+
+
+def _main(argv: list[str]) -> int:
+    try:
+        return _dispatch(argv)
+    except (UsageError, SettingError) as err:
+        return _error(str(err), EXIT_USAGE)
+    except RunFailedError as err:
+        return _error(str(err), EXIT_FAILED)
+    except BrokenPipeError:
+        silence_stdout()
+        return EXIT_BROKEN_PIPE
+    except KeyboardInterrupt:
+        return _error("interrupted", EXIT_INTERRUPTED)
     except (ValueError, KeyError) as err:
-        message = err.args[0] if err.args else repr(err)
-        print(f"vimpc: error: {message}", file=sys.stderr)
-        return 2
+        # The factories' and tasks' own checks (a setting out of range).
+        if os.environ.get("VIMPC_DEBUG"):
+            raise
+        return _error(_message(err), EXIT_USAGE)
+    except Exception as err:
+        if os.environ.get("VIMPC_DEBUG"):
+            raise
+        from vimpc._loading import one_line
+
+        return _error(
+            f"failed: {one_line(err)} (VIMPC_DEBUG=1 shows the traceback)", EXIT_FAILED
+        )
 
 
 if __name__ == "__main__":

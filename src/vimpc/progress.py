@@ -82,12 +82,22 @@ class Bar:
         description: what is being done, e.g. ``"episodes"``.
         total: the number of units, or None when unknown.
         unit: the unit's name in the plain lines, e.g. ``"step"``.
+        report_lines: whether plain lines report every tenth (the caller may log
+            its own line per unit instead); the start and end are always written.
     """
 
-    def __init__(self, description: str, total: int | None = None, *, unit: str = ""):
+    def __init__(
+        self,
+        description: str,
+        total: int | None = None,
+        *,
+        unit: str = "",
+        report_lines: bool = True,
+    ):
         self.description = description
         self.total = total
         self.unit = unit
+        self.report_lines = report_lines
         self.completed = 0
         self._progress: Any = None
         self._task: Any = None
@@ -159,7 +169,7 @@ class Bar:
             self._progress.update(
                 self._task, completed=self.completed, description=self.description
             )
-        elif self.total and self.completed >= self._next_report:
+        elif self.report_lines and self.total and self.completed >= self._next_report:
             if self.completed < self.total:
                 log(self._line(""))
             step = self._step()

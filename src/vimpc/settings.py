@@ -142,6 +142,9 @@ def _type_of(value: Any) -> str:
         return "None"
     if isinstance(value, float) and math.isnan(value):
         return "nan"
+    if isinstance(value, tuple):
+        kinds = [_type_of(item) for item in value[:4]]
+        return f"tuple[{', '.join(kinds + ['...'] * (len(value) > 4))}]"
     return type(value).__name__
 
 
@@ -223,7 +226,7 @@ def planner_rows(planner: str) -> dict[str, dict[str, Any]]:
 
 
 def task_rows(task: Any) -> dict[str, dict[str, Any]]:
-    """The settable fields of a task object, by name (from :mod:`vimpc.describe`)."""
+    """The settable fields of a task object or class, by name (:mod:`vimpc.describe`)."""
     from vimpc import describe
 
     return {
@@ -231,13 +234,36 @@ def task_rows(task: Any) -> dict[str, dict[str, Any]]:
     }
 
 
+def task_fields_of(task_spec: str) -> Any:
+    """What a task's settable fields are read from: the default task, or its class.
+
+    A ``gym:ID`` task may be valid only with the user's fields (``task.cost_fn``),
+    so its fields are read from :class:`~vimpc.tasks.gym_env.GymTask`.
+
+    Raises:
+        KeyError: an unknown task name.
+        ValueError: a reference that does not resolve to a task.
+    """
+    if task_spec.startswith("gym:"):
+        from vimpc.tasks.gym_env import GymTask
+
+        return GymTask
+    from vimpc.tasks import make_task
+
+    return make_task(task_spec)
+
+
 def check_task_item(
-    task: Any, rows: Mapping[str, Mapping[str, Any]], key: str, text: str, value: Any
+    task_name: str,
+    rows: Mapping[str, Mapping[str, Any]],
+    key: str,
+    text: str,
+    value: Any,
 ) -> Any:
     """Check ``task.<field>=value`` against the task's fields.
 
     Args:
-        task: the task (its name is in the messages).
+        task_name: the task's name (in the messages).
         rows: :func:`task_rows` of it.
         key: the key as given, ``task.<field>``.
         text: the value's text.
@@ -253,7 +279,7 @@ def check_task_item(
     field = key[len("task.") :]
     if field not in rows:
         raise SettingError(
-            f"--set {key}: task {task.name!r} has no field {field!r}; "
+            f"--set {key}: task {task_name!r} has no field {field!r}; "
             f"fields: {_valid(rows)}"
         )
     if field == "episode_length" or field == "horizon":
@@ -301,12 +327,14 @@ def check_planner_item(
 
 
 def check_run_settings(
-    task: Any, planner: str, items: Mapping[str, tuple[str, Any]]
+    task_name: str, task: Any, planner: str, items: Mapping[str, tuple[str, Any]]
 ) -> dict[str, Any]:
     """The settings of ``vimpc run``/``plan``, every key and type checked.
 
     Args:
-        task: the task with its default fields (made before the settings apply).
+        task_name: the task as the user named it (in the messages).
+        task: the task with its default fields, or its class (where the defaults
+            alone do not make a valid task).
         planner: a registered planner or ``MODULE:NAME``.
         items: :func:`parse_items` of the ``--set`` items.
 
@@ -323,7 +351,7 @@ def check_run_settings(
     out: dict[str, Any] = {}
     for key, (text, value) in items.items():
         if key.startswith("task."):
-            out[key] = check_task_item(task, t_rows, key, text, value)
+            out[key] = check_task_item(task_name, t_rows, key, text, value)
         else:
             name, checked = check_planner_item(planner, p_rows, key, text, value)
             out[name] = checked
@@ -341,5 +369,6 @@ __all__ = [
     "parse_items",
     "planner_rows",
     "split_item",
+    "task_fields_of",
     "task_rows",
 ]

@@ -17,7 +17,9 @@ values agree, must match). Bad input prints one line on stderr and returns 2.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -25,7 +27,19 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from vimpc.rl.config import LoopConfig, apply_overrides
+from vimpc import progress
+from vimpc._loading import one_line
+from vimpc.io import dumps, parse_value
+from vimpc.rl.config import RENAMED_KEYS, LoopConfig, apply_overrides
+from vimpc.settings import (
+    SettingError,
+    check_planner_item,
+    check_task_item,
+    planner_rows,
+    split_item,
+    task_fields_of,
+    task_rows,
+)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -33,9 +47,17 @@ class _Parser(argparse.ArgumentParser):
         raise ValueError(message)
 
 
+class _RunFailedError(Exception):
+    pass
+
+
 def _parser() -> argparse.ArgumentParser:
+    from vimpc.cli import seed_type
+
     parser = _Parser(
-        prog="vimpc train", description="Model-based RL with a learned ensemble."
+        prog="vimpc train",
+        description="Model-based RL with a learned ensemble.",
+        epilog="Exit status: 0 done, 1 failed (no finite return), 2 bad input.",
     )
     parser.add_argument(
         "--task",
@@ -46,15 +68,36 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--planner", help="planner name (pets, paets, mppi, cem, ...)")
     parser.add_argument(
-        "--episodes", type=int, help="MPC episodes after the random one(s)"
+        "--episodes",
+        type=int,
+        help="MPC episodes after the random one(s) (default 10; a resumed run: its own)",
     )
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument(
-        "--out", help="run directory (default runs/train/<task>-<planner>-s<seed>)"
+        "--seed",
+        type=seed_type,
+        default=0,
+        help="PRNG seed (default 0; a resumed run keeps its own)",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a LoopConfig field, train.FIELD, a planner setting (KEY or "
+        "planner.KEY) or task.FIELD, repeatable (docs/mbrl.md)",
+    )
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        help="run folder (created; default runs/train/<task>-<planner>-s<seed>)",
     )
     parser.add_argument("--resume", metavar="DIR", help="continue the run in DIR")
     parser.add_argument("--json", action="store_true", help="print one JSON summary")
+    parser.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress on stderr (warnings and errors are still printed)",
+    )
     return parser
 
 
@@ -71,8 +114,13 @@ def _resolve(args) -> tuple[LoopConfig, Path, int, bool]:
             raise ValueError(
                 f"--resume {args.resume!r}: no config.json in that directory"
             )
-        meta = json.loads(meta_file.read_text())
-        config = LoopConfig.from_dict(meta["config"])
+        try:
+            meta = json.loads(meta_file.read_text())
+            config = LoopConfig.from_dict(meta["config"])
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise ValueError(
+                f"--resume {args.resume!r}: unreadable config.json ({one_line(err)})"
+            ) from None
         seed = int(meta.get("seed", args.seed))
         if args.task and args.task != config.task:
             raise ValueError(
@@ -114,75 +162,175 @@ def _validate(config: LoopConfig) -> None:
         )
 
 
+def _split_items(items: list[str]) -> tuple[list[str], list[str]]:
+    """``--set`` items of the loop (and ``train.``) apart from planner and task ones."""
+    loop_fields = {f.name for f in dataclasses.fields(LoopConfig)}
+    loop, other = [], []
+    for item in items:
+        key, _ = split_item(item)
+        bare = not key.startswith(("planner.", "task.", "train."))
+        if key.startswith(("planner.", "task.")) or (
+            bare and key not in loop_fields and key not in RENAMED_KEYS
+        ):
+            other.append(item)
+        else:
+            loop.append(item)
+    return loop, other
+
+
+def _planner_task_items(config: LoopConfig, items: list[str]) -> list[str]:
+    """Planner and task items checked against their signature and fields.
+
+    A bare key that is not a loop field is a planner setting, as in ``vimpc run``;
+    the returned items carry the ``planner.`` prefix that ``apply_overrides`` takes.
+    """
+    p_rows = planner_rows(config.planner)
+    fields_of = task_fields_of(config.task)
+    t_rows = task_rows(fields_of)
+    out = []
+    for item in items:
+        key, text = split_item(item)
+        value = parse_value(text)
+        if key.startswith("task."):
+            check_task_item(config.task, t_rows, key, text, value)
+            out.append(item)
+        else:
+            if not key.startswith("planner.") and key not in p_rows:
+                loop = sorted(
+                    f.name
+                    for f in dataclasses.fields(LoopConfig)
+                    if f.name not in ("train", "planner_overrides", "task_overrides")
+                )
+                raise SettingError(
+                    f"unknown setting {key!r}; valid: "
+                    f"{', '.join(loop)}, "
+                    f"train.<field>, task.<field>, or a setting of planner "
+                    f"{config.planner!r} (KEY or planner.KEY): {', '.join(sorted(p_rows))}"
+                )
+            name, _ = check_planner_item(config.planner, p_rows, key, text, value)
+            out.append(f"planner.{name}={text}")
+    return out
+
+
+def _error(message: str) -> int:
+    from vimpc.cli import single_line
+
+    print(f"vimpc train: error: {single_line(message)}", file=sys.stderr)
+    return 2
+
+
 def main(argv: list[str]) -> int:
-    """Run ``vimpc train`` with the arguments after ``train``; the exit status."""
+    """Run ``vimpc train`` with the arguments after ``train``; the exit status.
+
+    0: done; 1: no MPC episode had a finite return, or the run failed (one line);
+    2: bad input (one line naming it).
+    """
+    from vimpc.cli import EXIT_BROKEN_PIPE, EXIT_INTERRUPTED, silence_stdout
+    from vimpc.io import remove_empty_dirs
+
+    created: list[Path] = []
+    try:
+        code = _main(argv, created)
+    except BrokenPipeError:
+        silence_stdout()
+        code = EXIT_BROKEN_PIPE
+    except KeyboardInterrupt:
+        print("vimpc train: error: interrupted", file=sys.stderr)
+        code = EXIT_INTERRUPTED
+    except Exception as err:
+        if os.environ.get("VIMPC_DEBUG"):
+            raise
+        code = 1
+        from vimpc.cli import single_line
+
+        message = f"failed: {one_line(err)} (VIMPC_DEBUG=1 shows the traceback)"
+        if isinstance(err, _RunFailedError):
+            message = str(err)
+        print(f"vimpc train: error: {single_line(message)}", file=sys.stderr)
+    finally:
+        progress.configure()
+    if code != 0:
+        remove_empty_dirs(created)
+    return code
+
+
+def _main(argv: list[str], created: list[Path]) -> int:
+    from vimpc.io import ensure_dir
+
     try:
         args = _parser().parse_args(argv)
+        progress.configure(quiet=args.quiet)
         config, out, seed, resume = _resolve(args)
+        loop_items, other_items = _split_items(args.set)
         if not resume:  # the task's tuned loop settings, under the user's --set
             from vimpc.tasks import make_task
+
+            _validate(config)
             from vimpc.tuning import tuned_loop_settings
 
             tuned = tuned_loop_settings(make_task(config.task))
             config = apply_overrides(config, tuned)
         if args.episodes is not None:
             config = apply_overrides(config, [f"episodes={args.episodes}"])
-        config = apply_overrides(config, args.set)
+        config = apply_overrides(config, loop_items)
         _validate(config)
+        config = apply_overrides(config, _planner_task_items(config, other_items))
         if not resume and (out / "checkpoint.pkl").exists():
             raise ValueError(
                 f"{str(out)!r} already holds a run; use --resume {out} or another --out"
             )
+        created.extend(ensure_dir(out, what="--resume" if resume else "--out"))
         from vimpc.rl.loop import setup
 
         setup(config)  # bad task or planner settings fail here, before any output
     except (ValueError, KeyError, TypeError) as err:
         message = err.args[0] if isinstance(err, KeyError) and err.args else str(err)
-        print(f"vimpc train: error: {message}", file=sys.stderr)
-        return 2
+        return _error(message)
 
     from vimpc.experiments.bench import git_commit
     from vimpc.rl.loop import train
 
     started = time.perf_counter()
+    total = config.random_episodes + config.episodes
+    bar = progress.Bar(
+        f"train {config.planner} on {config.task}",
+        total=total,
+        unit="episode",
+        report_lines=False,
+    )
 
-    def progress(event):
+    def on_event(event):
         if event["event"] == "step":
-            if event["t"] % 10 == 0 or event["t"] + 1 == event["length"]:
-                print(
-                    f"\r  episode {event['episode']} step "
+            if progress.is_terminal():
+                bar.update(
+                    bar.completed,
+                    description=f"train: episode {event['episode']} step "
                     f"{event['t'] + 1}/{event['length']}",
-                    end="",
-                    file=sys.stderr,
-                    flush=True,
                 )
-        else:
-            extra = (
-                f" holdout_mse {event['holdout_mse']:.4g}"
-                if "holdout_mse" in event
-                else ""
-            )
-            print(
-                f"\repisode {event['episode']:3d} [{event['kind']}] return "
-                f"{event['return']:9.2f}  ms/step "
-                f"{event['ms_per_step_median']:7.1f}{extra}",
-                file=sys.stderr,
-                flush=True,
-            )
+            return
+        extra = (
+            f" holdout_mse {event['holdout_mse']:.4g}" if "holdout_mse" in event else ""
+        )
+        progress.log(
+            f"episode {event['episode']:3d} [{event['kind']}] return "
+            f"{event['return']:9.2f}  ms/step "
+            f"{event['ms_per_step_median']:7.1f}{extra}"
+        )
+        bar.update(event["episode"] + 1)
 
     try:
-        state, metrics = train(
-            jax.random.key(seed),
-            config,
-            out_dir=out,
-            resume=resume,
-            progress_fn=progress,
-            extra_config={"seed": seed, "commit": git_commit()},
-        )
+        with bar:
+            state, metrics = train(
+                jax.random.key(seed),
+                config,
+                out_dir=out,
+                resume=resume,
+                progress_fn=on_event,
+                extra_config={"seed": seed, "commit": git_commit()},
+            )
     except (ValueError, KeyError) as err:
         message = err.args[0] if isinstance(err, KeyError) and err.args else str(err)
-        print(f"vimpc train: error: {message}", file=sys.stderr)
-        return 2
+        return _error(message)
     kinds = metrics["kind"]
     returns = metrics["return"][kinds == "mpc"]
     figure = None
@@ -197,7 +345,12 @@ def main(argv: list[str]) -> int:
             )
         )
     except ImportError:  # matplotlib is an extra
-        pass
+        from vimpc.cli import note_once
+
+        note_once(
+            "matplotlib is not installed (pip install 'vimpc[plot]'): no "
+            "learning_curve.png; the run's data files are written"
+        )
     summary = {
         "task": config.task,
         "planner": config.planner,
@@ -216,12 +369,17 @@ def main(argv: list[str]) -> int:
         "wall_s": time.perf_counter() - started,
     }
     if args.json:
-        print(json.dumps(summary))
+        print(dumps(summary))
     else:
         print(
             f"{config.task} / {config.planner}: final return "
             f"{summary['final_return']}, "
             f"run in {out}"
+        )
+    if returns.size and not np.isfinite(returns).any():
+        raise _RunFailedError(
+            f"no MPC episode had a finite return ({returns.size} NaN or infinite); "
+            f"the run is in {out}"
         )
     return 0
 

@@ -161,9 +161,10 @@ def plan_timeseries(
     ax_x.set_ylabel("state")
     _legend(ax_x, "plan (thick)")
     for dim in range(controls.shape[-1]):
+        # The last control is held over the last step, [H - 1, H].
         ax_u.step(
-            np.arange(controls.shape[0]),
-            controls[:, dim],
+            np.arange(controls.shape[0] + 1),
+            np.append(controls[:, dim], controls[-1, dim]),
             where="post",
             color=colours[dim % len(colours)],
             label=f"u[{dim}]" if dim < MAX_LEGEND else None,

@@ -12,8 +12,10 @@ import dataclasses
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from vimpc.io import as_tuples, parse_assignment
+from vimpc.describe import dataclass_settings
+from vimpc.io import as_tuples, parse_value
 from vimpc.models.train import TrainConfig
+from vimpc.settings import SettingError, check_item, item_error, split_item
 
 #: Keys renamed since run directories were first written: old name -> new name.
 RENAMED_KEYS = {"num_particles": "rollouts_per_sample"}
@@ -133,42 +135,51 @@ def apply_overrides(config: LoopConfig, settings: Iterable[str]) -> LoopConfig:
         The new config.
 
     Raises:
-        ValueError: a malformed setting or an unknown key (the message names it).
+        ValueError: a malformed setting, an unknown or renamed key, or a loop or
+            train value of the wrong type (the one-line message names the key and
+            the value); planner and task values are checked where the planner and
+            the task are known (``vimpc train``, :func:`vimpc.rl.loop.setup`).
     """
-    loop_fields = {f.name for f in dataclasses.fields(LoopConfig)} - {
-        "train",
-        "planner_overrides",
-        "task_overrides",
+    loop_types = {
+        row["name"]: row["type"]
+        for row in dataclass_settings(LoopConfig)
+        if row["name"] not in ("train", "planner_overrides", "task_overrides")
     }
-    train_fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    train_types = {row["name"]: row["type"] for row in dataclass_settings(TrainConfig)}
     updates: dict[str, Any] = {}
     train_updates: dict[str, Any] = {}
     planner = dict(config.planner_overrides)
     task = dict(config.task_overrides)
     for setting in settings:
-        name, value = parse_assignment(setting)
+        name, text = split_item(setting)
+        value = parse_value(text)
         if name.startswith("planner."):
             planner[name[len("planner.") :]] = value
         elif name.startswith("task."):
             task[name[len("task.") :]] = value
         elif name.startswith("train."):
             field = name[len("train.") :]
-            if field not in train_fields:
-                raise ValueError(
+            if field not in train_types:
+                raise SettingError(
                     f"unknown setting {name!r}; train settings: "
-                    f"{', '.join(sorted(train_fields))}"
+                    f"{', '.join(sorted(train_types))}"
                 )
             if field == "weight_decay" and not isinstance(value, tuple):
                 value = (value,)
-            train_updates[field] = value
-        elif name in loop_fields:
+            train_updates[field] = check_item(name, text, value, train_types[field])
+        elif name in loop_types:
             if name == "hidden" and not isinstance(value, tuple):
                 value = (value,)
-            updates[name] = value
+            updates[name] = check_item(name, text, value, loop_types[name])
+        elif name in RENAMED_KEYS:
+            raise item_error(
+                name, text, f"this setting is now called {RENAMED_KEYS[name]!r}"
+            )
         else:
-            raise ValueError(
-                f"unknown setting {name!r}; valid: {', '.join(sorted(loop_fields))}, "
-                "train.<field>, planner.<field>, task.<field>"
+            raise SettingError(
+                f"unknown setting {name!r}; valid: "
+                f"{', '.join(sorted(loop_types))}, train.<field>, planner.<field>, "
+                "task.<field>"
             )
     return dataclasses.replace(
         config,
