@@ -327,7 +327,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             f"task {task_spec!r} runs on a simulator with a learned model; use 'vimpc train'"
         )
     out = prepare_out(
-        args.out or RUNS / "run" / f"{task.name}-{args.planner}-s{args.seed}"
+        args.out
+        if args.out is not None
+        else RUNS / "run" / f"{task.name}-{args.planner}-s{args.seed}"
     )
     from vimpc.experiments.planning import (
         NonFiniteCostWarning,
@@ -448,7 +450,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
     task_spec, settings = resolve_settings(args.task, args.planner, args.set, args.env)
     task, _ = _make(task_spec, args.planner, settings)
     out = prepare_out(
-        args.out or RUNS / "plan" / f"{task.name}-{args.planner}-s{args.seed}"
+        args.out
+        if args.out is not None
+        else RUNS / "plan" / f"{task.name}-{args.planner}-s{args.seed}"
     )
     from vimpc.experiments.planning import open_loop
 
@@ -486,7 +490,7 @@ DEMO_PLANNERS = ("cem", "mppi", "pets", "paets", "smc_sir", "svmpc")
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """``vimpc demo``: several planners on the multimodal 2-D task."""
-    out = prepare_out(args.out or RUNS / "demo")
+    out = prepare_out(args.out if args.out is not None else RUNS / "demo")
     from vimpc.experiments.planning import closed_loop, open_loop
     from vimpc.planners import PLANNERS
     from vimpc.tasks import make_task
@@ -538,7 +542,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         run = reproduce.get(args.name)
     except KeyError as err:
         raise UsageError(str(err.args[0])) from None
-    out = prepare_out(args.out or RUNS / "reproduce" / args.name)
+    out = prepare_out(
+        args.out if args.out is not None else RUNS / "reproduce" / args.name
+    )
     with progress.Bar(f"reproduce {args.name}{' --quick' if args.quick else ''}"):
         result = run(quick=args.quick, out_dir=out, seed=args.seed)
     payload = {"name": args.name, "quick": args.quick, **result}

@@ -71,7 +71,11 @@ def ensure_dir(path: str | os.PathLike, *, what: str = "--out") -> list[Path]:
         ValueError: a part of the path is a file, or the folder cannot be created or
             written to (the message names the path and the reason).
     """
+    if not os.fspath(path).strip():
+        raise ValueError(f"{what} is empty; give a folder")
     path = Path(path)
+    if "\0" in str(path):
+        raise ValueError(f"{what} {str(path)!r} is not a valid path (a NUL character)")
     missing = []
     probe = path
     while not probe.exists() and not probe.is_symlink():

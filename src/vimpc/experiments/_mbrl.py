@@ -24,6 +24,7 @@ import numpy as np
 from vimpc.experiments.bench import git_commit
 from vimpc.experiments.provenance import code_version
 from vimpc.io import write_json
+from vimpc.progress import log
 from vimpc.rl.checkpoint import CHECKPOINT
 from vimpc.rl.config import LoopConfig, apply_overrides
 from vimpc.rl.loop import CONFIG_FILE, oracle_episodes, train
@@ -55,7 +56,7 @@ def run_one(
     settings: tuple[str, ...],
     out_dir: Path,
     oracle: bool = True,
-    progress: bool = False,
+    progress: bool = True,
 ) -> dict[str, Any]:
     """One MBRL run (and its oracle episode), cached as ``result.json`` in ``out_dir``.
 
@@ -85,10 +86,9 @@ def run_one(
 
     def show(event):
         if progress and event["event"] == "episode":
-            print(
+            log(
                 f"[{task} {planner} seed {seed}] episode {event['episode']} "
-                f"return {event['return']:.1f} ({event['time_s']:.0f} s)",
-                flush=True,
+                f"return {event['return']:.1f} ({event['time_s']:.0f} s)"
             )
 
     key = jax.random.key(seed)

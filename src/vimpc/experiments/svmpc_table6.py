@@ -24,7 +24,6 @@ MPPI and CEM plan their first step with a 30-iteration copy of themselves
 from __future__ import annotations
 
 import pathlib
-import sys
 import time
 from typing import Any
 
@@ -32,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vimpc import control
+from vimpc import control, progress
 from vimpc.experiments._lambert import scalar_settings, tuned_planner
 from vimpc.io import write_json
 from vimpc.tasks import make_task
@@ -294,11 +293,9 @@ def run_table6(
             "paper": PAPER_TABLE6[label],
         }
         rows.append(row)
-        print(
+        progress.log(
             f"{label}: success {row['success_rate']:.2f} crash {row['crash_rate']:.2f} "
-            f"cost(succ) {row['mean_cost']} ({wall:.0f} s)",
-            file=sys.stderr,
-            flush=True,
+            f"cost(succ) {row['mean_cost']} ({wall:.0f} s)"
         )
     total_wall = time.perf_counter() - total_start
     result = {
@@ -315,12 +312,11 @@ def run_table6(
         result,
     )
     # Progress and the table go to stderr: stdout is for the CLI's result.
-    print(_rows_to_console(rows), file=sys.stderr, flush=True)
-    print(
+    for line in _rows_to_console(rows).splitlines():
+        progress.log(line)
+    progress.log(
         f"least possible episode cost of eq. 92 (obstacle-free LQR): {bound:.0f}; "
-        f"total {total_wall:.0f} s",
-        file=sys.stderr,
-        flush=True,
+        f"total {total_wall:.0f} s"
     )
     return result
 

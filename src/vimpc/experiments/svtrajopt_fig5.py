@@ -13,13 +13,13 @@ collision-free. The paper's claim: at least two routes, the best one feasible.
 from __future__ import annotations
 
 import pathlib
-import sys
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from vimpc import progress
 from vimpc.experiments._lambert import tuned_planner
 from vimpc.io import dumps, write_json
 from vimpc.routes import feasible_routes
@@ -97,5 +97,5 @@ def run_fig5(
         "figures": figures,
     }
     write_json(out_dir / "results.json", result)
-    print(dumps(row), file=sys.stderr, flush=True)
+    progress.log(dumps(row))
     return result

@@ -107,7 +107,9 @@ def _resolve(args) -> tuple[LoopConfig, Path, int, bool]:
         if args.task:
             raise ValueError("--env and --task are mutually exclusive")
         args.task = f"gym:{args.env}"
-    if args.resume:
+    if args.resume is not None:
+        if not args.resume.strip():
+            raise ValueError("--resume is empty; give the run's folder")
         out = Path(args.resume)
         meta_file = out / "config.json"
         if not meta_file.is_file():
@@ -137,9 +139,11 @@ def _resolve(args) -> tuple[LoopConfig, Path, int, bool]:
     if not args.planner:
         raise ValueError("--planner is required (or --resume DIR)")
     config = LoopConfig(task=args.task, planner=args.planner)
+    if args.out is not None and not args.out.strip():
+        raise ValueError("--out is empty; give a folder")
     out = (
         Path(args.out)
-        if args.out
+        if args.out is not None
         # A MODULE:NAME reference is named by its NAME (no path separators).
         else Path("runs/train")
         / f"{args.task.rpartition(':')[2]}-{args.planner}-s{args.seed}"
