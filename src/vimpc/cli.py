@@ -232,8 +232,8 @@ def cmd_describe(args: argparse.Namespace) -> int:
 
     try:
         description = describe.describe(args.name, kind=args.kind)
-    except KeyError as err:
-        raise UsageError(str(err.args[0])) from None
+    except (KeyError, ValueError) as err:
+        raise UsageError(_message(err)) from None
     if args.json:
         print(dumps(description))
     else:
@@ -477,7 +477,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
             f"{args.planner} on {payload['task']}: {routes}, best cost "
             f"{_num(payload['best_cost'], '.3g')}; results in {out}"
         )
-    if plan["num_finite"] == 0:
+    if plan.get("num_finite") == 0:
         raise RunFailedError(
             "no sample of the plan had a finite cost (all NaN or infinite); "
             f"results in {out}"
@@ -810,11 +810,13 @@ def _main(argv: list[str]) -> int:
         return EXIT_BROKEN_PIPE
     except KeyboardInterrupt:
         return _error("interrupted", EXIT_INTERRUPTED)
-    except (ValueError, KeyError) as err:
-        # The factories' and tasks' own checks (a setting out of range).
+    except ValueError as err:
+        # The library's own checks of a value that reached it (a setting out of
+        # range, a task that refuses its fields); registry lookups (KeyError) are
+        # turned into UsageError where the names are read.
         if os.environ.get("VIMPC_DEBUG"):
             raise
-        return _error(_message(err), EXIT_USAGE)
+        return _error(str(err), EXIT_USAGE)
     except Exception as err:
         if os.environ.get("VIMPC_DEBUG"):
             raise

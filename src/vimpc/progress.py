@@ -71,6 +71,15 @@ def log(message: str) -> None:
     stream.flush()
 
 
+def _rich_available() -> bool:
+    # rich is a dependency; without it (a partial install) a terminal gets lines.
+    try:
+        import rich.progress  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 class Bar:
     """A progress bar over ``total`` units (a spinner with the elapsed time if None).
 
@@ -108,7 +117,7 @@ class Bar:
         self._start = time.perf_counter()
         if _STATE["quiet"]:
             return self
-        if is_terminal() and _STATE["live"] is None:
+        if is_terminal() and _STATE["live"] is None and _rich_available():
             from rich.console import Console
             from rich.progress import (
                 BarColumn,

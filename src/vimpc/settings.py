@@ -140,7 +140,9 @@ def check_value(value: Any, type_text: str) -> Any:
 def _type_of(value: Any) -> str:
     if value is None:
         return "None"
-    if isinstance(value, float) and math.isnan(value):
+    if (isinstance(value, float) and math.isnan(value)) or (
+        isinstance(value, str) and value.strip().lower() == "nan"
+    ):
         return "nan"
     if isinstance(value, tuple):
         kinds = [_type_of(item) for item in value[:4]]

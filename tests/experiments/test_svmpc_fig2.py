@@ -40,10 +40,10 @@ def _plan_cli(capsys, tmp_path, settings=()):
     argv = ["plan", "--task", "planar_nav", "--planner", "svmpc", "--json"]
     for setting in settings:
         argv += ["--set", setting]
-    figure = tmp_path / "fig2.png"
-    assert cli.main(argv + ["--out", str(figure)]) == 0
+    assert cli.main(argv + ["--out", str(tmp_path / "fig2")]) == 0
     payload = json.loads(capsys.readouterr().out)
-    assert payload["figure"] == str(figure)
+    # --out is the folder: the figure is plan.png in it.
+    assert payload["figure"] == str(tmp_path / "fig2" / "plan.png")
     return payload
 
 
