@@ -559,3 +559,37 @@ def test_bench_commit_is_the_packages_or_null(tmp_path, monkeypatch):
     assert provenance.package_commit(tmp_path) is None
     version = provenance.installed_version()
     assert version is None or isinstance(version, str)
+
+
+def test_train_takes_the_planner_keys_of_run():
+    # A bare planner key (as `vimpc run` takes it) is the planner's in train too.
+    from vimpc.experiments.train_cli import _planner_task_items, _split_items
+    from vimpc.rl.config import LoopConfig
+
+    items = [
+        "num_samples=8",
+        "planner.horizon=5",
+        "task.episode_length=4",
+        "episodes=2",
+    ]
+    loop, other = _split_items(items)
+    assert loop == ["episodes=2"]
+    config = LoopConfig(task="cartpole_swingup", planner="cem")
+    assert _planner_task_items(config, other) == [
+        "planner.num_samples=8",
+        "planner.horizon=5",
+        "task.episode_length=4",
+    ]
+
+
+@pytest.mark.slow
+def test_plan_env_plans_a_gymnasium_env(capsys, tmp_path):
+    pytest.importorskip("gymnasium")
+    argv = ["plan", "--env", "Pendulum-v1", "--planner", "cem", *TINY, "--json"]
+    code, out, _ = run(capsys, *argv, "--set", "horizon=4", "--out", tmp_path)
+    payload = strict(out)
+    assert code == 0 and payload["task"] == "Pendulum-v1" and payload["modes"] is None
+    assert strict((tmp_path / "summary.json").read_text())["task_spec"] == (
+        "gym:Pendulum-v1"
+    )
+    assert (tmp_path / "plan.png").stat().st_size > 0
