@@ -133,7 +133,7 @@ def draw_plan(ax, plan: Mapping[str, Any], *, title: str | None = None) -> None:
     ax.set_title(title, fontsize=9)
 
 
-def _finish(fig, axes, task) -> None:
+def _finish(fig, axes, task, *, with_routes: bool = True) -> None:
     # One legend (the panels share their artists' meaning) and the route note.
     handles, labels = axes[-1].get_legend_handles_labels()
     unique = dict(zip(labels, handles, strict=True))
@@ -143,7 +143,7 @@ def _finish(fig, axes, task) -> None:
         loc="outside right upper",
         fontsize=7,
     )
-    note = route_note(task)
+    note = route_note(task) if with_routes else ""
     if note:
         fig.supxlabel(note, fontsize=7)
 
@@ -204,5 +204,5 @@ def episodes_figure(
             label = f"episode {index}" + (f": {labels[index]}" if labels else "")
             ax.plot(xy[:, 0], xy[:, 1], lw=1.2, alpha=0.7, zorder=3, label=label)
         ax.set_title(name, fontsize=9)
-    _finish(fig, axes[0], task)
+    _finish(fig, axes[0], task, with_routes=routes is not None)
     return save(fig, path)
