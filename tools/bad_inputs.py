@@ -77,6 +77,21 @@ CASES = [
 ]
 
 
+HEADER = """\
+# Bad inputs and what the CLI prints
+
+Every row is a command that vimpc refuses before doing any work: its exit status and
+the one line it prints on stderr (see
+[cli.md](cli.md#conventions-shared-by-all-commands)). This file is the output of
+`python tools/bad_inputs.py > docs/inputs.md`, which runs each command as its own
+process in an empty temporary folder holding one regular file, `afile`, and exits with
+status 1 if a row does not show exit status 2 and exactly one line. The reason in
+the `--out /proc/vimpc` line is the one the operating system gives (this table was
+made as root, where it is "No such file or directory"). `tests/test_cli_inputs.py`
+checks the same kinds of input, and generated ones (hypothesis), in-process.
+"""
+
+
 def _code(text: str) -> str:
     # A markdown code span; one that holds backticks needs a longer fence.
     text = text.replace("|", "\\|").replace("\n", " ")
@@ -102,6 +117,7 @@ def main() -> int:
             bad = proc.returncode != 2 or len(lines) != 1 or "Traceback" in proc.stderr
             off += bad
             rows.append((case, proc.returncode, proc.stderr.strip()))
+    print(HEADER)
     print("| # | command | exit | stderr |")
     print("|---|---|---|---|")
     for index, (case, code, err) in enumerate(rows, 1):
