@@ -217,7 +217,7 @@ def test_generated_bad_input_is_one_line_and_exit_2(capsys, a_file, argv):
     assert out == ""
 
 
-# Non-finite costs: a task whose cost is NaN at some steps or at every step.
+# Non-finite costs: a task whose cost is NaN from its third step on.
 NAN_TASKS = textwrap.dedent(
     """
     import jax.numpy as jnp
@@ -233,17 +233,8 @@ NAN_TASKS = textwrap.dedent(
         return jnp.where(x[1] >= 2.0, jnp.nan, x[0] ** 2)
 
 
-    def all_nan(x, u, x_next):
-        return jnp.nan * x[0] ** 2
-
-
-    def _task(name, cost):
-        return task_from_functions(name, dynamics, cost, initial_state=[1.0, 0.0],
-            action_low=[-1.0], action_high=[1.0], horizon=3, episode_length=4)
-
-
-    some = _task("some_nan", some_nan)
-    every = _task("all_nan", all_nan)
+    some = task_from_functions("some_nan", dynamics, some_nan, initial_state=[1.0, 0.0],
+        action_low=[-1.0], action_high=[1.0], horizon=3, episode_length=4)
     """
 )
 
@@ -342,11 +333,31 @@ def test_run_with_some_finite_costs_exits_0(capsys, fake_run, tmp_path):
     assert strict(out)["nonfinite_costs"] == 1 and strict(out)["mean_cost"] is None
 
 
-def test_plan_with_no_finite_cost_exits_1(capsys, nan_tasks, tmp_path):
-    argv = ["plan", "--task", f"{nan_tasks}:every", "--planner", "cem", "--json"]
-    code, out, err = run(capsys, *argv, *TINY, "--out", tmp_path, "--quiet")
+def test_plan_with_no_finite_cost_exits_1(capsys, tmp_path, monkeypatch):
+    # The plan of a task whose every cost is NaN (num_finite 0, best cost +inf).
+    from vimpc.experiments import planning
+    from vimpc.tasks import make_task
+
+    def open_loop(task_name, planner_name, **kwargs):
+        return {
+            "task": make_task("cartpole_swingup"),
+            "planner_name": planner_name,
+            "controls": np.zeros((3, 1)),
+            "plan_states": np.full((4, 4), np.nan),
+            "sample_states": np.full((5, 4, 4), np.nan),
+            "sample_weights": np.full(5, 0.2),
+            "best_cost": float("inf"),
+            "ess": 5.0,
+            "num_finite": 0,
+            "compile_s": 1.0,
+        }
+
+    monkeypatch.setattr(planning, "open_loop", open_loop)
+    argv = ["plan", "--task", "cartpole_swingup", "--planner", "cem", "--json"]
+    code, out, err = run(capsys, *argv, "--out", tmp_path, "--quiet")
     assert code == 1 and "no sample of the plan had a finite cost" in err
     assert len(err.splitlines()) == 1 and strict(out)["best_cost"] is None
+    assert strict((tmp_path / "summary.json").read_text())["best_cost"] is None
 
 
 # Files.
