@@ -53,6 +53,9 @@ def test_density_update_shift_and_weights():
         [np.asarray(controls[2])[1:], np.asarray(controls[2])[-1:]]
     )
     np.testing.assert_array_equal(shifted.mean, expected)
+    # The shift keeps the parameters' structure (a closed loop scans over them).
+    assert jax.tree.structure(shifted) == jax.tree.structure(params)
+    np.testing.assert_array_equal(shifted.std, params.std)
     np.testing.assert_array_equal(dist.component_weights(new), np.ones(1))
     np.testing.assert_array_equal(
         dist.component_means(new), np.asarray(controls[2])[None]

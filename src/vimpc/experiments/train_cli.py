@@ -289,6 +289,8 @@ def _main(argv: list[str], created: list[Path]) -> int:
             raise ValueError(
                 f"{str(out)!r} already holds a run; use --resume {out} or another --out"
             )
+        if resume:
+            ckpt.verify(out)  # a damaged checkpoint is refused before any work
         created.extend(ensure_dir(out, what="--resume" if resume else "--out"))
         from vimpc.rl.loop import setup
 

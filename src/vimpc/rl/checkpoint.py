@@ -272,6 +272,28 @@ def _read_data(path: Path, manifest_file: Path, manifest: dict[str, Any]):
     return file, record
 
 
+def verify(path: str | Path) -> int:
+    """Check a run's checkpoint (manifest, checksum, data) without building a model.
+
+    ``vimpc train --resume`` calls it before any work, so that a damaged file is
+    refused before the run starts; :func:`load` checks the same and the structure.
+
+    Args:
+        path: the run directory.
+
+    Returns:
+        The number of completed episodes it holds.
+
+    Raises:
+        ValueError: no checkpoint, format 1, or a damaged or foreign file (one line
+            naming the file).
+    """
+    path = Path(path)
+    manifest_file, manifest = _read_manifest(path)
+    _, record = _read_data(path, manifest_file, manifest)
+    return record["episode"]
+
+
 def _check_like(where: str, what: str, template: Any, value: np.ndarray) -> None:
     if np.shape(template) != value.shape or np.dtype(template.dtype) != value.dtype:
         raise ValueError(
