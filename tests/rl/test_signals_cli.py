@@ -68,9 +68,15 @@ def test_run_ends_with_one_line(tmp_path, name):
         ["run", "--task", "pointmass_obstacles", "--planner", "mppi"]
         + ["--episodes", "500", "--out", out]
     )
-    # The progress line is printed once the command has started working.
-    first = proc.stderr.readline()
-    assert first.startswith("running 500 episodes"), first
+    # The timestamped progress line is printed once the command has started
+    # working (stderr is a pipe, so lines, no bar).
+    try:
+        first = proc.stderr.readline()
+        assert "run: 500 episodes of mppi on pointmass_obstacles: started" in first
+    except BaseException:
+        proc.kill()
+        proc.communicate()
+        raise
     returncode, stdout, err = interrupt(proc, signum)
     assert_one_line(first + err, name, code, returncode)
     assert stdout == ""
