@@ -30,6 +30,7 @@ import jax
 import numpy as np
 
 from vimpc import _signals
+from vimpc import progress as progress_lines
 from vimpc.rl import checkpoint as ckpt
 from vimpc.rl.sac import SACLoopConfig, apply_sac_overrides, make_rl_task
 
@@ -116,11 +117,10 @@ def main(args) -> int:
         if event["event"] != "episode":
             return
         extra = f" eval {event['eval_return']:9.2f}" if "eval_return" in event else ""
-        print(
+        # Timestamped when stderr is not a terminal; silenced by --quiet.
+        progress_lines.log(
             f"episode {event['episode']:3d} [{event['kind']}] steps "
-            f"{event['total_steps']:7d} return {event['return']:9.2f}{extra}",
-            file=sys.stderr,
-            flush=True,
+            f"{event['total_steps']:7d} return {event['return']:9.2f}{extra}"
         )
 
     try:
