@@ -1,8 +1,10 @@
 """Kill rate per module of the last ``mutmut run`` (``make mutate``).
 
 Reads mutmut's result files (``mutants/**/*.py.meta``) and prints, per module, the
-mutants killed (a test failed, or the mutant timed out or crashed), survived, not
-covered by any selected test, and not yet checked, then lists every survivor. With
+mutants killed (a test failed, or the mutant crashed), survived, not covered by any
+selected test, over mutmut's time limit (apart, and out of the kill rate: on a loaded
+machine they say nothing about the tests) and not yet checked, then lists every
+survivor. With
 ``--json FILE`` it also writes the table and the survivors' names.
 
 With ``--sample`` only the mutants of ``make mutate``'s default sample (those whose
@@ -19,7 +21,10 @@ import pathlib
 import sys
 from collections import Counter, defaultdict
 
-KILLED = {1, 3, 36, 24, -24, 152, 255, -11, -9}  # failed, error, timeout, crash
+KILLED = {1, 3, 152, 255, -11, -9}  # a test failed or errored, or a crash
+# Over mutmut's time limit (-24 is SIGXCPU): says nothing about the tests when the
+# machine is loaded, so it is reported apart and kept out of the kill rate.
+TIMEOUT = {24, -24, 36}
 SURVIVED = {0}
 NO_TESTS = {5, 33}
 
@@ -30,6 +35,8 @@ def classify(code: int | None) -> str:
         return "unchecked"
     if code in KILLED:
         return "killed"
+    if code in TIMEOUT:
+        return "timeout"
     if code in SURVIVED:
         return "survived"
     if code in NO_TESTS:
@@ -72,7 +79,10 @@ def main() -> int:
     if not counts:
         print(f"no mutmut results under {args.root / 'mutants'}", file=sys.stderr)
         return 2
-    header = f"{'module':44} {'mutants':>7} {'killed':>6} {'surv.':>5} {'no test':>7} {'unchk.':>6} {'kill %':>6}"
+    header = (
+        f"{'module':44} {'mutants':>7} {'killed':>6} {'surv.':>5} {'no test':>7} "
+        f"{'timeout':>7} {'unchk.':>6} {'kill %':>6}"
+    )
     print(header)
     rows = {}
     for module, c in sorted(counts.items()):
@@ -84,7 +94,7 @@ def main() -> int:
         rows[module] = dict(c, total=total, kill_rate=rate)
         print(
             f"{module:44} {total:7d} {c['killed']:6d} {c['survived']:5d} "
-            f"{c['no_tests']:7d} {c['unchecked']:6d} {rate:6.1f}"
+            f"{c['no_tests']:7d} {c['timeout']:7d} {c['unchecked']:6d} {rate:6.1f}"
         )
     for module, names in sorted(survivors.items()):
         print(f"\n{module}: {len(names)} survivors")
