@@ -499,6 +499,42 @@ def test_progress_is_a_bar_on_a_terminal_lines_otherwise_and_silent_when_quiet()
         progress.configure()
 
 
+def test_a_total_declared_under_a_running_bar_counts_the_units_of_library_code():
+    # vimpc reproduce opens a bar without a total; the reproduction declares its
+    # runs with set_total and counts them with advance (no-ops without a bar).
+    class _File(_Terminal):
+        def isatty(self):
+            return False
+
+    progress.set_total(5)  # no bar: nothing happens
+    progress.advance()
+    plain = _File()
+    progress.configure(stream=plain)
+    try:
+        with progress.Bar("reproduce x", unit="run") as outer:
+            progress.set_total(10)
+            with progress.Bar("inner", total=2) as inner:
+                progress.advance()  # the innermost bar counts
+                assert inner.completed == 1 and outer.completed == 0
+            for _ in range(10):
+                progress.advance()
+            assert (outer.total, outer.completed) == (10, 10)
+        lines = "".join(plain.chunks).splitlines()
+        assert lines[0].endswith("reproduce x: started")
+        assert "reproduce x: 1/10 runs" in "\n".join(lines)
+        assert "10/10 runs done" in lines[-1]
+        # A terminal bar takes a total after it started too.
+        terminal = _Terminal()
+        progress.configure(stream=terminal)
+        with progress.Bar("later") as bar:
+            progress.set_total(3)
+            progress.advance(3)
+        assert bar.completed == 3 and "3/3" in "".join(terminal.chunks)
+    finally:
+        progress.configure()
+    assert progress._STATE["bar"] is None
+
+
 # Help.
 def _subparsers(parser):
     import argparse

@@ -14,7 +14,7 @@ import sys
 import time
 from typing import IO, Any
 
-_STATE: dict[str, Any] = {"quiet": False, "stream": None, "live": None}
+_STATE: dict[str, Any] = {"quiet": False, "stream": None, "live": None, "bar": None}
 
 
 def configure(*, quiet: bool = False, stream: IO[str] | None = None) -> None:
@@ -111,10 +111,21 @@ class Bar:
         self._progress: Any = None
         self._task: Any = None
         self._next_report = 0
+        self._outer: Bar | None = None
         self._start = 0.0
+
+    def set_total(self, total: int) -> None:
+        """Give the bar its total once it is known (e.g. a reproduction's runs)."""
+        self.total = int(total)
+        if self._progress is not None:
+            self._progress.update(self._task, total=self.total)
+        else:
+            self._next_report = max(self._step(), self.completed + 1)
 
     def __enter__(self) -> Bar:
         self._start = time.perf_counter()
+        self._outer = _STATE["bar"]
+        _STATE["bar"] = self
         if _STATE["quiet"]:
             return self
         if is_terminal() and _STATE["live"] is None and _rich_available():
@@ -128,10 +139,15 @@ class Bar:
                 TimeElapsedColumn,
             )
 
-            columns: list[Any] = [SpinnerColumn(), TextColumn("{task.description}")]
-            if self.total is not None:
-                columns += [BarColumn(), MofNCompleteColumn()]
-            columns.append(TimeElapsedColumn())
+            # The bar and count columns are there from the start: a total may come
+            # later (set_total); until then the bar pulses.
+            columns: list[Any] = [
+                SpinnerColumn(),
+                TextColumn("{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeElapsedColumn(),
+            ]
             self._progress = Progress(
                 *columns,
                 console=Console(file=_stream()),
@@ -185,6 +201,7 @@ class Bar:
             self._next_report = (self.completed // step + 1) * step
 
     def __exit__(self, exc_type, exc, tb) -> None:
+        _STATE["bar"] = self._outer
         if self._progress is not None:
             self._progress.stop()
             _STATE["live"] = None
@@ -195,4 +212,30 @@ class Bar:
             log(self._line(f"{what} ({elapsed:.1f} s)"))
 
 
-__all__ = ["Bar", "configure", "is_quiet", "is_terminal", "log", "timestamp"]
+def set_total(total: int) -> None:
+    """Give the innermost running :class:`Bar` its total (nothing if none runs).
+
+    Library code that runs under a bar it did not make (a reproduction under
+    ``vimpc reproduce``'s) declares its units with this and :func:`advance`.
+    """
+    if _STATE["bar"] is not None:
+        _STATE["bar"].set_total(total)
+
+
+def advance(units: int = 1) -> None:
+    """Count ``units`` more done on the innermost running :class:`Bar` (if any)."""
+    bar = _STATE["bar"]
+    if bar is not None:
+        bar.update(bar.completed + units)
+
+
+__all__ = [
+    "Bar",
+    "advance",
+    "configure",
+    "is_quiet",
+    "is_terminal",
+    "log",
+    "set_total",
+    "timestamp",
+]

@@ -24,7 +24,7 @@ import numpy as np
 from vimpc.experiments.bench import git_commit
 from vimpc.experiments.provenance import code_version
 from vimpc.io import write_json
-from vimpc.progress import log
+from vimpc.progress import advance, log
 from vimpc.rl import checkpoint as ckpt
 from vimpc.rl.config import LoopConfig, apply_overrides
 from vimpc.rl.loop import CONFIG_FILE, oracle_episodes, train
@@ -82,6 +82,7 @@ def run_one(
             and _resolved(stored) == config.to_dict()
             and cached.get("code_version") == version
         ):
+            advance()  # one run of the reproduction's bar
             return cached
 
     def show(event):
@@ -127,6 +128,7 @@ def run_one(
     }
 
     write_json(result_file, result)
+    advance()  # one run of the reproduction's bar
     return result
 
 

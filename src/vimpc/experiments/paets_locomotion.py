@@ -11,6 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from vimpc import progress
 from vimpc.experiments._mbrl import PLANNERS, learning_curve_figure, run_one, summarize
 
 #: Table 4 (per task: horizon T and κ); K = 500, P = 20, U = 5, episode 1000, E = 5.
@@ -88,6 +89,7 @@ def paets_locomotion(*, quick: bool, out_dir: Path, seed: int = 0) -> dict[str, 
     seeds = [seed] if quick else [seed + i for i in range(8)]
     root = out_dir if quick else out_dir / "full"
     rows, figures = [], []
+    progress.set_total(len(tasks) * len(PLANNERS) * len(seeds))
     for task in tasks:
         task_rows = []
         for planner in PLANNERS:

@@ -12,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from vimpc import progress
 from vimpc.experiments._mbrl import PLANNERS, learning_curve_figure, run_one, summarize
 
 #: ``--set`` strings of the cart-pole runs (a CPU-sized PETS budget).
@@ -43,6 +44,7 @@ def pets_cartpole(*, quick: bool, out_dir: Path, seed: int = 0) -> dict[str, Any
     # Quick and full runs are cached apart (their configs differ).
     root = out_dir / "quick" if quick else out_dir
     rows = []
+    progress.set_total(len(PLANNERS) * len(seeds))
     for planner in PLANNERS:
         results = [
             run_one(

@@ -43,6 +43,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from vimpc import progress
 from vimpc.experiments.bench import git_commit
 from vimpc.experiments.provenance import code_version
 from vimpc.io import write_json
@@ -370,6 +371,7 @@ def run(*, quick: bool, out_dir: Path, seed: int) -> dict[str, Any]:
     budget = QUICK if quick else FULL
     out_dir = Path(out_dir)
     rows, figures = [], []
+    progress.set_total(len(budget.envs) * len(METHODS) * budget.seeds)
     for env_id in budget.envs:
         results: dict[str, list[dict[str, Any]]] = {}
         for method in METHODS:
@@ -383,6 +385,7 @@ def run(*, quick: bool, out_dir: Path, seed: int) -> dict[str, Any]:
                 )
                 for s in range(seed, seed + budget.seeds)
             ]
+            progress.advance(budget.seeds)
         env_rows, curves = summarize_env(env_id, results, budget)
         rows += env_rows
         try:

@@ -45,7 +45,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vimpc import routes
+from vimpc import progress, routes
 from vimpc.planners.presets import cem
 from vimpc.planners.proposals import GaussianProposal, ZeroValue
 from vimpc.planners.smc import normalized_ess, smc_particles
@@ -179,6 +179,7 @@ def toy(
         "cem": [],
     }
     paths: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    progress.set_total(seeds)
     for i in range(seeds):
         key = jax.random.key(seed + i)
         for label, sweep in sweeps.items():
@@ -200,6 +201,7 @@ def toy(
         per_seed["cem"].append(record)
         if i < FIGURE_SEEDS:
             paths.setdefault("cem", []).append((np.asarray(states), weights))
+        progress.advance()
     return {"task": task, "per_seed": per_seed, "paths": paths}
 
 

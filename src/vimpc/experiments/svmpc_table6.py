@@ -258,9 +258,9 @@ def run_table6(
     rows = []
     total_start = time.perf_counter()
     key = jax.random.key(seed)
-    for label, name, extra in table6_configs(quick):
-        if only is not None and label not in only:
-            continue
+    configs = [c for c in table6_configs(quick) if only is None or c[0] in only]
+    progress.set_total(len(configs))
+    for label, name, extra in configs:
         defaults = tuned_settings(task, name)
         settings = {**(overrides or {}), **extra} if name == "svmpc" else dict(extra)
         planner = tuned_planner(task, name, settings)
@@ -297,6 +297,7 @@ def run_table6(
             "paper": PAPER_TABLE6[label],
         }
         rows.append(row)
+        progress.advance()
         progress.log(
             f"{label}: success {row['success_rate']:.2f} crash {row['crash_rate']:.2f} "
             f"cost(succ) {row['mean_cost']} ({wall:.0f} s)"
