@@ -52,8 +52,11 @@ def run_fig5(
     rest = tuned_planner(task, "svtrajopt", {"num_iterations": 90})
     rollout = jax.jit(lambda k, c, p: p.rollout(k, c)[0][:, 0])
     state0 = first.init(key_init)
+    progress.set_total(100)  # SVGD iterations
     _, state10, _ = jax.jit(first.plan)(key_a, state0, problem)
+    progress.advance(10)
     controls, state100, info = jax.jit(rest.plan)(key_b, state10, problem)
+    progress.advance(90)
     snapshots = [
         ("t=0 (prior samples)", np.asarray(rollout(key_a, state0.particles, problem))),
         ("t=10", np.asarray(rollout(key_a, state10.particles, problem))),
