@@ -19,11 +19,15 @@ except importlib.metadata.PackageNotFoundError:  # a source tree, not installed
     __version__ = "unknown"
 
 #: Public names imported on first access: name -> module.
-_LAZY = {"load": "vimpc.rl.saved_run", "LoadedRun": "vimpc.rl.saved_run"}
+_LAZY = {
+    "load": "vimpc.rl.saved_run",
+    "LoadedRun": "vimpc.rl.saved_run",
+    "LoadedSAC": "vimpc.rl.saved_run",
+}
 
 
 def __getattr__(name: str) -> Any:
-    """``vimpc.load`` and ``vimpc.LoadedRun``, imported on first access (PEP 562)."""
+    """``vimpc.load``, ``vimpc.LoadedRun`` and ``LoadedSAC``, imported on first access (PEP 562)."""
     if name in _LAZY:
         import importlib
 
@@ -37,4 +41,4 @@ def __dir__() -> list[str]:
     return sorted([*globals(), *_LAZY])
 
 
-__all__ = ["LoadedRun", "__version__", "load"]
+__all__ = ["LoadedRun", "LoadedSAC", "__version__", "load"]

@@ -47,6 +47,7 @@ from vimpc import progress
 from vimpc.experiments.bench import git_commit
 from vimpc.experiments.provenance import code_version
 from vimpc.io import write_json
+from vimpc.rl import checkpoint as ckpt
 from vimpc.rl import sac, smcp
 
 #: Labels (the paper's curves, lower-case) and the planner each one uses.
@@ -153,6 +154,17 @@ def _cached(result_file: Path, config: dict[str, Any]) -> dict[str, Any] | None:
     return None
 
 
+def _resumable(run_dir: Path) -> bool:
+    """Whether ``run_dir`` holds a checkpoint written by this code version."""
+    if not ckpt.exists(run_dir):
+        return False
+    try:
+        meta = json.loads((run_dir / "config.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(meta, dict) and meta.get("code_version") == code_version()
+
+
 def run_one(
     *, env_id: str, method: str, seed: int, budget: Budget, out_dir: Path
 ) -> dict[str, Any]:
@@ -191,10 +203,21 @@ def run_one(
 
     extra = {"seed": seed, "commit": git_commit(), "code_version": code_version()}
     key = jax.random.key(seed)
-    if METHODS[method] == "sac":
-        _, rows = sac.train(key, config, progress_fn=show, extra_config=extra)
-    else:
-        _, rows = smcp.train(key, config, progress_fn=show, extra_config=extra)
+    # Checkpointed after every episode: a killed reproduction goes on from the last
+    # episode of a run of the same code, and starts afresh one of other code.
+    run_dir = out_dir / "run"
+    resume = _resumable(run_dir)
+    if not resume and run_dir.exists():
+        ckpt.remove(run_dir)
+    train = sac.train if METHODS[method] == "sac" else smcp.train
+    _, rows = train(
+        key,
+        config,
+        out_dir=run_dir,
+        resume=resume,
+        progress_fn=show,
+        extra_config=extra,
+    )
     result = {
         "method": method,
         "env": env_id,

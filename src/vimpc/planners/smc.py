@@ -389,6 +389,32 @@ def _make_proposal(
     )
 
 
+def _sac_references(
+    proposal: Any, value: Any, temperature: Any, action_dim: int
+) -> tuple[Any, Any]:
+    """``sac:RUN_DIR`` proposals and values resolved to the run's policy and value."""
+    from vimpc.rl.saved_run import SAC_SCHEME
+
+    is_sac = [
+        isinstance(x, str) and x.startswith(SAC_SCHEME) for x in (proposal, value)
+    ]
+    if not any(is_sac):
+        return proposal, value
+    from vimpc.rl.saved_run import load_sac_reference
+
+    if is_sac[0]:
+        run = load_sac_reference(proposal)
+        if run.task.action_dim != action_dim:
+            raise ValueError(
+                f"proposal {proposal!r}: the SAC run acts in {run.task.action_dim} "
+                f"dimensions, the planner in {action_dim}"
+            )
+        proposal = run.proposal()
+    if is_sac[1]:
+        value = load_sac_reference(value).smc_value(float(temperature))
+    return proposal, value
+
+
 def smc(
     *,
     horizon: int,
@@ -416,10 +442,13 @@ def smc(
         proposal: ``"plan"`` (isotropic around the shifted previous plan, the
             default for closed loop), ``"mixture"`` (``plan_fraction`` of the
             particles around the previous plan, the rest around 0),
-            ``"gaussian"`` (isotropic around 0, the paper's toy), ``"uniform"``, or
-            any :class:`~vimpc.planners.proposals.Proposal`.
-        value: ``V(s)``, or a ``MODULE:NAME`` reference to one
-            (:func:`load_value`); default :class:`~vimpc.planners.proposals.ZeroValue`.
+            ``"gaussian"`` (isotropic around 0, the paper's toy), ``"uniform"``,
+            ``"sac:RUN_DIR"`` (the policy of a ``vimpc train --planner sac`` run,
+            SMCP's proposal), or any :class:`~vimpc.planners.proposals.Proposal`.
+        value: ``V(s)``, a ``MODULE:NAME`` reference to one (:func:`load_value`),
+            or ``"sac:RUN_DIR"`` (that run's soft value over ``c T``,
+            :meth:`vimpc.rl.saved_run.LoadedSAC.smc_value`); default
+            :class:`~vimpc.planners.proposals.ZeroValue`.
         plan_fraction: in ``[0, 1]``, the previous plan's share in ``"mixture"``.
         init_mean: the constant control of ``init`` when it gets no nominal, and
             what ``fill="init"`` appends (default 0, the mean of the built-in
@@ -456,6 +485,7 @@ def smc(
         raise ValueError(
             f"ess_threshold must be in (0, 1] or None, got {ess_threshold}"
         )
+    proposal, value = _sac_references(proposal, value, temperature, action_dim)
     proposal_module = _make_proposal(proposal, noise_std, plan_fraction)
     if isinstance(value, str):
         value = load_value(value)

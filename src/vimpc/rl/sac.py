@@ -815,7 +815,13 @@ def _learner_arrays(learner: SACState) -> Any:
     )
 
 
-def _save(out: Path, state: SACLoopState, config: SACLoopConfig) -> None:
+def save_state(out: str | Path, state: SACLoopState, config: SACLoopConfig) -> None:
+    """Checkpoint a SAC run (atomically, :mod:`vimpc.rl.checkpoint`) and its metrics.
+
+    The networks, the target value, Adam's state, the buffer, the loop's key and the
+    metrics: what :func:`load_state` (and ``vimpc.load``) read back.
+    """
+    out = Path(out)
     learner = state.learner
     ckpt.save(
         out,
@@ -836,7 +842,19 @@ def _save(out: Path, state: SACLoopState, config: SACLoopConfig) -> None:
     write_json_lines(out / METRICS_FILE, state.metrics)
 
 
-def _load(out: Path, config: SACLoopConfig, template: SACState) -> SACLoopState:
+def load_state(
+    out: str | Path, config: SACLoopConfig, template: SACState
+) -> SACLoopState:
+    """The loop state of the SAC run checkpointed in ``out``.
+
+    Args:
+        out: the run directory.
+        config: the run's settings (checked against the checkpoint's).
+        template: a fresh :func:`init` of the same shapes (its static parts).
+
+    Raises:
+        ValueError: no checkpoint, a damaged one, or one of other settings.
+    """
     episode, key, arrays, opt_state, buffer, metrics = ckpt.load(
         out, config.to_dict(), _learner_arrays(template), template.opt_state
     )
@@ -894,7 +912,7 @@ def train(
         config=config.sac,
     )
     if resume:
-        state = _load(out, config, learner)
+        state = load_state(out, config, learner)
     else:
         state = SACLoopState(
             0,
@@ -994,7 +1012,7 @@ def train(
         )
         policy_episodes += 0 if is_random else 1
         if out is not None:
-            _save(out, state, config)
+            save_state(out, state, config)
         if progress_fn is not None:
             progress_fn({"event": "episode", **row})
     return state, state.metrics
@@ -1015,12 +1033,14 @@ __all__ = [
     "Updater",
     "apply_sac_overrides",
     "init",
+    "load_state",
     "losses",
     "make_rl_task",
     "policy_action",
     "policy_controller",
     "q_target",
     "sample_batch",
+    "save_state",
     "train",
     "update",
     "update_many",

@@ -59,6 +59,7 @@ from vimpc.models.train import TrainConfig, fit, init_optimizer
 from vimpc.planners import build_planner
 from vimpc.planners.proposals import FunctionValue, TanhGaussianProposal
 from vimpc.planners.smc import SMCState, normalized_ess
+from vimpc.rl import checkpoint as ckpt
 from vimpc.rl import sac
 from vimpc.rl.host import make_env
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
@@ -783,20 +784,116 @@ def setup(config: SMCPConfig, key: Key) -> tuple[Any, Any, SMCPState]:
     return task, planner, state
 
 
+def _trained_arrays(state: SMCPState) -> Any:
+    # The MLPs hold their activation functions: a checkpoint stores the arrays only.
+    learner = state.learner
+    return eqx.filter(
+        (
+            state.model,
+            state.reward,
+            learner.networks,
+            learner.target_value,
+            learner.step,
+        ),
+        eqx.is_array,
+    )
+
+
+def _optimiser_states(state: SMCPState) -> Any:
+    return (state.model_opt, state.reward_opt, state.learner.opt_state)
+
+
+def save_state(out: str | Path, state: SMCPState, config: SMCPConfig) -> None:
+    """Checkpoint an SMCP run after an episode (atomically, :mod:`vimpc.rl.checkpoint`).
+
+    The ensemble, the reward, SAC's networks, every optimiser state, the buffer, the
+    loop's key and the metrics: enough for :func:`train` with ``resume=True`` to go
+    on as if never stopped.
+    """
+    ckpt.save(
+        out,
+        {
+            "config": config.to_dict(),
+            "episode": state.episode,
+            "key": state.key,
+            "model": _trained_arrays(state),
+            "opt_state": _optimiser_states(state),
+            "buffer": {
+                **state.buffer.as_dict(),
+                "steps": np.asarray(state.steps),
+                "pending": np.asarray(state.pending),
+            },
+            "metrics": state.metrics,
+        },
+    )
+    write_json_lines(Path(out) / METRICS_FILE, state.metrics)
+
+
+def load_state(out: str | Path, config: SMCPConfig, template: SMCPState) -> SMCPState:
+    """The state of the SMCP run checkpointed in ``out``.
+
+    Args:
+        out: the run directory.
+        config: the run's settings (checked against the checkpoint's).
+        template: a fresh state of the same config (:func:`setup`, with the reward
+            optimiser initialised): its static parts and shapes.
+
+    Raises:
+        ValueError: no checkpoint, a damaged one, or one of other settings (one
+            line naming the file).
+    """
+    episode, key, arrays, opts, buffer, metrics = ckpt.load(
+        out, config.to_dict(), _trained_arrays(template), _optimiser_states(template)
+    )
+    static = eqx.filter(
+        (
+            template.model,
+            template.reward,
+            template.learner.networks,
+            template.learner.target_value,
+            template.learner.step,
+        ),
+        eqx.is_array,
+        inverse=True,
+    )
+    model, reward, networks, target_value, step = eqx.combine(arrays, static)
+    model_opt, reward_opt, learner_opt = opts
+    return SMCPState(
+        episode=int(episode),
+        steps=int(buffer["steps"]),
+        pending=int(buffer["pending"]),
+        key=key,
+        model=model,
+        model_opt=model_opt,
+        reward=reward,
+        reward_opt=reward_opt,
+        learner=sac.SACState(networks, target_value, learner_opt, step),
+        buffer=sac.TransitionBuffer.from_dict(buffer),
+        metrics=list(metrics),
+    )
+
+
 def train(
     key: Key,
     config: SMCPConfig,
     *,
     out_dir: str | Path | None = None,
+    resume: bool = False,
     progress_fn: Callable[[dict[str, Any]], None] | None = None,
     extra_config: dict[str, Any] | None = None,
 ) -> tuple[SMCPState, list[dict[str, Any]]]:
     """One run: random steps, then MPC episodes in the learned model.
 
+    With ``out_dir``, the run is checkpointed after every episode
+    (:func:`save_state`), and ``resume=True`` continues from that checkpoint with
+    the same results as an uninterrupted run.
+
     Args:
-        key: the run's key.
+        key: the run's key (ignored when resuming).
         config: the run's settings.
-        out_dir: where ``config.json`` and ``metrics.jsonl`` go (None: nothing).
+        out_dir: where ``config.json``, the checkpoint and ``metrics.jsonl`` go
+            (None: nothing is written).
+        resume: continue from ``out_dir``'s checkpoint.
         progress_fn: called with ``{"event": "episode", **row}`` after every episode.
         extra_config: fields stored beside the config in ``config.json``.
 
@@ -807,6 +904,8 @@ def train(
         ``ess_per_depth`` (SMC), SAC's losses, and timings.
     """
     out = Path(out_dir) if out_dir is not None else None
+    if resume and out is None:
+        raise ValueError("resume needs out_dir")
     task, planner, state = setup(config, key)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
@@ -827,7 +926,10 @@ def train(
     )
     length = int(task.episode_length)
     state = state._replace(reward_opt=rewards.init(state.reward))
-    fitted = False
+    if resume:
+        state = load_state(out, config, state)
+    # The model is fitted after every episode that ends at or after the random steps.
+    fitted = state.steps >= config.random_steps and state.episode > 0
     while state.steps < config.total_steps:
         start = time.perf_counter()
         key_next, key_episode, key_fit, key_reward, key_update = jax.random.split(
@@ -944,7 +1046,7 @@ def train(
             state.metrics + [row],
         )
         if out is not None:
-            write_json_lines(out / METRICS_FILE, state.metrics)
+            save_state(out, state, config)
         if progress_fn is not None:
             progress_fn({"event": "episode", **row})
     return state, state.metrics
@@ -962,8 +1064,10 @@ __all__ = [
     "SMCPState",
     "ScaledValue",
     "apply_smcp_overrides",
+    "load_state",
     "model_nll",
     "reward_model",
+    "save_state",
     "setup",
     "smcp_controller",
     "train",
