@@ -260,3 +260,21 @@ def test_smcp_resume_continues_the_same_run(tmp_path):
                     got[field],
                     want[field],
                 )
+
+
+@pytest.mark.parametrize(
+    ("setting", "needle"),
+    [
+        ("proposal=sac:{missing}", "no run directory"),
+        ("value=sac:{empty}", "is not a vimpc run directory (no config.json)"),
+    ],
+)
+def test_cli_bad_sac_reference_is_one_line_exit_2(setting, needle, tmp_path, capsys):
+    from vimpc.cli import main
+
+    setting = setting.format(missing=tmp_path / "missing", empty=tmp_path)
+    argv = ["run", "--task", "planar_nav", "--planner", "smc_sir", "--set", setting]
+    assert main([*argv, "--episodes", "1", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and err.count("\n") == 1
+    assert not (tmp_path / "out").exists()
