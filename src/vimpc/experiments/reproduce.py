@@ -26,6 +26,7 @@ REPRODUCTIONS: dict[str, str] = {
     "svtrajopt-fig5": "vimpc.experiments.svtrajopt_fig5:run_fig5",
     "smcp-toy": "vimpc.experiments.smcp_toy:run",
     "smcp-mujoco": "vimpc.experiments.smcp_mujoco:run",
+    "smcp-planar": "vimpc.experiments.smcp_planar:run",
 }
 
 
