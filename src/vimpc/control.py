@@ -165,6 +165,20 @@ class EpisodeResult(NamedTuple):
     info: StepInfo
 
 
+def _step_info(info: Any) -> StepInfo:
+    """A step's :class:`StepInfo`; NaN for what a controller that plans nothing lacks.
+
+    A policy (``vimpc.rl.sac.policy_controller``) reports only ``num_finite``.
+    """
+    nan = jnp.full((), jnp.nan, jnp.float32)
+    return StepInfo(
+        getattr(info, "best_cost", nan),
+        getattr(info, "mean_cost", nan),
+        getattr(info, "ess", nan),
+        info.num_finite,
+    )
+
+
 def _episode(
     controller: Controller,
     key: Key,
@@ -180,19 +194,25 @@ def _episode(
     # host callback runs once per step for all episodes together.
     steps = jnp.arange(1, length + 1)
 
+    # The scan carries the arrays of the controller state; its other leaves (the
+    # functions of a network proposal or value in an SMC state) stay fixed.
+    carry, static = eqx.partition(
+        (controller.init(key_init), state0), eqx.is_array_like
+    )
+
     def body(act, carry, xs):
         key_t, step_t = xs
         if progress_fn is not None:
             jax.debug.callback(lambda done: progress_fn(int(done)), step_t)
-        ctrl_state, state = carry
+        ctrl_state, state = eqx.combine(carry, static)
         key_plan, key_env = jax.random.split(key_t)
         action, ctrl_state, info = act(key_plan, ctrl_state, state, model)
         next_state = task.dynamics(key_env, state, action)
         cost = task.cost(state, action, next_state)
-        step = StepInfo(info.best_cost, info.mean_cost, info.ess, info.num_finite)
-        return (ctrl_state, next_state), (next_state, action, cost, step)
+        step = _step_info(info)
+        carry = eqx.filter((ctrl_state, next_state), eqx.is_array_like)
+        return carry, (next_state, action, cost, step)
 
-    carry = (controller.init(key_init), state0)
     if controller.first_act is None:
         _, outputs = jax.lax.scan(
             functools.partial(body, controller.act), carry, (keys, steps)

@@ -88,7 +88,8 @@ def train_sac(budget: Budget, out: pathlib.Path, seed: int) -> None:
             ckpt.remove(out)
             resume = False
         else:
-            done = [json.loads(line) for line in (out / "metrics.jsonl").open()]
+            lines = (out / "metrics.jsonl").read_text().splitlines()
+            done = [json.loads(line) for line in lines]
             if done and done[-1]["total_steps"] >= budget.sac_steps:
                 return
 
@@ -200,7 +201,12 @@ def run(*, quick: bool, out_dir: pathlib.Path, seed: int) -> dict[str, Any]:
         row["p_value_vs_smc_sir_v0"] = stats.two_proportion_test(
             row["successes"], row["trials"], base["successes"], base["trials"]
         )
-    sac_returns = loaded.metrics["eval_return"][loaded.metrics["kind"] == "sac"]
+    metrics = loaded.metrics
+    sac_returns = (
+        metrics["eval_return"][metrics["kind"] == "sac"]
+        if "eval_return" in metrics
+        else np.zeros((0,))
+    )
     settings = {
         "task": TASK,
         "task_overrides": dict(budget.task_overrides),
