@@ -14,8 +14,9 @@ $(VENV)/.installed: pyproject.toml
 demo: $(VENV)/.installed
 	$(VENV)/bin/vimpc demo
 
+# The suite in parallel processes, one per core and at most 4 (pytest-xdist).
 test: $(VENV)/.installed
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --numprocesses=auto --maxprocesses=4
 
 slow: $(VENV)/.installed
 	$(PY) -m pytest -q -m slow
