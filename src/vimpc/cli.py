@@ -615,6 +615,126 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``vimpc sweep CONFIG.yaml``: a grid of run/train/reproduce jobs on Ray."""
+    from vimpc.experiments import sweep
+
+    if sweep.extras_missing():
+        raise UsageError(sweep.INSTALL_HINT)
+    if args.max_concurrent is not None and args.max_concurrent < 1:
+        raise UsageError(f"--max-concurrent must be >= 1, got {args.max_concurrent}")
+    try:
+        config = sweep.load_config(args.config)
+        trials = sweep.expand(config)
+        if args.address is not None:
+            sweep.parse_address(args.address)
+        # Every trial's arguments, as its command checks them, before any trial.
+        sweep.check_trials(config, trials)
+        if args.address is not None:
+            sweep.check_address(args.address)
+    except sweep.ConfigError as err:
+        raise UsageError(str(err)) from None
+    out = prepare_out(args.out if args.out is not None else RUNS / "sweeps" / config.name)
+    from vimpc import _signals
+    from vimpc.experiments.provenance import package_commit
+    from vimpc.experiments.sweep_results import ResultsTable, write_report
+
+    db_path = out / "results.sqlite"
+    if db_path.exists() and not args.resume:
+        with ResultsTable(db_path) as old:
+            done, count = len(old.finished_ids()), old.count()
+        raise UsageError(
+            f"{str(out)!r} holds a sweep already ({done} of {count} trials finished); "
+            "add --resume to continue it, or give another --out"
+        )
+    table = ResultsTable(db_path)
+    table.set_meta(
+        name=config.name,
+        config_file=str(args.config),
+        command=config.command,
+        driver_commit=package_commit(),
+        address=args.address or "local",
+    )
+    table.register(
+        trials,
+        {"command": config.command, "cpus": config.cpus, "gpus": config.gpus},
+    )
+    todo = len(trials) - len(table.finished_ids() & {t.trial_id for t in trials})
+    bar = progress.Bar(
+        f"sweep {config.name}: {todo} of {len(trials)} trials", total=todo, unit="trial"
+    )
+
+    def on_event(kind: str, trial, info: dict[str, Any]) -> None:
+        if kind == "ok":
+            bar.update()
+        elif kind == "retry":
+            progress.log(
+                f"trial {trial.index} ({trial.label}) attempt {info['attempt']} "
+                f"failed: {info['error']}; retrying"
+            )
+        elif kind == "failed":
+            bar.update()
+            progress.log(f"trial {trial.index} ({trial.label}) failed: {info['error']}")
+
+    resume_hint = (
+        f"the finished trials are kept in {db_path}: continue with 'vimpc sweep "
+        f"{args.config} --resume'"
+    )
+    try:
+        with bar:
+            outcome = sweep.run_sweep(
+                config,
+                trials,
+                table,
+                out_dir=out,
+                address=args.address,
+                max_concurrent=args.max_concurrent,
+                on_event=on_event,
+            )
+        report = write_report(config, table, [t.trial_id for t in trials], out)
+    except sweep.ConfigError as err:
+        raise UsageError(str(err)) from None
+    except _signals.Interrupted as stop:
+        stop.hint = resume_hint
+        raise
+    finally:
+        table.close()
+    payload = {
+        "name": config.name,
+        "config": str(args.config),
+        "command": config.command,
+        "out": str(out),
+        "table": str(db_path),
+        "summary": report["summary"],
+        "figures": report["figures"],
+        "trials": outcome.trials,
+        "ok": outcome.ok,
+        "failed": outcome.failed,
+        "skipped": outcome.skipped,
+        "ran": outcome.ran,
+        "retried": outcome.retried,
+        "max_concurrent": args.max_concurrent,
+        "address": args.address or "local",
+        "ray_start_s": outcome.ray_start_s,
+        "wall_s": outcome.wall_s,
+        "tests": report["data"]["tests"],
+    }
+    if args.json:
+        print(dumps(payload))
+    else:
+        print(
+            f"sweep {config.name}: {outcome.ok} of {outcome.trials} trials finished "
+            f"({outcome.skipped} before this run, {outcome.retried} retries), "
+            f"{outcome.wall_s:.1f} s; summary {report['summary']}"
+        )
+    if outcome.failed:
+        raise RunFailedError(
+            f"{outcome.failed} of {outcome.trials} trials failed after their retries "
+            f"(first: {outcome.failures[0]}); see {report['summary']}; rerun with --resume"
+        )
+    return 0
+
+
 def cmd_train(argv: Sequence[str]) -> int:
     """``vimpc train``: model-based RL, handled by :mod:`vimpc.experiments.train_cli`."""
     try:
@@ -761,6 +881,45 @@ def build_parser() -> argparse.ArgumentParser:
         "--json", action="store_true", help="one JSON object per line and case"
     )
 
+    p = sub.add_parser(
+        "sweep",
+        help="a grid of run/train/reproduce jobs on Ray (docs/sweep.md)",
+        description="Run the trials of a sweep file on Ray and gather one results "
+        "table (docs/sweep.md). Needs pip install 'vimpc[sweep]'.",
+    )
+    p.add_argument("config", metavar="CONFIG.yaml", help="the sweep file (sweeps/*.yaml)")
+    p.add_argument(
+        "--address",
+        metavar="ADDR",
+        default=None,
+        help="a Ray cluster: HOST:PORT, ray://HOST:PORT or auto (default: start a "
+        "local Ray)",
+    )
+    p.add_argument(
+        "--max-concurrent",
+        type=positive_type,
+        default=None,
+        metavar="N",
+        help="trials running at once, at least 1 (default: as many as Ray's CPUs allow)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the sweep in its folder: finished trials are not run again",
+    )
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        default=None,
+        help="folder of the table and summary (default runs/sweeps/NAME)",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress on stderr (warnings and errors are still printed)",
+    )
+
     sub.add_parser(
         "train", help="model-based RL (see 'vimpc train --help')", add_help=False
     )
@@ -775,6 +934,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "demo": cmd_demo,
     "reproduce": cmd_reproduce,
     "bench": cmd_bench,
+    "sweep": cmd_sweep,
 }
 
 

@@ -6,6 +6,8 @@
 * :func:`welch_test`: Welch's unequal-variance t-test of two means (PaETS sec. 5,
   SMCP app. A.7), with the Student-t tail from the regularised incomplete beta
   function of :mod:`jax.scipy.special`.
+* :func:`mean_interval`: the mean of a sample with its Student-t confidence interval
+  (PaETS fig. 5's error bars over seeds), the quantile from :func:`student_t_quantile`.
 
 Everything takes and returns plain Python and NumPy values.
 """
@@ -89,6 +91,85 @@ def student_t_sf(t: float, df: float) -> float:
     return tail if t >= 0 else 1.0 - tail
 
 
+def student_t_quantile(prob: float, df: float) -> float:
+    """The ``prob`` quantile of Student's t with ``df`` degrees of freedom.
+
+    Solves ``P(T > t) = 1 - prob`` by bisection on :func:`student_t_sf` (its float32
+    tail gives about 6 significant digits).
+
+    Args:
+        prob: in (0, 1).
+        df: degrees of freedom, > 0.
+
+    Returns:
+        ``t`` with ``P(T <= t) = prob``.
+
+    Raises:
+        ValueError: ``prob`` outside (0, 1) or ``df <= 0``.
+    """
+    if not 0.0 < prob < 1.0:
+        raise ValueError(f"prob must be in (0, 1), got {prob}")
+    if not df > 0:
+        raise ValueError(f"degrees of freedom must be > 0, got {df}")
+    if prob < 0.5:  # the distribution is symmetric
+        return -student_t_quantile(1.0 - prob, df)
+    tail = 1.0 - prob
+    low, high = 0.0, 1.0
+    while student_t_sf(high, df) > tail:
+        low, high = high, 2.0 * high
+        if high > 1e12:
+            return math.inf
+    for _ in range(60):
+        mid = 0.5 * (low + high)
+        if student_t_sf(mid, df) > tail:
+            low = mid
+        else:
+            high = mid
+        if high - low <= 1e-9 * high:
+            break
+    return 0.5 * (low + high)
+
+
+def mean_interval(values: Sequence[float], level: float = 0.95) -> dict[str, float]:
+    """The mean of a sample and its two-sided Student-t confidence interval.
+
+    ``mean +- t_{(1 + level) / 2, n - 1} * s / sqrt(n)``, with ``s`` the sample
+    standard deviation (``ddof=1``).
+
+    Args:
+        values: the sample, e.g. one metric over seeds (finite values).
+        level: the confidence level, in (0, 1).
+
+    Returns:
+        ``n``, ``mean``, ``std``, ``half_width``, ``low`` and ``high``; with one
+        value the interval (and ``std``) is NaN, with no spread it is the mean.
+
+    Raises:
+        ValueError: an empty sample or a non-finite value.
+    """
+    x = np.asarray(values, np.float64)
+    if x.ndim != 1 or x.size < 1 or not np.all(np.isfinite(x)):
+        raise ValueError(
+            f"mean_interval needs at least 1 finite value, got {x.tolist()}"
+        )
+    mean = float(x.mean())
+    if x.size < 2:
+        nan = math.nan
+        return {"n": 1, "mean": mean, "std": nan, "half_width": nan, "low": nan, "high": nan}
+    std = float(x.std(ddof=1))
+    half = 0.0
+    if std > 0:
+        half = student_t_quantile(0.5 + level / 2, x.size - 1) * std / math.sqrt(x.size)
+    return {
+        "n": int(x.size),
+        "mean": mean,
+        "std": std,
+        "half_width": half,
+        "low": mean - half,
+        "high": mean + half,
+    }
+
+
 def welch_test(a: Sequence[float], b: Sequence[float]) -> dict[str, float]:
     """Welch's two-sided t-test of ``mean(a) = mean(b)``.
 
@@ -121,6 +202,8 @@ def welch_test(a: Sequence[float], b: Sequence[float]) -> dict[str, float]:
 
 __all__ = [
     "Z95",
+    "mean_interval",
+    "student_t_quantile",
     "student_t_sf",
     "two_proportion_test",
     "welch_test",

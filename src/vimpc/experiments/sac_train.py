@@ -91,6 +91,20 @@ def summary(
     }
 
 
+def check(args) -> None:
+    """Check parsed ``vimpc train --planner sac`` arguments as :func:`main` does.
+
+    Raises:
+        ValueError: bad input (the one line).
+        KeyError: an unknown name.
+    """
+    config, _, _, _ = _resolve(args)
+    if args.episodes is not None:
+        config = apply_sac_overrides(config, [f"episodes={args.episodes}"])
+    config = apply_sac_overrides(config, args.set)
+    make_rl_task(config.task, dict(config.task_overrides))
+
+
 def main(args) -> int:
     """Run ``vimpc train --planner sac`` with parsed ``args``; the exit status."""
     try:

@@ -231,6 +231,52 @@ def _planner_task_items(config: LoopConfig, items: list[str]) -> list[str]:
     return out
 
 
+def _prepare(args) -> tuple[LoopConfig, Path, int, bool]:
+    """The checked config, run folder, seed and resume flag of parsed ``args``."""
+    config, out, seed, resume = _resolve(args)
+    loop_items, other_items = _split_items(args.set)
+    if not resume:  # the task's tuned loop settings, under the user's --set
+        from vimpc.tasks import make_task
+
+        _validate(config)
+        from vimpc.tuning import tuned_loop_settings
+
+        tuned = tuned_loop_settings(make_task(config.task))
+        config = apply_overrides(config, tuned)
+    if args.episodes is not None:
+        config = apply_overrides(config, [f"episodes={args.episodes}"])
+    config = apply_overrides(config, loop_items)
+    _validate(config)
+    config = apply_overrides(config, _planner_task_items(config, other_items))
+    return config, out, seed, resume
+
+
+def check(argv: list[str]) -> None:
+    """Check ``vimpc train`` arguments as the command does, without running or writing.
+
+    What :func:`main` refuses with exit status 2 before any work (used by ``vimpc
+    sweep`` to check every trial before the first starts); ``--out`` is not
+    checked, and an existing run there is not an error.
+
+    Raises:
+        ValueError: bad input (the one line).
+        KeyError: an unknown name.
+    """
+    args = _parser().parse_args(argv)
+    if args.planner == "sac":
+        from vimpc.experiments import sac_train
+
+        sac_train.check(args)
+        return
+    config, _, _, _ = _prepare(args)
+    from vimpc.rl.loop import setup
+
+    try:
+        setup(config)
+    except TypeError as err:
+        raise ValueError(str(err)) from None
+
+
 def _error(message: str) -> int:
     from vimpc.cli import single_line
 
@@ -285,21 +331,7 @@ def _main(argv: list[str], created: list[Path]) -> int:
             from vimpc.experiments import sac_train
 
             return sac_train.main(args)
-        config, out, seed, resume = _resolve(args)
-        loop_items, other_items = _split_items(args.set)
-        if not resume:  # the task's tuned loop settings, under the user's --set
-            from vimpc.tasks import make_task
-
-            _validate(config)
-            from vimpc.tuning import tuned_loop_settings
-
-            tuned = tuned_loop_settings(make_task(config.task))
-            config = apply_overrides(config, tuned)
-        if args.episodes is not None:
-            config = apply_overrides(config, [f"episodes={args.episodes}"])
-        config = apply_overrides(config, loop_items)
-        _validate(config)
-        config = apply_overrides(config, _planner_task_items(config, other_items))
+        config, out, seed, resume = _prepare(args)
         if not resume and ckpt.exists(out):
             raise ValueError(
                 f"{str(out)!r} already holds a run; use --resume {out} or another --out"
