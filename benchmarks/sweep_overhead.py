@@ -3,7 +3,9 @@
     python benchmarks/sweep_overhead.py [--config sweeps/smoke.yaml] [--out runs/bench_sweep]
 
 1. every trial of the sweep run directly, one after another, as the same ``vimpc``
-   command line (``--json --quiet --out DIR``): the wall time of each process;
+   command line (``--json --quiet --out DIR``, and ``--no-figures`` and a fresh
+   ``JAX_COMPILATION_CACHE_DIR`` as the sweep gives its trials): the wall time of
+   each process;
 2. ``vimpc sweep CONFIG --max-concurrent 1`` and ``--max-concurrent 2`` (each a fresh
    local Ray): the sweep's wall time, its Ray start-up time, and the trials' own
    process times as the table records them.
@@ -46,13 +48,17 @@ def main() -> None:
     config = sweep.load_config(args.config)
     trials = sweep.expand(config)
     direct = []
+    # As a sweep runs them: no figures, XLA's persistent cache (its own, fresh).
+    direct_env = {**env, "JAX_COMPILATION_CACHE_DIR": str(out / "direct_cache")}
     for trial in trials:
         argv = [*trial.argv, "--out", str(out / "direct" / trial.trial_id), "--json", "--quiet"]
+        if config.command == "run":
+            argv.append("--no-figures")
         begin = time.perf_counter()
         subprocess.run(
             [sys.executable, "-m", "vimpc.cli", *argv],
             check=True,
-            env=env,
+            env=direct_env,
             cwd=ROOT,
             capture_output=True,
         )

@@ -393,7 +393,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     arrays = _episode_arrays(summary, result)
     write_npz(out / "trajectories.npz", arrays)
     summary["out"] = str(out)
-    summary["figures"] = _run_figures(task, arrays, out, args.format, title)
+    summary["figures"] = (
+        [] if args.no_figures else _run_figures(task, arrays, out, args.format, title)
+    )
     write_json(
         out / "summary.json", {**summary, "task_spec": task_spec, "settings": settings}
     )
@@ -826,6 +828,12 @@ def build_parser() -> argparse.ArgumentParser:
                 type=positive_type,
                 default=10,
                 help="closed-loop episodes, at least 1 (default 10)",
+            )
+            p.add_argument(
+                "--no-figures",
+                action="store_true",
+                help="draw no figures (the data files are written; vimpc sweep's "
+                "trials use it)",
             )
         else:
             p.add_argument(

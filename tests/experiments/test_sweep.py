@@ -432,3 +432,23 @@ def test_a_killed_sweep_resumes_without_redoing_finished_trials(ray_session, tmp
         assert after[trial_id]["finished"] == row["finished"]
         assert after[trial_id]["result"] == row["result"]
     assert [a for a in attempts if a["trial_id"] in before] == attempts_before
+
+
+SWEEP_FILES = sorted((ROOT / "sweeps").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", SWEEP_FILES, ids=lambda p: p.stem)
+def test_every_sweep_file_loads_and_has_trials(path):
+    config = sweep.load_config(path)
+    trials = sweep.expand(config)
+    assert trials and config.name == path.stem
+    assert len({t.trial_id for t in trials}) == len(trials)
+    if path.stem.endswith("-quick"):
+        assert (ROOT / "sweeps" / (path.stem.removesuffix("-quick") + ".yaml")).is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", SWEEP_FILES, ids=lambda p: p.stem)
+def test_every_sweep_files_trials_pass_their_commands_checks(path):
+    config = sweep.load_config(path)
+    sweep.check_trials(config, sweep.expand(config))

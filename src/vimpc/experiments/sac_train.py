@@ -72,6 +72,8 @@ def summary(
     config: SACLoopConfig, rows: list[dict[str, Any]], seed: int, out: Path
 ) -> dict[str, Any]:
     """The JSON summary of a SAC run from its metric rows."""
+    from vimpc.experiments.smcp_mujoco import late_mean
+
     policy = [r for r in rows if r["kind"] == "sac"]
     random = [r["return"] for r in rows if r["kind"] == "random"]
     returns = [float(r["return"]) for r in policy]
@@ -86,6 +88,8 @@ def summary(
         "random_return": float(np.mean(random)) if random else None,
         "final_return": returns[-1] if returns else None,
         "total_steps": int(rows[-1]["total_steps"]) if rows else 0,
+        # Piché et al. app. A.7: the episodes that end in the last 40 % of the steps.
+        "late_return": late_mean(rows, config.total_steps) if policy else None,
         "ms_per_step_median": float(np.median(times)) if times else None,
         "out": str(out),
     }

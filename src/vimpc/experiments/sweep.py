@@ -767,6 +767,8 @@ def trial_job(spec: dict[str, Any]) -> dict[str, Any]:
     if not resumed:
         argv += ["--out", str(out)]
     argv += ["--json", "--quiet"]
+    if spec["command"] == "run":
+        argv.append("--no-figures")  # the sweep draws its own
     cwd = spec.get("cwd")
     env = dict(os.environ)
     if spec.get("cache_dir") and "JAX_COMPILATION_CACHE_DIR" not in env:

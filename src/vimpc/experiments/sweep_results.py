@@ -372,23 +372,29 @@ def summarize(
         cells.append(entry)
     tests = []
     for compare in config.compare:
-        fixed_keys = set(compare.a) | set(compare.b) | {"seed"}
+        groups = [
+            [r for r in done if _matches(r["params"], g)] for g in (compare.a, compare.b)
+        ]
+        # Within every combination of the parameters that both groups' trials
+        # have (the task, say), apart from the groups' own and the seed.
+        both = groups[0] + groups[1]
+        common = set.intersection(*(set(r["params"]) for r in both)) if both else set()
+        common -= set(compare.a) | set(compare.b) | {"seed"}
         contexts: dict[str, dict[str, Any]] = {}
-        for row in done:
-            context = {k: v for k, v in row["params"].items() if k not in fixed_keys}
+        for row in both:
+            context = {k: v for k, v in row["params"].items() if k in common}
             contexts.setdefault(_key(context), context)
         for context in contexts.values():
             for metric in metrics:
-                samples = []
-                for group in (compare.a, compare.b):
-                    samples.append(
-                        [
-                            r["metrics"][metric]
-                            for r in done
-                            if _matches(r["params"], {**context, **group})
-                            and metric in (r["metrics"] or {})
-                        ]
-                    )
+                samples = [
+                    [
+                        r["metrics"][metric]
+                        for r in group
+                        if _matches(r["params"], context)
+                        and metric in (r["metrics"] or {})
+                    ]
+                    for group in groups
+                ]
                 test: dict[str, Any] = {
                     "context": context,
                     "a": compare.a,

@@ -16,7 +16,8 @@ agree, must match). Bad input, and a checkpoint that is damaged, foreign or of t
 old pickle format, print one line on stderr and return 2. SIGINT or SIGTERM (under
 :func:`vimpc.cli.main`) ends the run at once; the completed episodes are kept and the
 one line says how to resume. ``--planner sac`` runs Soft Actor-Critic alone
-(:mod:`vimpc.experiments.sac_train`).
+(:mod:`vimpc.experiments.sac_train`), ``--planner smcp`` one run of SMCP or a
+learned-model baseline of Piché et al. (:mod:`vimpc.experiments.smcp_train`).
 """
 
 from __future__ import annotations
@@ -268,6 +269,11 @@ def check(argv: list[str]) -> None:
 
         sac_train.check(args)
         return
+    if args.planner == "smcp":
+        from vimpc.experiments import smcp_train
+
+        smcp_train.check(args)
+        return
     config, _, _, _ = _prepare(args)
     from vimpc.rl.loop import setup
 
@@ -331,6 +337,10 @@ def _main(argv: list[str], created: list[Path]) -> int:
             from vimpc.experiments import sac_train
 
             return sac_train.main(args)
+        if args.planner == "smcp":
+            from vimpc.experiments import smcp_train
+
+            return smcp_train.main(args)
         config, out, seed, resume = _prepare(args)
         if not resume and ckpt.exists(out):
             raise ValueError(
