@@ -73,6 +73,9 @@ CASES = [
     "demo --out afile",
     "bench --only nope",
     "bench --repeats 2",
+    "sweep nofile.yaml",
+    "sweep afile",
+    "sweep afile --max-concurrent 0",
     "frobnicate",
 ]
 

@@ -682,8 +682,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         f"the finished trials are kept in {db_path}: continue with 'vimpc sweep "
         f"{args.config} --resume'"
     )
+    import contextlib
+
     try:
-        with bar:
+        # Ray's driver prints its workers' failures on stdout: they go to stderr,
+        # so that stdout holds only the one JSON object.
+        with bar, contextlib.redirect_stdout(sys.stderr):
             outcome = sweep.run_sweep(
                 config,
                 trials,
@@ -693,7 +697,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 max_concurrent=args.max_concurrent,
                 on_event=on_event,
             )
-        report = write_report(config, table, [t.trial_id for t in trials], out)
+            report = write_report(config, table, [t.trial_id for t in trials], out)
     except sweep.ConfigError as err:
         raise UsageError(str(err)) from None
     except _signals.Interrupted as stop:

@@ -6,6 +6,7 @@ installed (``pip install 'vimpc[sweep]'``). The default suite runs the smoke swe
 end to end and the killed-worker retry; the killed-sweep resume is marked slow.
 """
 
+import importlib.util
 import json
 import math
 import os
@@ -34,6 +35,10 @@ try:
 except ImportError:  # the sweep extra is not installed
     ray = None
 
+needs_yaml = pytest.mark.skipif(
+    importlib.util.find_spec("yaml") is None,
+    reason="PyYAML is not installed (pip install 'vimpc[sweep]')",
+)
 needs_ray = pytest.mark.skipif(
     ray is None or sweep.extras_missing(),
     reason="Ray is not installed (pip install 'vimpc[sweep]')",
@@ -67,6 +72,7 @@ def run_cli(argv, capsys):
 # --- config and grid --------------------------------------------------------------
 
 
+@needs_yaml
 def test_expand_takes_the_cross_product_in_order_with_stable_ids(tmp_path):
     config = sweep.load_config(write(tmp_path, TINY))
     trials = sweep.expand(config)
@@ -87,6 +93,7 @@ def test_expand_takes_the_cross_product_in_order_with_stable_ids(tmp_path):
     assert [t.trial_id for t in again] == [t.trial_id for t in trials]
 
 
+@needs_yaml
 def test_a_list_of_grids_is_their_union_and_random_draws_cross_the_grid(tmp_path):
     text = """
 command: run
@@ -133,6 +140,7 @@ random:
         ("command: run\ngrid: {planner: [cem]}\nretries: -1\n", "retries must be an integer >= 0"),
     ],
 )
+@needs_ray  # without the extra the command stops at the install line
 def test_bad_sweep_files_get_one_line_and_exit_2_before_any_trial(
     tmp_path, capsys, text, expected
 ):
@@ -146,6 +154,7 @@ def test_bad_sweep_files_get_one_line_and_exit_2_before_any_trial(
     assert not out_dir.exists()  # nothing started, no table
 
 
+@needs_ray
 def test_an_unreachable_address_is_refused_before_any_trial(tmp_path, capsys):
     path = write(tmp_path, TINY)
     # Port 1 on the loopback: nothing listens there.
@@ -160,6 +169,7 @@ def test_an_unreachable_address_is_refused_before_any_trial(tmp_path, capsys):
     assert code == 2 and "expected HOST:PORT" in err
 
 
+@needs_yaml
 def test_without_the_extra_the_command_says_how_to_install_it(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(sweep, "extras_missing", lambda: True)
     code, _, err = run_cli(["sweep", str(write(tmp_path, TINY))], capsys)
@@ -207,6 +217,7 @@ def test_mean_interval_limits():
         stats.mean_interval([1.0, float("nan")])
 
 
+@needs_yaml
 def test_summary_cells_and_welch_tests_match_scipy(tmp_path):
     scipy_stats = pytest.importorskip("scipy.stats")
     text = TINY + "summary: {metrics: [mean_cost], compare: [[cem, mppi]]}\n"
@@ -254,6 +265,7 @@ def test_metrics_of_a_result_curves_tails_and_reproduction_rows():
     assert curves == {"returns": [1.0, 2.0, 3.0, 4.0]}
 
 
+@needs_yaml
 def test_results_table_keeps_finished_trials(tmp_path):
     config = sweep.load_config(write(tmp_path, TINY))
     trials = sweep.expand(config)
@@ -348,9 +360,10 @@ def test_smoke_sweep_end_to_end(ray_session, tmp_path, capsys, monkeypatch):
 
 @needs_ray
 def test_a_killed_worker_is_retried_and_the_table_is_complete(ray_session, tmp_path, capsys):
-    # Longer episodes so that the first trial is still running when it is killed.
-    text = TINY.replace("task.episode_length: 6", "task.episode_length: 60")
-    text = text.replace("planner: [cem, mppi]", "planner: [cem]")
+    # One trial: its worker is killed as soon as the trial's process is seen (it
+    # then still imports JAX), and the retry runs it to the end.
+    text = TINY.replace("planner: [cem, mppi]", "planner: [cem]")
+    text = text.replace("seed: [0, 1]", "seed: [0]")
     path = write(tmp_path, text + "retries: 2\n")
     out_dir = tmp_path / "kill"
     killed = []
@@ -374,7 +387,7 @@ def test_a_killed_worker_is_retried_and_the_table_is_complete(ray_session, tmp_p
     assert killed, "no trial process was seen"
     assert code == 0, err
     payload = json.loads(out)
-    assert payload["ok"] == 2 and payload["retried"] >= 1
+    assert payload["ok"] == 1 and payload["retried"] >= 1
     with ResultsTable(out_dir / "results.sqlite") as table:
         rows, attempts = table.rows(), table.attempt_rows()
     assert {r["status"] for r in rows} == {"ok"}
@@ -437,6 +450,7 @@ def test_a_killed_sweep_resumes_without_redoing_finished_trials(ray_session, tmp
 SWEEP_FILES = sorted((ROOT / "sweeps").glob("*.yaml"))
 
 
+@needs_yaml
 @pytest.mark.parametrize("path", SWEEP_FILES, ids=lambda p: p.stem)
 def test_every_sweep_file_loads_and_has_trials(path):
     config = sweep.load_config(path)
