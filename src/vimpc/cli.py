@@ -678,9 +678,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             bar.update()
             progress.log(f"trial {trial.index} ({trial.label}) failed: {info['error']}")
 
+    import shlex
+
+    again = ["vimpc", "sweep", str(args.config), "--resume"]
+    if args.out is not None:
+        again[3:3] = ["--out", str(args.out)]
+    if args.address is not None:
+        again[3:3] = ["--address", args.address]
     resume_hint = (
-        f"the finished trials are kept in {db_path}: continue with 'vimpc sweep "
-        f"{args.config} --resume'"
+        f"the finished trials are kept in {db_path}: continue with "
+        f"'{shlex.join(again)}'"
     )
     import contextlib
 

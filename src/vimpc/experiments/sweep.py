@@ -904,7 +904,10 @@ def run_sweep(
     local_cpus = None
     if address in (None, "local"):
         local_cpus = max(os.cpu_count() or 1, math.ceil(config.cpus))
-    ray, started = start_ray(address, num_cpus=local_cpus)
+    from vimpc import _signals
+
+    with _signals.deferred():  # not cut by Ctrl-C halfway through Ray's start
+        ray, started = start_ray(address, num_cpus=local_cpus)
     outcome.ray_start_s = time.perf_counter() - begin
     try:
         total = ray.cluster_resources()
@@ -933,6 +936,7 @@ def _drive(ray, remote, config, todo, table, out_dir, max_concurrent, outcome, o
     """Submit, collect and retry until every trial is finished or out of retries."""
     from ray import exceptions as ray_exceptions
 
+    from vimpc import _signals
     from vimpc._loading import one_line
 
     pending = deque(todo)
@@ -942,59 +946,62 @@ def _drive(ray, remote, config, todo, table, out_dir, max_concurrent, outcome, o
     cwd = os.getcwd()
     try:
         while pending or inflight:
-            while pending and (max_concurrent is None or len(inflight) < max_concurrent):
-                trial = pending.popleft()
-                attempts[trial.trial_id] += 1
-                spec = {
-                    "argv": list(trial.argv),
-                    "command": config.command,
-                    "out": str((out_dir / "trials" / trial.trial_id).resolve()),
-                    "timeout_s": config.timeout_s,
-                    "cwd": cwd,
-                    "cache_dir": str((out_dir / "xla_cache").resolve()),
-                }
-                table.mark_running(trial.trial_id, attempts[trial.trial_id], spec["out"])
-                inflight[remote.remote(spec)] = trial
-                if on_event:
-                    on_event("start", trial, {"attempt": attempts[trial.trial_id]})
-            ready, _ = ray.wait(list(inflight), num_returns=1, timeout=1.0)
-            for ref in ready:
-                trial = inflight.pop(ref)
-                attempt = attempts[trial.trial_id]
-                try:
-                    result = ray.get(ref)
-                except ray_exceptions.RayError as err:
-                    kind = type(err).__name__
-                    why = (
-                        "the worker running the trial died"
-                        if "Crash" in kind or "WorkerCrashed" in kind or "ActorDied" in kind
-                        else "Ray failed the trial"
+            # A signal (Ctrl-C) inside Ray's compiled calls would surface as a
+            # SystemError: it is held until the iteration ends (at most ~1 s).
+            with _signals.deferred():
+                while pending and (max_concurrent is None or len(inflight) < max_concurrent):
+                    trial = pending.popleft()
+                    attempts[trial.trial_id] += 1
+                    spec = {
+                        "argv": list(trial.argv),
+                        "command": config.command,
+                        "out": str((out_dir / "trials" / trial.trial_id).resolve()),
+                        "timeout_s": config.timeout_s,
+                        "cwd": cwd,
+                        "cache_dir": str((out_dir / "xla_cache").resolve()),
+                    }
+                    table.mark_running(trial.trial_id, attempts[trial.trial_id], spec["out"])
+                    inflight[remote.remote(spec)] = trial
+                    if on_event:
+                        on_event("start", trial, {"attempt": attempts[trial.trial_id]})
+                ready, _ = ray.wait(list(inflight), num_returns=1, timeout=1.0)
+                for ref in ready:
+                    trial = inflight.pop(ref)
+                    attempt = attempts[trial.trial_id]
+                    try:
+                        result = ray.get(ref)
+                    except ray_exceptions.RayError as err:
+                        kind = type(err).__name__
+                        why = (
+                            "the worker running the trial died"
+                            if "Crash" in kind or "WorkerCrashed" in kind or "ActorDied" in kind
+                            else "Ray failed the trial"
+                        )
+                        result = {"ray_error": f"{why} ({kind}: {one_line(err)[:300]})"}
+                    error = attempt_error(result, config.timeout_s)
+                    table.record_attempt(trial, attempt, result, error)
+                    if error is None:
+                        table.record_result(trial, attempt, result, tail=config.tail)
+                        outcome.ran += 1
+                        if on_event:
+                            on_event("ok", trial, result)
+                        continue
+                    # Bad input (exit 2) fails the same way every time: not retried.
+                    retry = attempt - first_attempt[trial.trial_id] <= config.retries and (
+                        result.get("returncode") != 2
                     )
-                    result = {"ray_error": f"{why} ({kind}: {one_line(err)[:300]})"}
-                error = attempt_error(result, config.timeout_s)
-                table.record_attempt(trial, attempt, result, error)
-                if error is None:
-                    table.record_result(trial, attempt, result, tail=config.tail)
-                    outcome.ran += 1
-                    if on_event:
-                        on_event("ok", trial, result)
-                    continue
-                # Bad input (exit 2) fails the same way every time: not retried.
-                retry = attempt - first_attempt[trial.trial_id] <= config.retries and (
-                    result.get("returncode") != 2
-                )
-                if retry:
-                    outcome.retried += 1
-                    pending.appendleft(trial)
-                    if on_event:
-                        on_event("retry", trial, {"error": error, "attempt": attempt})
-                else:
-                    table.record_failure(trial, attempt, error)
-                    outcome.ran += 1
-                    outcome.failed += 1
-                    outcome.failures.append(f"{trial.label}: {error}")
-                    if on_event:
-                        on_event("failed", trial, {"error": error})
+                    if retry:
+                        outcome.retried += 1
+                        pending.appendleft(trial)
+                        if on_event:
+                            on_event("retry", trial, {"error": error, "attempt": attempt})
+                    else:
+                        table.record_failure(trial, attempt, error)
+                        outcome.ran += 1
+                        outcome.failed += 1
+                        outcome.failures.append(f"{trial.label}: {error}")
+                        if on_event:
+                            on_event("failed", trial, {"error": error})
     except BaseException:
         for ref in inflight:
             try:
