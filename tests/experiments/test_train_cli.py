@@ -31,6 +31,20 @@ from vimpc.experiments.train_cli import main
             "invalid int",
         ),
         (["--resume", "/nonexistent/run"], "no config.json"),
+        # One SMCP run of Piché et al. fig. 4.2 (experiments/smcp_train.py).
+        (
+            ["--planner", "smcp", "--env", "Pendulum-v1", "--set", "planner=nope"],
+            "planner must be one of smc_sir, smc_sis, cem, random_shooting",
+        ),
+        (
+            ["--planner", "smcp", "--env", "Pendulum-v1", "--set", "bogus=1"],
+            "unknown setting 'bogus'",
+        ),
+        (
+            ["--planner", "smcp", "--env", "Pendulum-v1", "--episodes", "3"],
+            "use --set total_steps=N",
+        ),
+        (["--planner", "smcp"], "--env or --task is required"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(argv, needle, capsys, tmp_path):
