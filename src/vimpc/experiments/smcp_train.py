@@ -13,8 +13,9 @@ Piché, Thomas, Ibrahim, Bengio & Pal 2019 (https://arxiv.org/abs/1811.00353), s
 plan with SAC as proposal and value (SMCP), ``cem``/``random_shooting`` in the same
 learned model. This is the per-seed job that ``vimpc reproduce smcp-mujoco`` runs
 for each method, seed and env, so that a sweep (``sweeps/smcp-fig4.2.yaml``) can
-spread them over a cluster. The run folder holds ``config.json`` and
-``metrics.jsonl`` (no checkpoint: a cut run starts again). The JSON summary:
+spread them over a cluster. The run folder holds ``config.json``, ``metrics.jsonl``
+and a checkpoint after every episode; ``vimpc train --resume DIR`` continues a cut
+run (no ``--planner`` needed: the folder says smcp). The JSON summary:
 ``task, planner, smc_planner, seed, episodes, returns`` (the MPC episodes'),
 ``random_return, final_return, late_return`` (the mean return of the episodes that
 end in the last 40 % of the steps, app. A.7), ``total_steps, out, wall_s``.
@@ -22,6 +23,8 @@ end in the last 40 % of the steps, app. A.7), ``total_steps, out, wall_s``.
 
 from __future__ import annotations
 
+import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -29,13 +32,40 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from vimpc import progress
+from vimpc import _signals, progress
+from vimpc.rl import checkpoint as ckpt
 from vimpc.rl import smcp
 
+#: ``config.json``'s ``kind`` of an SMCP run folder.
+KIND = "smcp"
 
-def _resolve(args) -> tuple[smcp.SMCPConfig, Path, int]:
+
+def is_smcp_run(directory: str | Path) -> bool:
+    """Whether ``directory/config.json`` is that of a ``--planner smcp`` run."""
+    try:
+        meta = json.loads((Path(directory) / "config.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(meta, dict) and meta.get("kind") == KIND
+
+
+def _resolve(args) -> tuple[smcp.SMCPConfig, Path, int, bool]:
     if args.resume:
-        raise ValueError("--planner smcp runs keep no checkpoint: --resume is not available")
+        if args.set or args.task or args.env:
+            raise ValueError(
+                "--resume continues a run with its own settings: give no --set, "
+                "--task or --env"
+            )
+        out = Path(args.resume)
+        try:
+            meta = json.loads((out / "config.json").read_text())
+            config = smcp.SMCPConfig.from_dict(meta["config"])
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise ValueError(
+                f"--resume {args.resume!r}: not an SMCP run folder "
+                f"({type(err).__name__})"
+            ) from None
+        return config, out, int(meta.get("seed", 0)), True
     if args.env is not None:
         if args.task:
             raise ValueError("--env and --task are mutually exclusive")
@@ -51,7 +81,7 @@ def _resolve(args) -> tuple[smcp.SMCPConfig, Path, int]:
         if args.out
         else Path("runs/train") / f"{name}-smcp-{config.planner}-s{args.seed}"
     )
-    return config, out, args.seed
+    return config, out, args.seed, False
 
 
 def check(args) -> None:
@@ -61,7 +91,7 @@ def check(args) -> None:
         ValueError: bad input (the one line).
         KeyError: an unknown name.
     """
-    config, _, _ = _resolve(args)
+    config, _, _, _ = _resolve(args)
     smcp.setup(config, jax.random.key(0))
 
 
@@ -72,8 +102,14 @@ def main(args) -> int:
     from vimpc.io import dumps
 
     try:
-        config, out, seed = _resolve(args)
+        config, out, seed, resume = _resolve(args)
         smcp.setup(config, jax.random.key(0))  # bad settings fail before any output
+        if resume:
+            ckpt.verify(out)  # a damaged checkpoint is refused before any work
+        elif ckpt.exists(out):
+            raise ValueError(
+                f"{str(out)!r} already holds a run; use --resume {out} or another --out"
+            )
     except (ValueError, KeyError, TypeError) as err:
         message = err.args[0] if isinstance(err, KeyError) and err.args else str(err)
         print(f"vimpc train: error: {message}", file=sys.stderr)
@@ -87,13 +123,23 @@ def main(args) -> int:
                 f"{event['total_steps']:7d} return {event['return']:9.2f}"
             )
 
-    _, rows = smcp.train(
-        jax.random.key(seed),
-        config,
-        out_dir=out,
-        progress_fn=on_event,
-        extra_config={"seed": seed, "commit": git_commit()},
-    )
+    try:
+        _, rows = smcp.train(
+            jax.random.key(seed),
+            config,
+            out_dir=out,
+            resume=resume,
+            progress_fn=on_event,
+            extra_config={"kind": KIND, "seed": seed, "commit": git_commit()},
+        )
+    except _signals.Interrupted as stop:
+        stop.hint = (
+            "the completed episodes are kept: continue with "
+            f"'vimpc train --resume {shlex.quote(str(out))}'"
+            if ckpt.exists(out)
+            else "no episode was completed"
+        )
+        raise
     mpc = [r for r in rows if r["kind"] == "mpc"]
     random = [r["return"] for r in rows if r["kind"] == "random"]
     returns = [float(r["return"]) for r in mpc]

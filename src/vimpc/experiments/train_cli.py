@@ -176,6 +176,12 @@ def _validate(config: LoopConfig) -> None:
         )
 
 
+def _is_smcp_run(directory: str) -> bool:
+    from vimpc.experiments.smcp_train import is_smcp_run
+
+    return is_smcp_run(directory)
+
+
 def _is_sac_run(directory: str) -> bool:
     from vimpc.experiments.sac_train import is_sac_run
 
@@ -337,7 +343,9 @@ def _main(argv: list[str], created: list[Path]) -> int:
             from vimpc.experiments import sac_train
 
             return sac_train.main(args)
-        if args.planner == "smcp":
+        if args.planner == "smcp" or (
+            args.resume and not args.planner and _is_smcp_run(args.resume)
+        ):
             from vimpc.experiments import smcp_train
 
             return smcp_train.main(args)
