@@ -112,6 +112,10 @@ BAD = [
     (["demo", "--out", "{file}"], "it is the file"),
     (["bench", "--only", "nope"], "unknown bench case 'nope'"),
     (["bench", "--repeats", "2"], "--repeats must be >= 5"),
+    (["bench", "--quick"], "--quick and --out go with --scaling"),
+    (["bench", "--scaling", "--only", "smc_sir_pointmass_wall"], "--only does not go"),
+    (["bench", "--scaling", "--repeats", "3"], "--repeats must be >= 5"),
+    (["bench", "--scaling", "--out", "{file}/x"], "under the file"),
     (["frobnicate"], "invalid choice: 'frobnicate'"),
 ]
 

@@ -193,6 +193,7 @@ def run_case(
             "min_ms": min(times) * 1e3,
             "run_s": med,
             "compile_s": 0.0,  # eager PyTorch: nothing compiled
+            "times_ms": [t * 1e3 for t in times],
             "n_warmup": n_warmup,
             "n_timed": n_timed,
             # samples = sampled action sequences evaluated per second (K per CEM iteration)
@@ -240,6 +241,12 @@ def main() -> None:
         choices=["random_model", "fixed_model", "expectation"],
         help="random_model is TS1 (the DESIGN.md case)",
     )
+    ap.add_argument(
+        "--peak-reps",
+        type=int,
+        default=10,
+        help="timed 2048x2048 matmuls of each GEMM-peak measurement",
+    )
     args = ap.parse_args()
     setup_torch(args.threads)
     for name in args.cases:
@@ -249,7 +256,7 @@ def main() -> None:
     # The machine may be shared: measure the GEMM peak before and after the cases and keep
     # the best (a peak measured under contention is too low and would inflate the bound).
     wait_for_quiet(args.max_quiet_wait)
-    peak_start = peak_gflops(args.threads)
+    peak_start = peak_gflops(args.threads, reps=args.peak_reps)
     recs = []
     for name in args.cases:
         n_timed = args.timed if args.timed is not None else CASES[name][2]
@@ -265,7 +272,7 @@ def main() -> None:
             )
         )
     wait_for_quiet(args.max_quiet_wait)
-    peak_end = peak_gflops(args.threads)
+    peak_end = peak_gflops(args.threads, reps=args.peak_reps)
     peak = max(peak_start, peak_end)
     for rec in recs:
         flop = rec["flop_per_step"]

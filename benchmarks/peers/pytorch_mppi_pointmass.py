@@ -51,10 +51,16 @@ def running_cost(x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
     return ((p - _GOAL) ** 2).sum(-1) + 0.1 * (v**2).sum(-1) + 0.01 * (u**2).sum(-1)
 
 
-def make_mppi(k: int, h: int) -> MPPI:
+def make_mppi(k: int, h: int, mode: str = "eager") -> MPPI:
+    # mode "compile": the dynamics and the running cost through torch.compile
+    # (inductor); pytorch_mppi's own loop over the horizon stays Python.
+    dyn, cost = dynamics, running_cost
+    if mode == "compile":
+        dyn = torch.compile(dynamics, fullgraph=True, dynamic=False)
+        cost = torch.compile(running_cost, fullgraph=True, dynamic=False)
     return MPPI(
-        dynamics,
-        running_cost,
+        dyn,
+        cost,
         nx=4,
         noise_sigma=torch.eye(2, dtype=DTYPE),  # sigma = 1 per axis (covariance I)
         num_samples=k,
@@ -67,9 +73,9 @@ def make_mppi(k: int, h: int) -> MPPI:
     )
 
 
-def closed_loop(k: int, h: int, steps: int, seed: int) -> dict:
+def closed_loop(k: int, h: int, steps: int, seed: int, mode: str = "eager") -> dict:
     torch.manual_seed(seed)
-    mppi = make_mppi(k, h)
+    mppi = make_mppi(k, h, mode)
     x = torch.zeros(4, dtype=DTYPE)
     total_cost = 0.0
     t0 = time.perf_counter()
@@ -94,21 +100,34 @@ def run_case(
     threads: int,
     seed: int,
     max_quiet_wait: float,
+    mode: str = "eager",
+    quality_steps: int = 100,
 ) -> dict:
     k, h = CASES[name]
     torch.manual_seed(seed)
-    mppi = make_mppi(k, h)
+    mppi = make_mppi(k, h, mode)
     x0 = torch.zeros(4, dtype=DTYPE)
     quiet_wait = wait_for_quiet(max_quiet_wait)
     load_start = os.getloadavg()[0]
     with torch.no_grad():
-        times, other_frac = time_calls(lambda: mppi.command(x0), n_warmup, n_timed)
-        quality = closed_loop(k, h, steps=100, seed=seed)
+        # The first call compiles in mode "compile": timed apart, never counted.
+        start = time.perf_counter()
+        mppi.command(x0)
+        first_call_s = time.perf_counter() - start
+        times, other_frac = time_calls(
+            lambda: mppi.command(x0), max(n_warmup - 1, 0), n_timed
+        )
+        quality = (
+            closed_loop(k, h, steps=quality_steps, seed=seed, mode=mode)
+            if quality_steps
+            else {"final_dist": None, "closed_loop_steps": 0}
+        )
     med = quantile(times, 0.5)
     rec = base_record(name, "pytorch_mppi", "pytorch-mppi", threads)
     rec.update(
         {
             "planner": "mppi",
+            "mode": mode,
             "K": k,
             "H": h,
             "nx": 4,
@@ -118,7 +137,10 @@ def run_case(
             "p90_ms": quantile(times, 0.9) * 1e3,
             "min_ms": min(times) * 1e3,
             "run_s": med,
-            "compile_s": 0.0,  # eager PyTorch: nothing compiled
+            # eager: nothing compiled; compile: the first call (compile + one run)
+            "compile_s": first_call_s if mode == "compile" else 0.0,
+            "first_call_s": first_call_s,
+            "times_ms": [t * 1e3 for t in times],
             "n_warmup": n_warmup,
             "n_timed": n_timed,
             # samples = sampled control sequences (rollouts) per second
@@ -131,7 +153,7 @@ def run_case(
     rec["other_cpu_frac"] = other_frac
     rec["loadavg_1m_start"] = load_start
     rec["loadavg_1m_end"] = os.getloadavg()[0]
-    assert math.isfinite(rec["final_dist"])
+    assert not quality_steps or math.isfinite(rec["final_dist"])
     return rec
 
 
@@ -148,6 +170,17 @@ def main() -> None:
         default=30.0,
         help="seconds to wait per case for other processes to leave the CPUs idle",
     )
+    ap.add_argument(
+        "--mode",
+        default="eager",
+        choices=["eager", "compile"],
+        help="compile: dynamics and cost through torch.compile (inductor)",
+    )
+    ap.add_argument(
+        "--skip-quality",
+        action="store_true",
+        help="no 100-step closed loop after timing (final_dist is then null)",
+    )
     args = ap.parse_args()
     if args.timed < 20:
         ap.error("--timed must be >= 20")
@@ -161,6 +194,8 @@ def main() -> None:
                 args.threads,
                 args.seed,
                 args.max_quiet_wait,
+                args.mode,
+                0 if args.skip_quality else 100,
             )
         )
 

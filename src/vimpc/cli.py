@@ -593,6 +593,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """``vimpc bench``: speed suites, one JSON object per case."""
     from vimpc.experiments import bench
 
+    if args.scaling:
+        return _bench_scaling(args)
+    if args.quick or args.out:
+        raise UsageError("--quick and --out go with --scaling")
+
     names = [args.only] if args.only else sorted(bench.CASES)
     for name in names:
         if name not in bench.CASES:
@@ -612,6 +617,37 @@ def cmd_bench(args: argparse.Namespace) -> int:
                 f"({record['device']}, jax {record['jax_version']})",
                 flush=True,
             )
+    return 0
+
+
+def _bench_scaling(args: argparse.Namespace) -> int:
+    """``vimpc bench --scaling``: the N and H sweeps, their JSON and a log-log figure."""
+    from vimpc.experiments import bench_scaling
+
+    if args.only:
+        raise UsageError("--only does not go with --scaling")
+    if args.repeats < 5:
+        raise UsageError(f"--repeats must be >= 5, got {args.repeats}")
+    out = prepare_out(args.out if args.out else RUNS / "bench" / "scaling")
+
+    def on_point(record: dict) -> None:
+        if args.json:
+            print(dumps(record), flush=True)
+        else:
+            print(
+                f"{record['planner']} N={record['N']} H={record['H']}: "
+                f"median {record['median_ms']:.3g} ms",
+                flush=True,
+            )
+
+    records = bench_scaling.run(
+        quick=args.quick, repeats=args.repeats, seed=args.seed, on_point=on_point
+    )
+    from vimpc.plotting.scaling import scaling_figure
+
+    write_json(out / "scaling.json", {"records": records})
+    figure = scaling_figure(records, out / "scaling.png")
+    progress.log(f"written: {out / 'scaling.json'}, {figure}")
     return 0
 
 
@@ -760,6 +796,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--json", action="store_true", help="one JSON object per line and case"
     )
+    p.add_argument(
+        "--scaling",
+        action="store_true",
+        help="time per step against N and H for MPPI and PETS, with a log-log figure",
+    )
+    p.add_argument(
+        "--quick", action="store_true", help="with --scaling: fewer, smaller points"
+    )
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        default=None,
+        help="with --scaling: folder for scaling.json and scaling.png "
+        "(default runs/bench/scaling)",
+    )
 
     sub.add_parser(
         "train", help="model-based RL (see 'vimpc train --help')", add_help=False
@@ -792,6 +843,7 @@ def silence_stdout() -> None:
 
 def _dispatch(argv: list[str]) -> int:
     if argv and argv[0] == "train":
+        _enable_cache()
         return cmd_train(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -799,7 +851,16 @@ def _dispatch(argv: list[str]) -> int:
         parser.print_help()
         return EXIT_USAGE
     progress.configure(quiet=getattr(args, "quiet", False))
+    if args.command not in ("list", "describe"):
+        _enable_cache()
     return COMMANDS[args.command](args)
+
+
+def _enable_cache() -> None:
+    """Turn on the persistent compilation cache (docs/speed.md)."""
+    from vimpc import compilation_cache
+
+    compilation_cache.enable()
 
 
 def _error(message: str, code: int) -> int:

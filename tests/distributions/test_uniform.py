@@ -10,6 +10,7 @@ import pytest
 
 from vimpc.distributions import uniform
 from vimpc.distributions.gaussian import GaussianParams
+from vimpc.noise import normal as base_normal
 from vimpc.planners import presets
 
 H, NU = 4, 3
@@ -77,7 +78,7 @@ def test_random_shooting_executes_the_best_sample():
     controls, state, info = jax.jit(planner.plan)(key, planner.init(None), Quad())
     _, key_iter = jax.random.split(key)
     noise = np.asarray(
-        jax.random.normal(jax.random.split(key_iter, 4)[0], (num, H, NU))
+        base_normal(jax.random.split(key_iter, 4)[0], (num, H, NU))
     )
     samples = np.vectorize(lambda z: math.erf(z / math.sqrt(2.0)))(
         noise.astype(np.float64)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from vimpc.models.analytic import AnalyticModel
+from vimpc.noise import normal as base_normal
 from vimpc.planners import presets
 from vimpc.rollout import ModelProblem
 
@@ -36,7 +37,7 @@ def first_iteration_samples(key, mean, std, num):
     """The samples ``plan`` draws in its first iteration (the documented key path)."""
     _, key_iter = jax.random.split(key)
     key_sample, _, key_eval, _ = jax.random.split(key_iter, 4)
-    noise = jax.random.normal(key_sample, (num, H, NU), jnp.float32)
+    noise = base_normal(key_sample, (num, H, NU), jnp.float32)
     controls = jnp.clip(mean[None] + std * noise, -1.0, 1.0)
     return controls, problem().evaluate(key_eval, controls)[:, 0]
 

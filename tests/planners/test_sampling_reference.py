@@ -22,6 +22,7 @@ import pytest
 
 from vimpc.distributions import mixture
 from vimpc.distributions.mixture import MixtureParams
+from vimpc.noise import normal as base_normal
 from vimpc.planners import presets
 from vimpc.planners.sampling import SamplingState
 
@@ -92,7 +93,7 @@ def np_paets_iteration(
     key, log_pi, means, stds, *, kappa, num_elites, smoothing, std_min
 ):
     key_sample, key_assign, _, _ = iteration_keys(key)
-    noise = np.asarray(jax.random.normal(key_sample, (N, H, NU)), np.float64)
+    noise = np.asarray(base_normal(key_sample, (N, H, NU)), np.float64)
     offset = float(jax.random.uniform(key_assign, ()))
     comps = np_systematic_components(offset, log_pi, N)
     controls = np.clip(means[comps] + stds[comps] * noise, -1.0, 1.0)
@@ -299,7 +300,7 @@ def test_mppi_with_update_std_matches_weighted_moments():
     with r1, r2:
         controls, new_state, info = jax.jit(planner.plan)(key, state, Quad())
     key_sample = iteration_keys(key)[0]
-    noise = np.asarray(jax.random.normal(key_sample, (N, H, NU)), np.float64)
+    noise = np.asarray(base_normal(key_sample, (N, H, NU)), np.float64)
     samples = np.clip(0.4 * noise, -1.0, 1.0)
     costs = np_cost(samples)
     # Eq. (34): exp(-(c - c_min) / ((c_max - c_min) lambda)), normalised.
@@ -351,7 +352,7 @@ def test_default_mppi_is_one_em_step_of_a_gaussian_then_resets_sigma():
         )
         shifted = planner.shift(state, 1)
     noise = np.asarray(
-        jax.random.normal(iteration_keys(key)[0], (N, H, NU)), np.float64
+        base_normal(iteration_keys(key)[0], (N, H, NU)), np.float64
     )
     samples = list(np.clip(init_std * noise, -1.0, 1.0))
     costs = [float(np.sum((a - TARGET) ** 2)) for a in samples]
@@ -491,7 +492,7 @@ def test_w_and_w_prime_inside_the_planner(aggregation):
     with r1, r2:
         _, _, info = jax.jit(planner.plan)(key, planner.init(None), TwoParticles())
     noise = np.asarray(
-        jax.random.normal(iteration_keys(key)[0], (N, H, NU)), np.float64
+        base_normal(iteration_keys(key)[0], (N, H, NU)), np.float64
     )
     cost = np_cost(np.clip(0.5 * noise, -1.0, 1.0))
     costs = np.stack([cost, 3.0 * cost], axis=1)

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from vimpc.noise import normal as base_normal
 from vimpc.planners.svmpc import svmpc
 
 H, NU, M, S = 5, 2, 4, 16
@@ -50,7 +51,7 @@ def _iteration_noise(key):
     """The base noise ``[M * S, H, nu]`` of the first iteration, as ``plan`` draws it."""
     _, key_iter = jax.random.split(key)
     key_sample = jax.random.split(key_iter, 4)[0]
-    return np.asarray(jax.random.normal(key_sample, (M * S, H, NU)), np.float64)
+    return np.asarray(base_normal(key_sample, (M * S, H, NU)), np.float64)
 
 
 def _np_logsumexp(values):

@@ -21,6 +21,7 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
+from vimpc import noise
 from vimpc.experiments.provenance import installed_version, package_commit
 
 
@@ -80,6 +81,11 @@ def run_case(name: str, *, repeats: int = 20, seed: int = 0) -> dict[str, Any]:
         )
     module, func = CASES[name].split(":")
     case: Case = getattr(importlib.import_module(module), func)(repeats=repeats)
+    return {"name": name, **time_case(case, repeats=repeats, seed=seed)}
+
+
+def time_case(case: Case, *, repeats: int = 20, seed: int = 0) -> dict[str, Any]:
+    """Compile and time one :class:`Case`: its record, without the name."""
     step = jax.jit(case.step_fn)
     key = jax.random.key(seed)
     start = time.perf_counter()
@@ -97,15 +103,16 @@ def run_case(name: str, *, repeats: int = 20, seed: int = 0) -> dict[str, Any]:
     times = np.asarray(times)
     median = float(np.median(times))
     record = {
-        "name": name,
         "median_ms": median,
         "p90_ms": float(np.percentile(times, 90)),
+        "times_ms": [float(t) for t in times],
         "compile_s": compile_s,
         "samples_per_s": case.samples / (median / 1e3),
         "repeats": int(repeats),
         "device": jax.devices()[0].device_kind,
         "platform": jax.devices()[0].platform,
         "jax_version": jax.__version__,
+        "noise_generator": noise.default_generator(),
         "commit": git_commit(),
         "version": installed_version(),
         **case.extra,

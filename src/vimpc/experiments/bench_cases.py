@@ -40,7 +40,7 @@ def double_integrator_cost(state, action, next_state):
     return jnp.sum((p - goal) ** 2) + 0.1 * jnp.sum(v**2) + 0.01 * jnp.sum(u**2)
 
 
-def _mppi_case(num_samples: int, horizon: int) -> Case:
+def _mppi_case(num_samples: int, horizon: int, *, quality_check: bool = True) -> Case:
     planner = mppi_fixed_cov(
         horizon=horizon,
         action_dim=2,
@@ -76,7 +76,7 @@ def _mppi_case(num_samples: int, horizon: int) -> Case:
 
     carry = (planner.init(jax.random.key(0)), problem)
     extra = {"planner": "mppi", "N": num_samples, "H": horizon, "nu": 2, "K": 1}
-    return Case(step, carry, num_samples, extra, quality)
+    return Case(step, carry, num_samples, extra, quality if quality_check else None)
 
 
 def mppi_pointmass_k1000_h30(*, repeats: int = 20) -> Case:

@@ -63,7 +63,9 @@ def bench_cost(state, action, next_state):
     return -next_state[8] + 0.1 * jnp.sum(action**2)
 
 
-def _case(num_samples: int, rollouts_per_sample: int, *, planner: str) -> Case:
+def _case(
+    num_samples: int, rollouts_per_sample: int, *, planner: str, horizon: int = HORIZON
+) -> Case:
     key_model, key_state = jax.random.split(jax.random.key(42))
     model = ensemble(
         key=key_model,
@@ -75,7 +77,7 @@ def _case(num_samples: int, rollouts_per_sample: int, *, planner: str) -> Case:
     )
     factory = paets if planner == "paets" else pets
     plan = factory(
-        horizon=HORIZON,
+        horizon=horizon,
         action_dim=ACTION_DIM,
         num_samples=num_samples,
         num_iterations=ITERATIONS,
@@ -95,13 +97,13 @@ def _case(num_samples: int, rollouts_per_sample: int, *, planner: str) -> Case:
         return plan.shift(state, 1), prob
 
     rows = num_samples * rollouts_per_sample
-    flops = flop_per_row_step() * rows * HORIZON * ITERATIONS
+    flops = flop_per_row_step() * rows * horizon * ITERATIONS
     peak = peak_flops()
     extra = {
         "planner": planner,
         "N": num_samples,
         "P": rollouts_per_sample,
-        "H": HORIZON,
+        "H": horizon,
         "nu": ACTION_DIM,
         "E": NUM_MEMBERS,
         "iterations": ITERATIONS,

@@ -47,6 +47,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from vimpc import noise as base_noise
 from vimpc.models.normalizer import Normalizer
 from vimpc.types import Array, Key
 
@@ -259,7 +260,7 @@ class ProbabilisticEnsemble(eqx.Module):
     def _sample(self, key: Key, mean: Array, logvar: Array) -> Array:
         if self.deterministic:
             return mean
-        noise = jax.random.normal(key, mean.shape, mean.dtype)
+        noise = base_noise.normal(key, mean.shape, mean.dtype)
         return mean + jnp.exp(0.5 * logvar) * noise
 
     def step(

@@ -19,6 +19,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from vimpc import noise as base_noise
 from vimpc import optimality as opt
 from vimpc.distributions.base import Distribution
 from vimpc.particles import check_nominal, uniform_log_weights
@@ -57,6 +58,8 @@ def sampling_planner(
     aggregation: str = "mean_cost",
     include_nominal: bool = False,
     select_best_component: bool = False,
+    noise_generator: str | None = None,
+    sample_sharding: jax.sharding.Sharding | None = None,
 ) -> Planner:
     """A VI-MPC planner from a distribution and an optimality transform.
 
@@ -73,6 +76,11 @@ def sampling_planner(
             had the lowest cost in the last iteration. With near-tied routes this
             keeps a mixture from switching between them from one MPC step to the
             next, which selecting by weight does after each reset of pi.
+        noise_generator: the base-noise generator, ``"threefry"`` or ``"philox"``
+            (:mod:`vimpc.noise`); None: the process default when ``plan`` is traced.
+        sample_sharding: a sharding of the ``[N, H, nu]`` samples (e.g.
+            :func:`vimpc.sharding.sample_sharding`, the sample axis split over
+            devices); the rollouts and the weighting follow it. None: unconstrained.
 
     Returns:
         The planner.
@@ -92,6 +100,8 @@ def sampling_planner(
         raise ValueError(
             f"aggregation must be one of {opt.AGGREGATIONS}, got {aggregation!r}"
         )
+    if noise_generator is not None:
+        base_noise.check_generator(noise_generator)
     dist_fns = distribution
     shape = (num_samples, dist_fns.horizon, dist_fns.action_dim)
 
@@ -103,7 +113,11 @@ def sampling_planner(
 
     def iteration(key: Key, params, problem) -> tuple[tuple, PlanInfo]:
         key_sample, key_assign, key_eval, key_mean = jax.random.split(key, 4)
-        noise = jax.random.normal(key_sample, shape, dist_fns_dtype(params))
+        noise = base_noise.normal(
+            key_sample, shape, dist_fns_dtype(params), generator=noise_generator
+        )
+        if sample_sharding is not None:
+            noise = jax.lax.with_sharding_constraint(noise, sample_sharding)
         controls = dist_fns.sample(key_assign, params, noise)
         if include_nominal:
             nominal = jnp.clip(
@@ -115,6 +129,8 @@ def sampling_planner(
                 dist_fns.component_means(params), CONTROL_LOW, CONTROL_HIGH
             )
             controls = controls.at[: means.shape[0]].set(means)
+        if sample_sharding is not None:
+            controls = jax.lax.with_sharding_constraint(controls, sample_sharding)
         costs = problem.evaluate(key_eval, controls)
         check_costs(costs, num_samples)
         costs = opt.sanitize(costs)
@@ -170,8 +186,11 @@ def sampling_planner(
 
     def posterior(key: Key, state: SamplingState, num: int) -> tuple[Array, Array]:
         key_sample, key_assign = jax.random.split(key)
-        noise = jax.random.normal(
-            key_sample, (num,) + shape[1:], dist_fns_dtype(state.dist)
+        noise = base_noise.normal(
+            key_sample,
+            (num,) + shape[1:],
+            dist_fns_dtype(state.dist),
+            generator=noise_generator,
         )
         controls = dist_fns.sample(key_assign, state.dist, noise)
         return controls, uniform_log_weights(num, controls.dtype)

@@ -47,6 +47,7 @@ import jax
 import jax.numpy as jnp
 
 from vimpc import kernels
+from vimpc import noise as base_noise
 from vimpc import optimality as opt
 from vimpc.particles import (
     ascent_step,
@@ -240,7 +241,7 @@ def svmpc(
         mean = (
             jnp.full(shape[1:], init_mean, jnp.float32) if nominal is None else nominal
         )
-        noise = jax.random.normal(key, shape, mean.dtype)
+        noise = base_noise.normal(key, shape, mean.dtype)
         particles = jnp.clip(mean[None] + init_std * noise, CONTROL_LOW, CONTROL_HIGH)
         uniform = uniform_log_weights(num_particles, mean.dtype)
         return SVMPCState(
@@ -270,7 +271,7 @@ def svmpc(
         """Eq. (20): the score-function gradient of ``log E[L]`` and its pieces."""
         key_sample, key_assign, key_eval, key_mean = jax.random.split(key, 4)
         del key_assign, key_mean  # kept so the key path equals the sampling planners'
-        noise = jax.random.normal(key_sample, (num_rows,) + shape[1:], particles.dtype)
+        noise = base_noise.normal(key_sample, (num_rows,) + shape[1:], particles.dtype)
         means = jnp.repeat(particles, samples_per_particle, axis=0)
         samples = jnp.clip(means + noise_std * noise, CONTROL_LOW, CONTROL_HIGH)
         costs = problem.evaluate(key_eval, samples)

@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vimpc import kernels
+from vimpc import noise as base_noise
 from vimpc import optimality as opt
 from vimpc.particles import (
     ascent_step,
@@ -161,7 +162,7 @@ def svtrajopt(
         else:
             mean = nominal
         L = jnp.asarray(chol_cov, mean.dtype)
-        noise = jax.random.normal(key, shape, mean.dtype)
+        noise = base_noise.normal(key, shape, mean.dtype)
         # theta^i ~ N(nominal, Q^-1) per action dimension (app. K, "Motion Planning").
         particles = jnp.clip(
             mean[None] + jnp.einsum("ht,mtu->mhu", L, noise), CONTROL_LOW, CONTROL_HIGH

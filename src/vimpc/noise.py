@@ -1,0 +1,207 @@
+"""Base noise of the planners: standard normals from a counter-based generator.
+
+Every sampling planner first draws standard-normal base noise ``[N, H, nu]`` from a
+key and only then transforms it (STYLE.md section 4). This module draws that noise
+with one of two generators:
+
+* ``"threefry"``: :func:`jax.random.normal`, JAX's Threefry-2x32 (20 rounds) with
+  the inverse-error-function transform. On the CPU JAX lowers Threefry as a rolled
+  loop, which XLA does not fuse with the rest of the step.
+* ``"philox"``: Philox-4x32-10 (Salmon, Moraes, Dror and Shaw, *Parallel random
+  numbers: as easy as 1, 2, 3*, SC 2011, https://doi.org/10.1145/2063384.2063405),
+  written in ``jax.numpy`` so that XLA unrolls and fuses it with the Box-Muller
+  transform into one vectorised loop. Philox-4x32-10 passes TestU01's BigCrush
+  (ibid., table 2); the test suite checks moments, correlations and a chi-square
+  test of the normals and of the raw words.
+
+Both are pure functions of ``(key, shape, dtype)``: the same under ``jit``,
+``vmap`` (over keys) and ``lax.scan``. The Philox key is the key's data (two 32-bit
+words; longer keys are folded to two by XOR); the counter of block ``b`` is
+``(b, 0, 0, 0)``, and block ``b``'s four words become four normals through two
+Box-Muller pairs. The two generators give different numbers for the same key.
+
+The generator used when a planner does not name one is :func:`default_generator`:
+the environment variable ``VIMPC_NOISE_GENERATOR`` where it is set, else
+``DEFAULT_GENERATOR``; :func:`use_generator` changes it for a block of code (it is
+read when a planner's step is traced, so set it before the first ``jit`` call).
+docs/speed.md has the measured speed of both.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+from collections.abc import Iterator, Sequence
+
+import jax
+import jax.numpy as jnp
+
+from vimpc.types import Array, Key
+
+GENERATORS = ("threefry", "philox")
+#: The generator of planners that name none (docs/speed.md: the faster on the CPU).
+DEFAULT_GENERATOR = "philox"
+ENV_VAR = "VIMPC_NOISE_GENERATOR"
+
+# Philox-4x32 multipliers and Weyl key increments (Salmon et al. 2011, sec. 5.1).
+_M0 = 0xD2511F53
+_M1 = 0xCD9E8D57
+_W0 = 0x9E3779B9
+_W1 = 0xBB67AE85
+_ROUNDS = 10
+_MASK16 = 0xFFFF
+
+_override: list[str] = []
+
+
+def check_generator(name: str) -> str:
+    """``name`` if it is a generator, else a ValueError naming it and the valid ones."""
+    if name not in GENERATORS:
+        raise ValueError(
+            f"unknown noise generator {name!r}; valid: {', '.join(GENERATORS)}"
+        )
+    return name
+
+
+def default_generator() -> str:
+    """The generator used where none is named (see the module docstring)."""
+    if _override:
+        return _override[-1]
+    env = os.environ.get(ENV_VAR)
+    if env:
+        try:
+            return check_generator(env.strip())
+        except ValueError as err:
+            raise ValueError(f"{ENV_VAR}: {err}") from None
+    return DEFAULT_GENERATOR
+
+
+@contextlib.contextmanager
+def use_generator(name: str) -> Iterator[None]:
+    """Within the block, planners that name no generator trace with ``name``."""
+    _override.append(check_generator(name))
+    try:
+        yield
+    finally:
+        _override.pop()
+
+
+def _key_words(key: Key) -> tuple[Array, Array]:
+    """Two uint32 words from a typed or a raw ``uint32[2]`` key."""
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        data = jax.random.key_data(key)
+    else:
+        data = jnp.asarray(key)
+    data = data.astype(jnp.uint32).reshape(-1)
+    k0, k1 = data[0], data[1]
+    for i in range(2, data.shape[0]):  # e.g. rbg keys: fold 4 words into 2
+        if i % 2 == 0:
+            k0 = k0 ^ data[i]
+        else:
+            k1 = k1 ^ data[i]
+    return k0, k1
+
+
+def _mulhilo(a: Array, m: int) -> tuple[Array, Array]:
+    """High and low 32 bits of ``a * m`` (uint32 ``a``, constant ``m``).
+
+    Without 64-bit integers (x64 off) the high word is built from 16-bit halves
+    (Warren, *Hacker's Delight*, 2nd ed., sec. 8-2, ``mulhu``).
+    """
+    lo = a * jnp.uint32(m)
+    a_lo = a & jnp.uint32(_MASK16)
+    a_hi = a >> jnp.uint32(16)
+    m_lo = jnp.uint32(m & _MASK16)
+    m_hi = jnp.uint32(m >> 16)
+    t = a_lo * m_lo
+    u = a_hi * m_lo + (t >> jnp.uint32(16))
+    v = a_lo * m_hi + (u & jnp.uint32(_MASK16))
+    hi = a_hi * m_hi + (u >> jnp.uint32(16)) + (v >> jnp.uint32(16))
+    return hi, lo
+
+
+def philox4x32(counters: Sequence[Array], key: tuple[Array, Array]) -> list[Array]:
+    """Philox-4x32-10 of the four uint32 counter words under a two-word key.
+
+    Args:
+        counters: four uint32 arrays of one shape (words 0..3 of each block).
+        key: two uint32 scalars (or arrays that broadcast with the counters).
+
+    Returns:
+        The four output words, uint32 arrays of the counters' shape.
+    """
+    c0, c1, c2, c3 = (jnp.asarray(c, jnp.uint32) for c in counters)
+    k0, k1 = (jnp.asarray(k, jnp.uint32) for k in key)
+    for round_ in range(_ROUNDS):
+        if round_ > 0:
+            k0 = k0 + jnp.uint32(_W0)
+            k1 = k1 + jnp.uint32(_W1)
+        hi0, lo0 = _mulhilo(c0, _M0)
+        hi1, lo1 = _mulhilo(c2, _M1)
+        c0, c1, c2, c3 = hi1 ^ c1 ^ k0, lo1, hi0 ^ c3 ^ k1, lo0
+    return [c0, c1, c2, c3]
+
+
+def bits(key: Key, num_blocks: int) -> list[Array]:
+    """The four ``uint32[num_blocks]`` Philox output words of blocks ``0..num_blocks-1``."""
+    if num_blocks >= 2**32:
+        raise ValueError(f"at most 2**32 - 1 blocks per key, got {num_blocks}")
+    block = jnp.arange(num_blocks, dtype=jnp.uint32)
+    zero = jnp.zeros((), jnp.uint32)
+    return philox4x32((block, zero, zero, zero), _key_words(key))
+
+
+def _uniform_open(word: Array, dtype) -> Array:
+    """``(0, 1]`` floats from the top 24 bits of uint32 words (safe under ``log``)."""
+    top = (word >> jnp.uint32(8)).astype(jnp.int32)
+    return (top.astype(dtype) + 1) * jnp.asarray(2.0**-24, dtype)
+
+
+def _philox_normal(key: Key, shape: tuple[int, ...], dtype) -> Array:
+    size = math.prod(shape)
+    if size == 0:
+        return jnp.zeros(shape, dtype)
+    num_blocks = -(-size // 4)
+    w0, w1, w2, w3 = bits(key, num_blocks)
+    compute = jnp.float32 if jnp.finfo(dtype).bits < 32 else dtype
+    # Box-Muller: r = sqrt(-2 log u1), angle 2 pi u2; two normals per pair of words.
+    two_pi = jnp.asarray(2 * math.pi, compute)
+    radius_a = jnp.sqrt(-2 * jnp.log(_uniform_open(w0, compute)))
+    radius_b = jnp.sqrt(-2 * jnp.log(_uniform_open(w2, compute)))
+    angle_a = two_pi * _uniform_open(w1, compute)
+    angle_b = two_pi * _uniform_open(w3, compute)
+    out = jnp.concatenate(
+        [
+            radius_a * jnp.cos(angle_a),
+            radius_a * jnp.sin(angle_a),
+            radius_b * jnp.cos(angle_b),
+            radius_b * jnp.sin(angle_b),
+        ]
+    )
+    return out[:size].reshape(shape).astype(dtype)
+
+
+def normal(
+    key: Key,
+    shape: Sequence[int],
+    dtype=jnp.float32,
+    *,
+    generator: str | None = None,
+) -> Array:
+    """Standard-normal noise of ``shape`` from ``key``.
+
+    Args:
+        key: a typed key (``jax.random.key``) or a raw ``uint32[2]`` key.
+        shape: the output shape.
+        dtype: a float dtype.
+        generator: ``"threefry"`` or ``"philox"``; None: :func:`default_generator`.
+
+    Returns:
+        ``dtype[shape]`` standard normals.
+    """
+    name = default_generator() if generator is None else check_generator(generator)
+    shape = tuple(int(s) for s in shape)
+    if name == "threefry":
+        return jax.random.normal(key, shape, dtype)
+    return _philox_normal(key, shape, dtype)

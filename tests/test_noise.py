@@ -1,0 +1,212 @@
+"""The planners' base-noise generators (vimpc.noise): Philox known answers, an
+independent integer reference, statistical tests of the normals, and invariance
+under jit, vmap and scan."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from vimpc import noise
+
+# Random123's known-answer vectors of Philox-4x32-10 (kat_vectors):
+# (counter words, key words) -> output words.
+KAT = [
+    ((0, 0, 0, 0), (0, 0), (0x6627E8D5, 0xE169C58D, 0xBC57AC4C, 0x9B00DBD8)),
+    (
+        (0xFFFFFFFF,) * 4,
+        (0xFFFFFFFF,) * 2,
+        (0x408F276D, 0x41C83B0E, 0xA20BC7C6, 0x6D5451FD),
+    ),
+    (
+        (0x243F6A88, 0x85A308D3, 0x13198A2E, 0x03707344),
+        (0xA4093822, 0x299F31D0),
+        (0xD16CFE09, 0x94FDCCEB, 0x5001E420, 0x24126EA1),
+    ),
+]
+
+
+def reference_philox(counter, key):
+    """Philox-4x32-10 with Python integers (exact 64-bit products)."""
+    mask = 0xFFFFFFFF
+    c = list(counter)
+    k0, k1 = key
+    for _ in range(10):
+        p0 = 0xD2511F53 * c[0]
+        p1 = 0xCD9E8D57 * c[2]
+        c = [
+            ((p1 >> 32) ^ c[1] ^ k0) & mask,
+            p1 & mask,
+            ((p0 >> 32) ^ c[3] ^ k1) & mask,
+            p0 & mask,
+        ]
+        k0 = (k0 + 0x9E3779B9) & mask
+        k1 = (k1 + 0xBB67AE85) & mask
+    return c
+
+
+def jnp_philox(counter, key):
+    counters = [jnp.asarray([w], jnp.uint32) for w in counter]
+    keys = tuple(jnp.asarray(w, jnp.uint32) for w in key)
+    return [int(w[0]) for w in noise.philox4x32(counters, keys)]
+
+
+@pytest.mark.parametrize("counter, key, expected", KAT)
+def test_philox_known_answers(counter, key, expected):
+    assert reference_philox(counter, key) == list(expected)
+    assert jnp_philox(counter, key) == list(expected)
+
+
+def test_philox_matches_integer_reference():
+    rng = np.random.default_rng(0)
+    words = rng.integers(0, 2**32, size=(64, 6), dtype=np.uint64)
+    counters = [jnp.asarray(words[:, i], jnp.uint32) for i in range(4)]
+    keys = (jnp.asarray(words[:, 4], jnp.uint32), jnp.asarray(words[:, 5], jnp.uint32))
+    got = np.stack([np.asarray(w) for w in noise.philox4x32(counters, keys)], axis=1)
+    for row, out in zip(words.tolist(), got.tolist(), strict=True):
+        assert reference_philox(row[:4], row[4:]) == out
+
+
+@pytest.fixture(scope="module")
+def normals():
+    """2**20 philox normals of one fixed key, as float64."""
+    z = noise.normal(jax.random.key(7), (2**20,), generator="philox")
+    return np.asarray(z, np.float64)
+
+
+def test_normal_moments(normals):
+    # Sample moments of n standard normals: mean sd 1/sqrt(n), variance sd
+    # sqrt(2/n), skewness sd sqrt(6/n), kurtosis sd sqrt(24/n); 5 sd each (a fixed
+    # key, so the test is deterministic; 5 sd leaves no room for a real bias).
+    n = normals.size
+    assert abs(normals.mean()) < 5 / math.sqrt(n)
+    assert abs(normals.var() - 1) < 5 * math.sqrt(2 / n)
+    z = (normals - normals.mean()) / normals.std()
+    assert abs(np.mean(z**3)) < 5 * math.sqrt(6 / n)
+    assert abs(np.mean(z**4) - 3) < 5 * math.sqrt(24 / n)
+
+
+def test_normal_correlations(normals):
+    # Lagged autocorrelations of the flat stream, including the lags that pair the
+    # two Box-Muller outputs of one radius and the four words of one block.
+    n = normals.size
+    num_blocks = n // 4
+    for lag in (1, 2, 3, 4, 7, 64, num_blocks, 2 * num_blocks):
+        r = np.corrcoef(normals[:-lag], normals[lag:])[0, 1]
+        assert abs(r) < 5 / math.sqrt(n - lag), lag
+    # Squares too: a shared radius would show up as correlated magnitudes.
+    sq = normals**2
+    for lag in (1, num_blocks):
+        r = np.corrcoef(sq[:-lag], sq[lag:])[0, 1]
+        assert abs(r) < 5 / math.sqrt(n - lag), lag
+
+
+def chi_square_threshold(dof: int, sds: float = 6.0) -> float:
+    """Mean + ``sds`` standard deviations of a chi-square with ``dof`` (large dof)."""
+    return dof + sds * math.sqrt(2 * dof)
+
+
+def test_normal_chi_square(normals):
+    # Through the normal CDF the draws should be uniform on [0, 1]: 200 bins.
+    erf = np.vectorize(math.erf)
+    u = 0.5 * (1 + erf(normals[: 2**18] / math.sqrt(2)))
+    counts = np.bincount(np.minimum((u * 200).astype(int), 199), minlength=200)
+    expected = u.size / 200
+    stat = np.sum((counts - expected) ** 2 / expected)
+    assert stat < chi_square_threshold(199)
+
+
+def test_normal_pairs_chi_square(normals):
+    # Successive pairs on a 16 x 16 grid of normal-CDF cells: catches dependence
+    # between neighbours that the marginal test cannot see.
+    erf = np.vectorize(math.erf)
+    u = 0.5 * (1 + erf(normals[: 2**18] / math.sqrt(2)))
+    cells = np.minimum((u * 16).astype(int), 15)
+    pairs = cells[0::2] * 16 + cells[1::2]
+    counts = np.bincount(pairs, minlength=256)
+    expected = pairs.size / 256
+    stat = np.sum((counts - expected) ** 2 / expected)
+    assert stat < chi_square_threshold(255)
+
+
+def test_raw_words_chi_square():
+    # The top byte of each output word of 2**16 blocks, over all four words.
+    words = noise.bits(jax.random.key(3), 2**16)
+    top = np.concatenate([np.asarray(w) >> 24 for w in words])
+    counts = np.bincount(top, minlength=256)
+    expected = top.size / 256
+    stat = np.sum((counts - expected) ** 2 / expected)
+    assert stat < chi_square_threshold(255)
+    # Every bit is set about half of the time.
+    all_words = np.concatenate([np.asarray(w) for w in words]).astype(np.uint64)
+    for bit in range(32):
+        frac = np.mean((all_words >> np.uint64(bit)) & np.uint64(1))
+        assert abs(frac - 0.5) < 5 * 0.5 / math.sqrt(all_words.size), bit
+
+
+@pytest.mark.parametrize("generator", noise.GENERATORS)
+def test_same_under_jit_vmap_scan(generator):
+    shape = (6, 5, 3)
+    keys = jax.random.split(jax.random.key(11), 4)
+
+    def draw(k):
+        return noise.normal(k, shape, jnp.float32, generator=generator)
+
+    eager = np.stack([np.asarray(draw(k)) for k in keys])
+    np.testing.assert_array_equal(np.asarray(jax.jit(jax.vmap(draw))(keys)), eager)
+    np.testing.assert_array_equal(np.asarray(jax.vmap(draw)(keys)), eager)
+
+    def body(carry, k):
+        return carry, draw(k)
+
+    _, scanned = jax.lax.scan(body, 0, keys)
+    np.testing.assert_array_equal(np.asarray(scanned), eager)
+    # Same key, same numbers; different keys, different numbers.
+    np.testing.assert_array_equal(np.asarray(draw(keys[0])), eager[0])
+    assert not np.allclose(eager[0], eager[1])
+
+
+def test_threefry_is_jax_random_normal(key):
+    got = noise.normal(key, (7, 3), jnp.float32, generator="threefry")
+    np.testing.assert_array_equal(
+        np.asarray(got), np.asarray(jax.random.normal(key, (7, 3), jnp.float32))
+    )
+
+
+@pytest.mark.parametrize("shape", [(0,), (1,), (5,), (3, 7, 2)])
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.bfloat16, jnp.float16])
+def test_shapes_and_dtypes(key, shape, dtype):
+    z = noise.normal(key, shape, dtype, generator="philox")
+    assert z.shape == shape and z.dtype == dtype
+    assert bool(jnp.all(jnp.isfinite(z)))
+
+
+def test_prefix_property_and_raw_keys(key):
+    # A longer draw starts with different blocks only in the layout, not the values
+    # of a block: block b always gives the same four words.
+    words_a = noise.bits(key, 8)
+    words_b = noise.bits(key, 16)
+    for a, b in zip(words_a, words_b, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[:8])
+    raw = jax.random.key_data(key)
+    np.testing.assert_array_equal(
+        np.asarray(noise.normal(raw, (9,), generator="philox")),
+        np.asarray(noise.normal(key, (9,), generator="philox")),
+    )
+
+
+def test_default_generator_selection(monkeypatch):
+    monkeypatch.delenv(noise.ENV_VAR, raising=False)
+    assert noise.default_generator() == noise.DEFAULT_GENERATOR
+    monkeypatch.setenv(noise.ENV_VAR, "threefry")
+    assert noise.default_generator() == "threefry"
+    with noise.use_generator("philox"):
+        assert noise.default_generator() == "philox"
+    assert noise.default_generator() == "threefry"
+    monkeypatch.setenv(noise.ENV_VAR, "mt19937")
+    with pytest.raises(ValueError, match="VIMPC_NOISE_GENERATOR.*'mt19937'"):
+        noise.default_generator()
+    with pytest.raises(ValueError, match="unknown noise generator 'x'"):
+        noise.normal(jax.random.key(0), (2,), generator="x")
