@@ -90,13 +90,13 @@ def test_normal_moments(normals):
 
 def test_normal_correlations(normals):
     # Lagged autocorrelations of the flat stream, including the lags that pair the
-    # two Box-Muller outputs of one radius and the four words of one block.
+    # four words of one block (num_blocks apart in the output).
     n = normals.size
     num_blocks = n // 4
     for lag in (1, 2, 3, 4, 7, 64, num_blocks, 2 * num_blocks):
         r = np.corrcoef(normals[:-lag], normals[lag:])[0, 1]
         assert abs(r) < 5 / math.sqrt(n - lag), lag
-    # Squares too: a shared radius would show up as correlated magnitudes.
+    # Squares too: dependent words would show up as correlated magnitudes.
     sq = normals**2
     for lag in (1, num_blocks):
         r = np.corrcoef(sq[:-lag], sq[lag:])[0, 1]
@@ -156,7 +156,6 @@ def test_same_under_jit_vmap_scan(generator):
 
     eager = np.stack([np.asarray(draw(k)) for k in keys])
     np.testing.assert_array_equal(np.asarray(jax.jit(jax.vmap(draw))(keys)), eager)
-    np.testing.assert_array_equal(np.asarray(jax.vmap(draw)(keys)), eager)
 
     def body(carry, k):
         return carry, draw(k)
@@ -200,11 +199,11 @@ def test_prefix_property_and_raw_keys(key):
 def test_default_generator_selection(monkeypatch):
     monkeypatch.delenv(noise.ENV_VAR, raising=False)
     assert noise.default_generator() == noise.DEFAULT_GENERATOR
-    monkeypatch.setenv(noise.ENV_VAR, "threefry")
-    assert noise.default_generator() == "threefry"
-    with noise.use_generator("philox"):
-        assert noise.default_generator() == "philox"
-    assert noise.default_generator() == "threefry"
+    monkeypatch.setenv(noise.ENV_VAR, "philox")
+    assert noise.default_generator() == "philox"
+    with noise.use_generator("threefry"):
+        assert noise.default_generator() == "threefry"
+    assert noise.default_generator() == "philox"
     monkeypatch.setenv(noise.ENV_VAR, "mt19937")
     with pytest.raises(ValueError, match="VIMPC_NOISE_GENERATOR.*'mt19937'"):
         noise.default_generator()

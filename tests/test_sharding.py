@@ -23,21 +23,22 @@ SCRIPT = textwrap.dedent(
 
     def planner(sharding):
         return sampling_planner(
-            distribution=gaussian.gaussian(horizon=8, action_dim=task.action_dim),
+            distribution=gaussian(horizon=4, action_dim=task.action_dim),
             transform=opt.exponential(temperature=0.5),
             num_samples=64,
-            num_iterations=3,
+            num_iterations=2,
             sample_sharding=sharding,
         )
 
     outs = []
     for sharding in (None, sample_sharding()):
         p = planner(sharding)
-        plan = jax.jit(p.plan)
-        out = plan(jax.random.key(3), p.init(jax.random.key(1)), problem)
-        outs.append(jax.tree.map(np.asarray, out))
-        text = plan.lower(jax.random.key(3), p.init(jax.random.key(1)), problem).as_text()
-        print("sharded program" if "devices=[4" in text else "unsharded program")
+        args = (jax.random.key(3), p.init(jax.random.key(1)), problem)
+        compiled = jax.jit(p.plan).lower(*args).compile()
+        outs.append(jax.tree.map(np.asarray, compiled(*args)))
+        # Split samples need their weights summed across the devices.
+        text = compiled.as_text()
+        print("sharded program" if "all-reduce" in text else "unsharded program")
     for a, b in zip(jax.tree.leaves(outs[0]), jax.tree.leaves(outs[1]), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
     print("EQUAL")

@@ -352,6 +352,10 @@ def main() -> int:
                         runs[label].append(rec)
             raw[case] = runs
             summaries.append(summarise(case, runs, load.samples))
+            # Kept after every case, so that an interrupted report loses little.
+            (out / "partial.json").write_text(
+                json.dumps({"summaries": summaries, "records": raw}, indent=1)
+            )
     meta = {
         "started_utc": started.isoformat(timespec="seconds"),
         "command": " ".join(["benchmarks/peers/report.sh", *sys.argv[1:]]),

@@ -4,21 +4,21 @@ Every sampling planner first draws standard-normal base noise ``[N, H, nu]`` fro
 key and only then transforms it (STYLE.md section 4). This module draws that noise
 with one of two generators:
 
-* ``"threefry"``: :func:`jax.random.normal`, JAX's Threefry-2x32 (20 rounds) with
-  the inverse-error-function transform. On the CPU JAX lowers Threefry as a rolled
-  loop, which XLA does not fuse with the rest of the step.
+* ``"threefry"`` (the default): :func:`jax.random.normal`, JAX's Threefry-2x32
+  (20 rounds) with the inverse-error-function transform.
 * ``"philox"``: Philox-4x32-10 (Salmon, Moraes, Dror and Shaw, *Parallel random
   numbers: as easy as 1, 2, 3*, SC 2011, https://doi.org/10.1145/2063384.2063405),
-  written in ``jax.numpy`` so that XLA unrolls and fuses it with the Box-Muller
-  transform into one vectorised loop. Philox-4x32-10 passes TestU01's BigCrush
-  (ibid., table 2); the test suite checks moments, correlations and a chi-square
-  test of the normals and of the raw words.
+  written in ``jax.numpy``, each 32-bit word turned into one normal by the inverse
+  error function. Philox-4x32-10 passes TestU01's BigCrush (ibid., table 2); the
+  test suite checks moments, correlations and chi-square tests of the normals and
+  of the raw words.
 
 Both are pure functions of ``(key, shape, dtype)``: the same under ``jit``,
 ``vmap`` (over keys) and ``lax.scan``. The Philox key is the key's data (two 32-bit
 words; longer keys are folded to two by XOR); the counter of block ``b`` is
-``(b, 0, 0, 0)``, and block ``b``'s four words become four normals through two
-Box-Muller pairs. The two generators give different numbers for the same key.
+``(b, 0, 0, 0)``; for ``B`` blocks the output is word 0 of blocks ``0..B-1``, then
+word 1, word 2 and word 3, cut to the size. The two generators give different
+numbers for the same key.
 
 The generator used when a planner does not name one is :func:`default_generator`:
 the environment variable ``VIMPC_NOISE_GENERATOR`` where it is set, else
@@ -30,6 +30,7 @@ docs/speed.md has the measured speed of both.
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 from collections.abc import Iterator, Sequence
@@ -40,8 +41,8 @@ import jax.numpy as jnp
 from vimpc.types import Array, Key
 
 GENERATORS = ("threefry", "philox")
-#: The generator of planners that name none (docs/speed.md: the faster on the CPU).
-DEFAULT_GENERATOR = "philox"
+#: The generator of planners that name none (docs/speed.md: Philox was not faster).
+DEFAULT_GENERATOR = "threefry"
 ENV_VAR = "VIMPC_NOISE_GENERATOR"
 
 # Philox-4x32 multipliers and Weyl key increments (Salmon et al. 2011, sec. 5.1).
@@ -147,39 +148,57 @@ def bits(key: Key, num_blocks: int) -> list[Array]:
     """The four ``uint32[num_blocks]`` Philox output words of blocks ``0..num_blocks-1``."""
     if num_blocks >= 2**32:
         raise ValueError(f"at most 2**32 - 1 blocks per key, got {num_blocks}")
+    return _bits(key, num_blocks)
+
+
+@functools.partial(jax.jit, static_argnums=(1,))
+def _bits(key: Key, num_blocks: int) -> list[Array]:
     block = jnp.arange(num_blocks, dtype=jnp.uint32)
     zero = jnp.zeros((), jnp.uint32)
     return philox4x32((block, zero, zero, zero), _key_words(key))
 
 
-def _uniform_open(word: Array, dtype) -> Array:
-    """``(0, 1]`` floats from the top 24 bits of uint32 words (safe under ``log``)."""
-    top = (word >> jnp.uint32(8)).astype(jnp.int32)
-    return (top.astype(dtype) + 1) * jnp.asarray(2.0**-24, dtype)
+def _word_normals(word: Array, dtype) -> Array:
+    """Standard normals from uint32 words: ``sqrt(2) erfinv(u)``, ``u`` on 2**24 points.
+
+    ``u = (k + 1/2) 2**-23 - 1`` for the top 24 bits ``k``: symmetric about 0 and
+    inside the open interval (-1, 1), so every value is finite (at most 5.4 sd).
+    """
+    top = (word >> jnp.uint32(8)).astype(jnp.int32).astype(dtype)
+    u = (top + 0.5) * jnp.asarray(2.0**-23, dtype) - 1
+    return jnp.asarray(math.sqrt(2.0), dtype) * jax.lax.erf_inv(u)
 
 
+# Jitted as jax.random's samplers are: called outside a jit (a planner's init), the
+# hundreds of element-wise operations would otherwise each be dispatched on their own.
+@functools.partial(jax.jit, static_argnums=(1, 2))
 def _philox_normal(key: Key, shape: tuple[int, ...], dtype) -> Array:
     size = math.prod(shape)
     if size == 0:
         return jnp.zeros(shape, dtype)
     num_blocks = -(-size // 4)
-    w0, w1, w2, w3 = bits(key, num_blocks)
+    if num_blocks >= 2**32:
+        raise ValueError(f"at most 2**32 - 1 blocks per key, got {num_blocks}")
     compute = jnp.float32 if jnp.finfo(dtype).bits < 32 else dtype
-    # Box-Muller: r = sqrt(-2 log u1), angle 2 pi u2; two normals per pair of words.
-    two_pi = jnp.asarray(2 * math.pi, compute)
-    radius_a = jnp.sqrt(-2 * jnp.log(_uniform_open(w0, compute)))
-    radius_b = jnp.sqrt(-2 * jnp.log(_uniform_open(w2, compute)))
-    angle_a = two_pi * _uniform_open(w1, compute)
-    angle_b = two_pi * _uniform_open(w3, compute)
-    out = jnp.concatenate(
-        [
-            radius_a * jnp.cos(angle_a),
-            radius_a * jnp.sin(angle_a),
-            radius_b * jnp.cos(angle_b),
-            radius_b * jnp.sin(angle_b),
-        ]
+    k0, k1 = _key_words(key)
+
+    def body(carry):
+        count, _ = carry
+        block = jnp.arange(num_blocks, dtype=jnp.uint32)
+        zero = jnp.zeros((), jnp.uint32)
+        words = philox4x32((block, zero, zero, zero), (k0, k1))
+        return count + jnp.uint32(1), tuple(_word_normals(w, compute) for w in words)
+
+    # One trip of a loop whose trip count XLA cannot fold: the four words and their
+    # normals are then computed once, vectorised, in the loop body. Unrolled into the
+    # concatenation below, XLA CPU recomputes the whole block for each word, element by
+    # element (measured 50-100x slower, docs/speed.md).
+    trips = jnp.minimum(k0, jnp.uint32(1)) | jnp.uint32(1)
+    init = tuple(jnp.zeros((num_blocks,), compute) for _ in range(4))
+    _, outs = jax.lax.while_loop(
+        lambda carry: carry[0] < trips, body, (jnp.uint32(0), init)
     )
-    return out[:size].reshape(shape).astype(dtype)
+    return jnp.concatenate(outs)[:size].reshape(shape).astype(dtype)
 
 
 def normal(
@@ -204,4 +223,4 @@ def normal(
     shape = tuple(int(s) for s in shape)
     if name == "threefry":
         return jax.random.normal(key, shape, dtype)
-    return _philox_normal(key, shape, dtype)
+    return _philox_normal(key, shape, jnp.dtype(dtype))

@@ -77,9 +77,7 @@ def test_random_shooting_executes_the_best_sample():
     key = jax.random.key(5)
     controls, state, info = jax.jit(planner.plan)(key, planner.init(None), Quad())
     _, key_iter = jax.random.split(key)
-    noise = np.asarray(
-        base_normal(jax.random.split(key_iter, 4)[0], (num, H, NU))
-    )
+    noise = np.asarray(base_normal(jax.random.split(key_iter, 4)[0], (num, H, NU)))
     samples = np.vectorize(lambda z: math.erf(z / math.sqrt(2.0)))(
         noise.astype(np.float64)
     )

@@ -351,9 +351,7 @@ def test_default_mppi_is_one_em_step_of_a_gaussian_then_resets_sigma():
             key, planner.init(jax.random.key(0)), Quad()
         )
         shifted = planner.shift(state, 1)
-    noise = np.asarray(
-        base_normal(iteration_keys(key)[0], (N, H, NU)), np.float64
-    )
+    noise = np.asarray(base_normal(iteration_keys(key)[0], (N, H, NU)), np.float64)
     samples = list(np.clip(init_std * noise, -1.0, 1.0))
     costs = [float(np.sum((a - TARGET) ** 2)) for a in samples]
     w, mean, std = np_gaussian_em_step(samples, costs, temperature=0.1)
@@ -491,9 +489,7 @@ def test_w_and_w_prime_inside_the_planner(aggregation):
     r1, r2 = _standard()
     with r1, r2:
         _, _, info = jax.jit(planner.plan)(key, planner.init(None), TwoParticles())
-    noise = np.asarray(
-        base_normal(iteration_keys(key)[0], (N, H, NU)), np.float64
-    )
+    noise = np.asarray(base_normal(iteration_keys(key)[0], (N, H, NU)), np.float64)
     cost = np_cost(np.clip(0.5 * noise, -1.0, 1.0))
     costs = np.stack([cost, 3.0 * cost], axis=1)
     if aggregation == "mean_cost":
