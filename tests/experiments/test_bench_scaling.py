@@ -30,3 +30,32 @@ def test_figure_from_records(tmp_path):
     ]
     path = scaling_figure(records, tmp_path / "scaling.png")
     assert path.exists() and path.stat().st_size > 1000
+
+
+def test_cli_scaling_writes_json_and_figure(tmp_path, monkeypatch, capsys):
+    import json
+
+    from vimpc.cli import main
+
+    # Three tiny MPPI points: the command's glue, not its timings.
+    tiny = (("mppi", "N", (8, 16), 8, 4), ("mppi", "H", (4,), 8, 4))
+    monkeypatch.setattr(bench_scaling, "QUICK_SWEEPS", tiny)
+    out = tmp_path / "scaling"
+    code = main(
+        [
+            "bench",
+            "--scaling",
+            "--quick",
+            "--repeats",
+            "5",
+            "--json",
+            "--out",
+            str(out),
+        ]
+    )
+    assert code == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [json.loads(line)["N"] for line in lines] == [8, 16, 8]
+    records = json.loads((out / "scaling.json").read_text())["records"]
+    assert [(r["swept"], r["H"]) for r in records] == [("N", 4), ("N", 4), ("H", 4)]
+    assert (out / "scaling.png").stat().st_size > 1000
