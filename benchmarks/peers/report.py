@@ -262,6 +262,19 @@ def markdown(summaries: list[dict], meta: dict) -> str:
     return "\n".join(lines)
 
 
+def user_args(argv: list[str]) -> list[str]:
+    """The arguments a user gave report.sh (without the interpreters it adds)."""
+    out, skip = [], False
+    for arg in argv:
+        if skip:
+            skip = False
+        elif arg in ("--vimpc-python", "--peers-python"):
+            skip = True
+        else:
+            out.append(arg)
+    return out
+
+
 def git_commit() -> str:
     try:
         out = subprocess.run(
@@ -358,7 +371,7 @@ def main() -> int:
             )
     meta = {
         "started_utc": started.isoformat(timespec="seconds"),
-        "command": " ".join(["benchmarks/peers/report.sh", *sys.argv[1:]]),
+        "command": " ".join(["benchmarks/peers/report.sh", *user_args(sys.argv[1:])]),
         "cpu": cpu_name(),
         "nproc": os.cpu_count(),
         "commit": git_commit(),
