@@ -160,3 +160,23 @@ def test_host_episode_uses_the_warm_planner_at_step_zero():
         episode.actions[1:], np.full((T - 1, 2), 0.2, np.float32)
     )
     assert episode.states.shape == (T + 1, 3) and episode.rewards.shape == (T,)
+
+
+def test_step_info_records_the_heaviest_component_of_each_plan():
+    # A stub whose plan number n puts weight 0.6 on component n % 3: the runner
+    # records that index and its weight at every step.
+    base = stub(0.1)
+
+    def plan(key, state, problem):
+        controls, new_state, info = base.plan(key, state, problem)
+        weights = jnp.full((3,), 0.2).at[state.plans % 3].set(0.6)
+        return controls, new_state, info._replace(component_weights=weights)
+
+    out = control.run_episodes(
+        jax.random.key(0),
+        control.make_controller(base._replace(plan=plan), _task()),
+        num_episodes=E,
+    )
+    want = np.broadcast_to(np.arange(T) % 3, (E, T))
+    np.testing.assert_array_equal(np.asarray(out.info.heaviest), want)
+    np.testing.assert_allclose(np.asarray(out.info.heaviest_weight), 0.6, rtol=1e-6)

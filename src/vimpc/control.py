@@ -49,12 +49,18 @@ class StepInfo(NamedTuple):
         mean_cost: ``[]`` mean planned cost.
         ess: ``[]`` effective sample size of the last iteration.
         num_finite: ``[]`` samples with a finite cost (0: the update was skipped).
+        heaviest: ``[]`` int32, the index of the heaviest component of the plan
+            (``argmax`` of ``PlanInfo.component_weights``: a mixture's component,
+            SV-MPC's particle, the executed one under its MAP action of eq. 24).
+        heaviest_weight: ``[]`` its weight.
     """
 
     best_cost: Array
     mean_cost: Array
     ess: Array
     num_finite: Array
+    heaviest: Array
+    heaviest_weight: Array
 
 
 class Controller(NamedTuple):
@@ -189,7 +195,15 @@ def _episode(
         action, ctrl_state, info = act(key_plan, ctrl_state, state, model)
         next_state = task.dynamics(key_env, state, action)
         cost = task.cost(state, action, next_state)
-        step = StepInfo(info.best_cost, info.mean_cost, info.ess, info.num_finite)
+        heaviest = jnp.argmax(info.component_weights).astype(jnp.int32)
+        step = StepInfo(
+            info.best_cost,
+            info.mean_cost,
+            info.ess,
+            info.num_finite,
+            heaviest,
+            info.component_weights[heaviest],
+        )
         return (ctrl_state, next_state), (next_state, action, cost, step)
 
     carry = (controller.init(key_init), state0)

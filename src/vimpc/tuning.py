@@ -107,16 +107,9 @@ TUNING: dict[str, dict[str, Mapping[str, Any]]] = {
         # collision-free ones, which lambda 0.1 would leave near uniform.
         "mppi": {**_OBSTACLES, "temperature": 0.01},
         "mppi_fixed_cov": {**_OBSTACLES, "temperature": 0.01},
-        # More elites and fewer EM steps per MPC step, so the components keep
-        # their routes until the per-step reset of pi (alg. 2, l. 12); executing
-        # the best-scoring component keeps the closed loop on one route.
-        "paets": {
-            "num_samples": 1000,
-            "num_iterations": 2,
-            "init_std": 0.5,
-            "elite_fraction": 0.3,
-            "selection": "best",
-        },
+        # Table 4's budget (500 samples x 5 iterations, 10 % elites) at std 0.5;
+        # executing the best-scoring component keeps the closed loop on one route.
+        "paets": {**_OBSTACLES, "selection": "best"},
         # The same sample budget, drawn uniformly.
         "random_shooting": {"num_samples": 500, "num_iterations": 5},
         # 1000 particles, proposal std 0.5, temperature 0.05.

@@ -186,3 +186,25 @@ def test_gaussian_has_one_component(key):
     np.testing.assert_array_equal(g.component_weights(params), np.ones(1))
     np.testing.assert_array_equal(g.component_means(params), params.mean[None])
     assert g.num_components == 1
+
+
+def test_min_weight_keeps_a_starved_component_where_it_was(key):
+    # Component 1 sits far from every sample (log eta about -144 for each), so eq.
+    # (30) gives it N_m ~ e^-144: without min_weight its omega still normalises to
+    # 1 and pulls its mean onto the samples; with min_weight it is empty and stays.
+    means = jnp.stack([jnp.zeros((H, NU)), jnp.full((H, NU), 3.0)])
+    params = MixtureParams(
+        jnp.log(jnp.array([0.5, 0.5])), means, jnp.full((2, H, NU), 0.5)
+    )
+    a = jax.random.normal(key, (32, H, NU)) * 0.5
+    log_w = jax.nn.log_softmax(-jnp.sum(a**2, axis=(1, 2)))
+    pi0, moved, var0 = em_step(params, a, log_w)
+    assert float(pi0[1]) < -100.0
+    assert float(jnp.max(moved[1])) < 2.0  # jumped onto the samples
+    pi1, kept, var1 = em_step(params, a, log_w, min_weight=1e-30)
+    np.testing.assert_allclose(kept[1], means[1])
+    np.testing.assert_allclose(var1[1], 0.25)
+    assert float(pi1[1]) == -np.inf and float(pi1[0]) == pytest.approx(0.0, abs=1e-6)
+    # The component that keeps its mass is updated exactly as without the option.
+    np.testing.assert_allclose(kept[0], moved[0], rtol=1e-6)
+    np.testing.assert_allclose(var1[0], var0[0], rtol=1e-6)

@@ -216,3 +216,37 @@ def test_svmpc_rows_get_two_proportion_p_values_against_the_baselines():
     assert p["mppi"] == pytest.approx(2 * (1 - 0.5 * (1 + math.erf(z / math.sqrt(2)))))
     assert p["cem"] == pytest.approx(1.0)
     assert "p_value_vs" not in rows[1] and "p_value_vs" not in rows[2]
+
+
+def test_pooled_seeds_are_the_runs_of_each_seed_side_by_side(tmp_path):
+    # Two seeds of one trial each, 3 steps of the CEM row: the pooled trials are the
+    # single-seed runs in order, and the map's fields reach the task.
+    from vimpc.experiments.svmpc_table6 import run_table6
+
+    fields = {"episode_length": 3, "wall": 10.8}
+    pooled = run_table6(
+        num_trials=1,
+        seeds=(0, 1),
+        only=("cem",),
+        task_fields=fields,
+        out_dir=tmp_path / "pooled",
+        save_trials=True,
+    )
+    row = pooled["rows"][0]
+    assert (row["trials"], row["seeds"], pooled["task_fields"]) == (2, [0, 1], fields)
+    saved = np.load(tmp_path / "pooled" / "trials_cem.npz")
+    assert saved["states"].shape == (2, 4, 4)
+    np.testing.assert_array_equal(saved["seed"], [0, 1])
+    assert saved["heaviest"].shape == (2, 3)
+    for index, seed in enumerate((0, 1)):
+        alone = run_table6(
+            num_trials=1,
+            seed=seed,
+            only=("cem",),
+            task_fields=fields,
+            out_dir=tmp_path / f"s{seed}",
+            save_trials=True,
+        )
+        assert alone["rows"][0]["trials"] == 1
+        one = np.load(tmp_path / f"s{seed}" / "trials_cem.npz")
+        np.testing.assert_array_equal(one["states"][0], saved["states"][index])

@@ -15,6 +15,7 @@ keeps the mixture from collapsing onto one mode.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
@@ -51,7 +52,11 @@ def component_log_probs(params: MixtureParams, controls: Array) -> Array:
 
 
 def em_step(
-    params: MixtureParams, controls: Array, log_weights: Array
+    params: MixtureParams,
+    controls: Array,
+    log_weights: Array,
+    *,
+    min_weight: float = 0.0,
 ) -> tuple[Array, Array, Array]:
     """One weighted EM step, eq. (29)-(33), without smoothing or floors.
 
@@ -59,25 +64,35 @@ def em_step(
         params: the mixture that drew the samples.
         controls: ``[N, H, nu]`` samples.
         log_weights: ``[N]`` normalised log-weights ``log w_k``.
+        min_weight: a component whose new weight ``pi_m = N_m / sum N`` is below
+            this counts as empty (``N_m = 0``).
 
     Returns:
-        ``(log_pi[M], means[M, H, nu], vars[M, H, nu])``; a component with
-        ``N_m = 0`` gets ``log_pi = -inf`` and keeps its old mean and variance.
+        ``(log_pi[M], means[M, H, nu], vars[M, H, nu])``; an empty component
+        (``N_m = 0``, or ``pi_m < min_weight``) gets ``log_pi = -inf`` and keeps its
+        old mean and variance (eq. 31-32 are 0 / 0 for it).
     """
     joint = component_log_probs(params, controls)  # [M, N]
     log_eta = joint - jax.nn.logsumexp(joint, axis=0, keepdims=True)  # eq. (29)
     log_eta = jnp.where(jnp.isfinite(log_eta), log_eta, -jnp.inf)
     log_unnorm = log_eta + log_weights[None]
     log_n = jax.nn.logsumexp(log_unnorm, axis=1)  # log N_m, eq. (30)
+    log_pi = log_n - jax.nn.logsumexp(log_n)  # eq. (33)
     alive = jnp.isfinite(log_n)
+    if min_weight > 0:
+        alive = alive & (log_pi >= math.log(min_weight))
     omega = jnp.exp(log_unnorm - jnp.where(alive, log_n, 0.0)[:, None])
     omega = jnp.where(alive[:, None], omega, 0.0)
     means = jnp.einsum("mk,khu->mhu", omega, controls)  # eq. (31)
     var = jnp.einsum("mk,mkhu->mhu", omega, (controls[None] - means[:, None]) ** 2)
     means = jnp.where(alive[:, None, None], means, params.means)
     var = jnp.where(alive[:, None, None], var, params.stds**2)
-    log_pi = log_n - jax.nn.logsumexp(log_n)  # eq. (33)
-    return jnp.where(alive, log_pi, -jnp.inf), means, var
+    log_pi = jnp.where(alive, log_pi, -jnp.inf)
+    if min_weight > 0:
+        # Renormalise over the components left (none left: all -inf, as before).
+        total = jax.nn.logsumexp(log_pi)
+        log_pi = jnp.where(jnp.isfinite(total), log_pi - total, log_pi)
+    return log_pi, means, var
 
 
 def mixture(
@@ -93,6 +108,7 @@ def mixture(
     random_init: bool | str | None = None,
     selection: str = "heaviest",
     component_sampling: str = "systematic",
+    min_weight: float = 0.0,
 ) -> Distribution:
     """A Gaussian mixture with M components (VIMPC(*, 'GMM(M=*)', *)).
 
@@ -114,6 +130,9 @@ def mixture(
         component_sampling: how samples are allotted to components:
             ``"systematic"`` (counts proportional to pi, one random offset; default)
             or ``"categorical"`` (independent draws from pi, as in the paper's text).
+        min_weight: an updated component weight below this empties the component
+            (:func:`em_step`): its weight becomes 0 and it keeps its mean and
+            spread until the reset of pi at the next MPC step.
 
     Returns:
         The distribution.
@@ -164,7 +183,9 @@ def mixture(
     def update(
         params: MixtureParams, controls: Array, log_weights: Array
     ) -> MixtureParams:
-        log_pi, means, var = em_step(params, controls, log_weights)
+        log_pi, means, var = em_step(
+            params, controls, log_weights, min_weight=min_weight
+        )
         means = smoothing * params.means + (1 - smoothing) * means
         var = smoothing * params.stds**2 + (1 - smoothing) * var
         return MixtureParams(log_pi, means, jnp.maximum(jnp.sqrt(var), std_min))

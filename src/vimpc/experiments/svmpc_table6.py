@@ -235,6 +235,9 @@ def run_table6(
     num_trials: int | None = None,
     only: tuple[str, ...] | None = None,
     action_noise_std: float = 0.0,
+    seeds: tuple[int, ...] | None = None,
+    task_fields: dict[str, Any] | None = None,
+    save_trials: bool = False,
 ) -> dict[str, Any]:
     """``vimpc reproduce svmpc-table6``: table 6 of Lambert et al. (25 trials).
 
@@ -243,21 +246,28 @@ def run_table6(
         out_dir: where ``results.json`` is written.
         seed: PRNG seed.
         overrides: extra SV-MPC settings (e.g. ``{"kernel": "time_factorised"}``).
-        num_trials: override the trial count.
+        num_trials: override the trial count (per seed with ``seeds``).
         only: run just these row labels (the others are left out).
         action_noise_std: sample the executed control around the plan (alg. 1).
+        seeds: run ``num_trials`` trials under each of these seeds and pool them
+            (``(0, 1, 2, 3)`` with 25 trials: 100 per row); overrides ``seed``.
+        task_fields: ``planar_nav`` fields, e.g. ``{"wall": 10.8}`` for the walled
+            map.
+        save_trials: also write ``trials_<label>.npz`` per row: the states, the
+            success and crash of every trial, its seed, and per step the index
+            and weight of the heaviest particle (the executed one under MAP).
 
     Returns:
         ``{"rows": [...], "figures": [...]}``.
     """
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    task = make_task("planar_nav")
+    task = make_task("planar_nav", **(task_fields or {}))
     trials = num_trials or (4 if quick else 25)
+    seed_list = tuple(seeds) if seeds is not None else (seed,)
     bound = episode_cost_lower_bound(task)
     rows = []
     total_start = time.perf_counter()
-    key = jax.random.key(seed)
     configs = [c for c in table6_configs(quick) if only is None or c[0] in only]
     progress.set_total(len(configs))
     for label, name, extra in configs:
@@ -273,11 +283,32 @@ def run_table6(
             warm = tuned_planner(task, name, warm_settings)
         start = time.perf_counter()
         # Every row sees the same trial keys (common random numbers).
-        episodes = closed_loop(
-            key, task, planner, warm, trials, task.episode_length, action_noise_std
-        )
+        runs = [
+            closed_loop(
+                jax.random.key(s),
+                task,
+                planner,
+                warm,
+                trials,
+                task.episode_length,
+                action_noise_std,
+            )
+            for s in seed_list
+        ]
+        episodes = jax.tree.map(lambda *a: np.concatenate(a, axis=0), *runs)
         states, costs = np.asarray(episodes.states), np.asarray(episodes.costs)
         wall = time.perf_counter() - start
+        crashed = np.asarray(jax.vmap(task.crashed)(jnp.asarray(states)))
+        if save_trials:
+            np.savez_compressed(
+                out_dir / f"trials_{label}.npz",
+                states=states,
+                success=np.asarray(episodes.success),
+                crashed=crashed,
+                seed=np.repeat(np.asarray(seed_list), trials),
+                heaviest=np.asarray(episodes.info.heaviest),
+                heaviest_weight=np.asarray(episodes.info.heaviest_weight),
+            )
         final_dist = np.linalg.norm(
             states[:, -1, :2] - np.asarray(task.goal)[None], axis=1
         )
@@ -285,13 +316,14 @@ def run_table6(
             "label": label,
             **trial_stats(
                 success=np.asarray(episodes.success),
-                crashed=np.asarray(jax.vmap(task.crashed)(jnp.asarray(states))),
+                crashed=crashed,
                 costs=costs,
                 arrival=first_arrival(task, states),
                 final_dist=final_dist,
             ),
             "cost_lower_bound": bound,
-            "trials": int(trials),
+            "trials": int(trials * len(seed_list)),
+            "seeds": list(seed_list),
             "wall_s": wall,
             "settings": scalar_settings({**defaults, **settings}),
             "paper": PAPER_TABLE6[label],
@@ -307,6 +339,7 @@ def run_table6(
     result = {
         "name": "svmpc-table6",
         "quick": quick,
+        "task_fields": dict(task_fields or {}),
         "rows": rows,
         "figures": [],
         "cost_lower_bound": bound,

@@ -498,8 +498,11 @@ def paets(
     kappa: float = 0.5,
     num_samples: int = 500,
     num_iterations: int = 5,
+    optimality: str = "CEM",
     elite_fraction: float = 0.1,
     num_elites: int | None = None,
+    temperature: float = 0.1,
+    normalize: bool = True,
     init_std: float = 0.5,
     std_min: float = 1e-3,
     smoothing: float = 0.0,
@@ -507,6 +510,9 @@ def paets(
     selection: str = "heaviest",
     aggregation: str = "mean_cost",
     include_nominal: bool = False,
+    random_init: bool | str | None = None,
+    component_sampling: str = "systematic",
+    min_weight: float = 0.0,
 ) -> Planner:
     """PaETS: VIMPC('CEM', 'GMM(M=5)', True), κ = 0.5 (table 4).
 
@@ -517,8 +523,13 @@ def paets(
         kappa: κ >= 0, the weight of the normalised entropy bonus (eq. 35-36).
         num_samples: K, sequences per iteration.
         num_iterations: U, iterations per MPC step.
-        elite_fraction: e, the share of samples kept.
-        num_elites: the elite count (overrides ``elite_fraction``).
+        optimality: ``"CEM"`` (sec. 5.1, the default) or ``"MPPI"``,
+            VIMPC('MPPI', 'GMM(M)', True) of the paper's app. E (fig. 8); the other
+            names of table 1 work too.
+        elite_fraction: e, the share of samples kept (CEM).
+        num_elites: the elite count (overrides ``elite_fraction``; CEM).
+        temperature: λ (MPPI).
+        normalize: the min-max cost normalisation of eq. (34) (MPPI).
         init_std: initial (and reset) standard deviation (normalised units).
         std_min: floor of the updated standard deviations.
         smoothing: share of the old parameters kept in the EM update (eq. 29-33
@@ -530,6 +541,13 @@ def paets(
             samples).
         aggregation: ``"mean_cost"`` (W') or ``"mean_likelihood"`` (W).
         include_nominal: evaluate the executed sequence as sample 0.
+        random_init: the initial means (alg. 2, l. 4): white noise of std
+            ``init_std`` (default, ``True`` when M > 1) or ``"heading"`` (one random
+            constant control per component); see :func:`vimpc.distributions.mixture`.
+        component_sampling: ``"systematic"`` or ``"categorical"`` allotment of the
+            samples to the components.
+        min_weight: an updated component weight below this empties the component
+            until the next reset of pi (:func:`vimpc.distributions.mixture.em_step`).
 
     Returns:
         The planner.
@@ -544,8 +562,17 @@ def paets(
             smoothing=smoothing,
             fill=fill,
             selection=selection,
+            random_init=random_init,
+            component_sampling=component_sampling,
+            min_weight=min_weight,
         ),
-        transform=opt.elites(num_elites=num_elites, elite_fraction=elite_fraction),
+        transform=make_transform(
+            optimality,
+            temperature=temperature,
+            normalize=normalize,
+            elite_fraction=elite_fraction,
+            num_elites=num_elites,
+        ),
         num_samples=num_samples,
         num_iterations=num_iterations,
         kappa=kappa,
