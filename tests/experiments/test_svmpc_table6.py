@@ -218,6 +218,7 @@ def test_svmpc_rows_get_two_proportion_p_values_against_the_baselines():
     assert "p_value_vs" not in rows[1] and "p_value_vs" not in rows[2]
 
 
+@pytest.mark.slow
 def test_pooled_seeds_are_the_runs_of_each_seed_side_by_side(tmp_path):
     # Two seeds of one trial each, 3 steps of the CEM row: the pooled trials are the
     # single-seed runs in order, and the map's fields reach the task.
