@@ -49,12 +49,18 @@ class StepInfo(NamedTuple):
         mean_cost: ``[]`` mean planned cost.
         ess: ``[]`` effective sample size of the last iteration.
         num_finite: ``[]`` samples with a finite cost (0: the update was skipped).
+        heaviest: ``[]`` int32, the index of the heaviest component of the plan
+            (``argmax`` of ``PlanInfo.component_weights``: a mixture's component,
+            SV-MPC's particle, the executed one under its MAP action of eq. 24).
+        heaviest_weight: ``[]`` its weight.
     """
 
     best_cost: Array
     mean_cost: Array
     ess: Array
     num_finite: Array
+    heaviest: Array
+    heaviest_weight: Array
 
 
 class Controller(NamedTuple):
@@ -171,11 +177,19 @@ def _step_info(info: Any) -> StepInfo:
     A policy (``vimpc.rl.sac.policy_controller``) reports only ``num_finite``.
     """
     nan = jnp.full((), jnp.nan, jnp.float32)
+    weights = getattr(info, "component_weights", None)
+    if weights is None:
+        heaviest, heaviest_weight = jnp.zeros((), jnp.int32), nan
+    else:
+        heaviest = jnp.argmax(weights).astype(jnp.int32)
+        heaviest_weight = weights[heaviest]
     return StepInfo(
         getattr(info, "best_cost", nan),
         getattr(info, "mean_cost", nan),
         getattr(info, "ess", nan),
         info.num_finite,
+        heaviest,
+        heaviest_weight,
     )
 
 
