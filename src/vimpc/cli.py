@@ -331,7 +331,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     # Builds the task (a MODULE:NAME reference is loaded and checked here) and the
     # planner, so that bad input fails before any output.
     task, _ = _make(task_spec, args.planner, settings)
-    if not task.is_jax and args.env is None:
+    # Simulator tasks whose planner plans with the simulator itself run here too.
+    oracle = getattr(task, "oracle_planning", False)
+    if not task.is_jax and args.env is None and not oracle:
         raise UsageError(
             f"task {task_spec!r} runs on a simulator with a learned model; use 'vimpc train'"
         )
@@ -350,7 +352,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     # The run's warnings are printed as one line each (others keep their filters).
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", NonFiniteCostWarning)
-        if args.env is None:
+        if task.is_jax:
             length = task.episode_length
             bar = progress.Bar(
                 f"run: {args.episodes} episodes of {title}", total=length, unit="step"
@@ -555,6 +557,64 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_render(args: argparse.Namespace) -> int:
+    """``vimpc render``: one episode of a MuJoCo task as a ``.gif`` or ``.mp4``."""
+    task_spec, settings = resolve_settings(args.task, args.planner, args.set)
+    try:
+        from vimpc.experiments.render import check_renderable
+        from vimpc.plotting.video import check_video_path
+
+        check_video_path(args.out)
+    except ImportError as err:
+        raise UsageError(
+            f"vimpc render needs matplotlib and mujoco ({err}); pip install "
+            "'vimpc[plot,mujoco]'"
+        ) from None
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    task, _ = _make(task_spec, args.planner, settings)
+    try:
+        check_renderable(task)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    prepare_out(Path(args.out).parent if Path(args.out).parent != Path() else ".")
+    from vimpc.experiments.render import render_episode
+
+    with progress.Bar(
+        f"render: {args.planner} on {task.name}",
+        total=task.episode_length,
+        unit="step",
+    ) as bar:
+        try:
+            result = render_episode(
+                task_spec,
+                args.planner,
+                args.out,
+                seed=args.seed,
+                overrides=settings,
+                width=args.width,
+                height=args.height,
+                camera=args.camera,
+                progress_fn=bar.update,
+            )
+        except ImportError as err:
+            raise UsageError(
+                f"vimpc render needs the mujoco package ({err}); pip install "
+                "'vimpc[mujoco]'"
+            ) from None
+        except RuntimeError as err:
+            raise RunFailedError(str(err)) from None
+    if args.json:
+        print(dumps(result))
+    else:
+        print(
+            f"{args.planner} on {result['task']}: {result['frames']} frames, return "
+            f"{result['episode_return']:.3g}, rendered with MUJOCO_GL="
+            f"{result['mujoco_gl']}; video in {result['out']}"
+        )
+    return 0
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """``vimpc reproduce NAME``: a paper table or figure beside the paper's numbers."""
     from vimpc.experiments import reproduce
@@ -746,6 +806,27 @@ def build_parser() -> argparse.ArgumentParser:
         p, out="folder for the results (default runs/reproduce/NAME)", json=True
     )
 
+    p = sub.add_parser(
+        "render", help="one episode of a MuJoCo task as a video (.gif or .mp4)"
+    )
+    p.add_argument("--task", required=True, help="a MuJoCo task (vimpc list)")
+    p.add_argument("--planner", required=True, help="a planner (vimpc list)")
+    p.add_argument(
+        "--out", required=True, metavar="FILE", help="the video, FILE.gif or FILE.mp4"
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="a planner setting or a task field (task.FIELD), repeatable",
+    )
+    p.add_argument("--width", type=positive_type, default=480, help="pixels (480)")
+    p.add_argument("--height", type=positive_type, default=360, help="pixels (360)")
+    p.add_argument(
+        "--camera", default=None, help="a camera of the model (default: its first)"
+    )
+    _add_common(p, out=None, json=True)
+
     p = sub.add_parser("bench", help="speed suites")
     p.add_argument(
         "--only", metavar="NAME", default=None, help="run only this case (vimpc list)"
@@ -774,6 +855,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "plan": cmd_plan,
     "demo": cmd_demo,
     "reproduce": cmd_reproduce,
+    "render": cmd_render,
     "bench": cmd_bench,
 }
 

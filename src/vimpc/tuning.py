@@ -95,6 +95,84 @@ _MOTION_SVMPC = {"num_particles": 8, "samples_per_particle": 32, "noise_std": 0.
 _CARTPOLE = {"num_samples": 100, "num_iterations": 5, "init_std": 1.0}
 _CARTPOLE_SVMPC = {"samples_per_particle": 100, "num_iterations": 5, "init_std": 1.0}
 
+
+def _lambert_k(
+    *, particles: int, per_particle: int, samples: int, sigma: float, **svmpc: Any
+) -> dict[str, dict[str, Any]]:
+    """Every planner at the budget of one column of Lambert et al.'s table 3.
+
+    SV-MPC: ``particles`` x ``per_particle`` samples with its ``svmpc`` settings;
+    MPPI and CEM: ``samples`` sequences, one iteration per step, sampling std
+    ``sigma`` (normalised units), CEM with fixed spread and 10 % elites; the other
+    planners get the same sample budget.
+    """
+    alpha = svmpc["temperature"]
+    sv = {
+        "num_particles": particles,
+        "samples_per_particle": per_particle,
+        "noise_std": sigma,
+        "prior_std": sigma,
+        "init_std": sigma,
+        "elite_fraction": 0.1,
+        **svmpc,
+    }
+    iterations = svmpc.get("num_iterations", 1)
+    others = {"num_samples": samples, "num_iterations": iterations, "init_std": sigma}
+    mppi = {**others, "temperature": alpha, "normalize": False}
+    return {
+        "svmpc": sv,
+        "svmpc_plc": {k: v for k, v in sv.items() if k != "temperature"},
+        "mppi_fixed_cov": mppi,
+        "mppi": mppi,
+        "cem": {
+            **others,
+            "elite_fraction": 0.1,
+            "update_std": False,
+            "smoothing": 0.0,
+        },
+        "prop_cem": others,
+        "cmaes": others,
+        "pets": others,
+        "paets": others,
+        "random_shooting": {"num_samples": samples, "num_iterations": iterations},
+        "smc_sir": {"num_samples": samples},
+        "smc_sis": {"num_samples": samples},
+        # SV-TrajOpt differentiates the model: a simulator task raises a clear
+        # error (vimpc.models.mujoco.NO_GRADIENT); one iteration like the rest.
+        "svtrajopt": {"num_iterations": 1},
+    }
+
+
+# Table 3 of Lambert et al. 2020, "Manipulation": H = 64, 25 warm-start
+# iterations, one per step, sigma^2 = 0.25 (controls in rad/s = normalised
+# units), SV-MPC m = 4 x 32 samples, epsilon = 0.1, EU; MPPI and CEM 128 samples,
+# alpha = 0.1 (temperature 10 on raw costs), elites 10 %.
+_ARM7 = _lambert_k(
+    particles=4,
+    per_particle=32,
+    samples=128,
+    sigma=0.5,
+    temperature=10.0,
+    step_size=0.1,
+    kernel_normalisation="kernel_sum",
+    num_iterations=1,
+    warmstart_iterations=25,
+)
+# Table 3, "Stoch. HalfCheetah": H = 30, 20 warm-start iterations, 5 per step,
+# sigma^2 = 1, SV-MPC m = 5 x 32 samples, epsilon = 1, EU or PLC; MPPI and CEM 160
+# samples, alpha = 1, elites 10 %.
+_STOCHASTIC_CHEETAH = _lambert_k(
+    particles=5,
+    per_particle=32,
+    samples=160,
+    sigma=1.0,
+    temperature=1.0,
+    step_size=1.0,
+    kernel_normalisation="kernel_sum",
+    num_iterations=5,
+    warmstart_iterations=20,
+)
+
 TUNING: dict[str, dict[str, Mapping[str, Any]]] = {
     "pointmass_obstacles": {
         # 500 samples x 5 iterations at std 0.5 in normalised units.
@@ -246,6 +324,9 @@ TUNING: dict[str, dict[str, Mapping[str, Any]]] = {
     "ant": _locomotion(),
     "hopper": _locomotion(),
     "walker2d": _locomotion(),
+    # Lambert et al.'s manipulation and stochastic HalfCheetah (table 3).
+    "arm7_reach": _ARM7,
+    "stochastic_halfcheetah": _STOCHASTIC_CHEETAH,
     # Gymnasium environments (vimpc.tasks.gym_env), named by their env id.
     "Pendulum-v1": {
         # 20 steps (1 s; mbrl-lib: 15): from some random starts hanging down a

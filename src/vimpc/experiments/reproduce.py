@@ -23,6 +23,8 @@ REPRODUCTIONS: dict[str, str] = {
     "pets-cartpole": "vimpc.experiments.pets_cartpole:pets_cartpole",
     "paets-locomotion": "vimpc.experiments.paets_locomotion:paets_locomotion",
     "svmpc-table6": "vimpc.experiments.svmpc_table6:run_table6",
+    "svmpc-arm": "vimpc.experiments.svmpc_arm:run_arm",
+    "svmpc-halfcheetah": "vimpc.experiments.svmpc_halfcheetah:run_halfcheetah",
     "svtrajopt-fig5": "vimpc.experiments.svtrajopt_fig5:run_fig5",
     "smcp-toy": "vimpc.experiments.smcp_toy:run",
 }

@@ -11,13 +11,17 @@ torque range widened from [-1, 1] to [-5, 5]. This module is the only place outs
   normalised action ``u`` in [-1, 1] applies the torque ``action_scale * u``;
 * :class:`MujocoModel`: the same simulator as a batched :class:`vimpc.types.Model`
   (oracle planner), through ``jax.pure_callback``: each planning step's rows are
-  simulated in one call of ``mujoco.rollout`` (native, multithreaded).
+  simulated in one call of ``mujoco.rollout`` (native, multithreaded);
+* :class:`MjcfEnv` and :class:`MjcfModel`: the same pair for a model read from an
+  MJCF file (the arm of ``arm7_reach``), with ``state = (qpos, qvel)`` and the
+  normalised action mapped affinely onto each actuator's ``ctrlrange``.
 """
 
 from __future__ import annotations
 
 import functools
 import os
+import pathlib
 
 import equinox as eqx
 import jax
@@ -54,6 +58,21 @@ class MujocoEnv:
         self.action_scale = float(action_scale)
         self.qpos_drop = int(qpos_drop)
         _widen(self.env.model, self.action_scale)
+
+    @property
+    def model(self):
+        """The ``mujoco.MjModel`` (for rendering)."""
+        return self.env.model
+
+    @property
+    def data(self):
+        """The ``mujoco.MjData`` of the current state (for rendering)."""
+        return self.env.data
+
+    @property
+    def frame_skip(self) -> int:
+        """Physics steps per control period."""
+        return int(self.env.frame_skip)
 
     @property
     def state_dim(self) -> int:
@@ -161,6 +180,35 @@ def simulate_batch(
     ).astype(np.float32)
 
 
+#: Raised when a planner differentiates through the host simulator.
+NO_GRADIENT = (
+    "the MuJoCo simulator model has no gradients (it runs on the host through "
+    "mujoco.rollout); use a sampling planner, not svtrajopt or gradient='autodiff'"
+)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def host_step(fn, states: Array, actions: Array) -> Array:
+    """``fn(states, actions)`` on the host (``jax.pure_callback``), same shape as states.
+
+    Differentiating it raises a ValueError (:data:`NO_GRADIENT`) at trace time
+    rather than JAX's generic callback error.
+    """
+    return jax.pure_callback(
+        fn,
+        jax.ShapeDtypeStruct(states.shape, states.dtype),
+        states,
+        actions,
+        vmap_method="sequential",
+    )
+
+
+@host_step.defjvp
+def _host_step_jvp(fn, primals, tangents):
+    del fn, primals, tangents
+    raise ValueError(NO_GRADIENT)
+
+
 class MujocoModel(eqx.Module):
     """The MuJoCo simulator as a batched model (the oracle of the locomotion tasks).
 
@@ -191,10 +239,300 @@ class MujocoModel(eqx.Module):
         fn = functools.partial(
             simulate_batch, self.env_id, self.action_scale, self.qpos_drop
         )
-        return jax.pure_callback(
-            fn,
-            jax.ShapeDtypeStruct(states.shape, states.dtype),
-            states,
-            actions,
-            vmap_method="sequential",
+        return host_step(fn, states, actions)
+
+
+def load_mjcf(path: str):
+    """The compiled ``mujoco.MjModel`` of the MJCF file ``path`` (cached per path).
+
+    Raises:
+        ValueError: the file does not exist, MuJoCo cannot compile it or the
+            mujoco package is missing (one line naming the file).
+    """
+    resolved = pathlib.Path(path).expanduser()
+    if not resolved.is_file():
+        raise ValueError(f"MuJoCo model file {str(path)!r} does not exist")
+    return _compile_mjcf(str(resolved.resolve()))
+
+
+@functools.lru_cache(maxsize=8)
+def _compile_mjcf(path: str):
+    try:
+        import mujoco
+    except ImportError:
+        raise ValueError(
+            f"MuJoCo model file {path!r} needs the mujoco package; pip install "
+            "'vimpc[mujoco]'"
+        ) from None
+    try:
+        return mujoco.MjModel.from_xml_path(path)
+    except ValueError as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else "error"
+        raise ValueError(
+            f"MuJoCo model file {path!r} could not be loaded: {first}"
+        ) from None
+
+
+@functools.lru_cache(maxsize=8)
+def _mjcf_workspace(path: str, num_threads: int):
+    # As _rollout_workspace, for a model read from a file.
+    import mujoco
+
+    model = load_mjcf(path)
+    datas = [mujoco.MjData(model) for _ in range(num_threads)]
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    template = np.empty(mujoco.mj_stateSize(model, spec), np.float64)
+    mujoco.mj_getState(model, mujoco.MjData(model), template, spec)
+    qpos_at = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_TIME)
+    return datas, template, qpos_at
+
+
+def mjcf_controls(model, actions: np.ndarray) -> np.ndarray:
+    """Actuator controls of normalised ``actions[..., nu]``: [-1, 1] onto ``ctrlrange``.
+
+    ``low (1 - t) + high t`` with ``t = (clip(u) + 1) / 2``, exact at both ends.
+    """
+    low, high = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]
+    fraction = 0.5 * (np.clip(np.asarray(actions, np.float64), -1.0, 1.0) + 1.0)
+    return low * (1.0 - fraction) + high * fraction
+
+
+def simulate_mjcf(
+    path: str,
+    frame_skip: int,
+    states: np.ndarray,
+    actions: np.ndarray,
+    *,
+    num_threads: int | None = None,
+) -> np.ndarray:
+    """Next states ``[R, nq + nv]`` of ``states[R, nq + nv]`` under ``actions[R, nu]``.
+
+    One call of ``mujoco.rollout`` for all rows, ``frame_skip`` physics steps each
+    with the control held, from ``(qpos, qvel) = state``. Every row starts with a
+    zero constraint warm start, so a row's result does not depend on which row the
+    same thread simulated before it: the same batch gives the same states.
+
+    Raises:
+        ValueError: states or actions of the wrong shape (the model file named).
+    """
+    from mujoco import rollout
+
+    model = load_mjcf(path)
+    nq, nv, nu = model.nq, model.nv, model.nu
+    states = np.asarray(states, np.float64)
+    if states.ndim != 2 or states.shape[1] != nq + nv:
+        raise ValueError(
+            f"states must have shape [R, {nq + nv}] for {path}, got {states.shape}"
         )
+    actions = np.asarray(actions, np.float64)
+    if actions.shape != (states.shape[0], nu):
+        raise ValueError(
+            f"actions must have shape [{states.shape[0]}, {nu}] for {path} ({nu} "
+            f"actuators), got {actions.shape}"
+        )
+    num = states.shape[0]
+    if num == 0:
+        return np.zeros((0, nq + nv), np.float32)
+    threads = _num_threads() if num_threads is None else max(1, int(num_threads))
+    datas, template, qpos_at = _mjcf_workspace(
+        str(pathlib.Path(path).expanduser().resolve()), threads
+    )
+    initial = np.tile(template, (num, 1))
+    initial[:, qpos_at : qpos_at + nq + nv] = states
+    control = np.repeat(mjcf_controls(model, actions)[:, None, :], frame_skip, axis=1)
+    out, _ = rollout.rollout(
+        model,
+        datas[: min(threads, num)],
+        initial,
+        control,
+        nstep=frame_skip,
+        initial_warmstart=np.zeros((num, nv)),
+    )
+    return out[:, -1, qpos_at : qpos_at + nq + nv].astype(np.float32)
+
+
+class MjcfEnv:
+    """A MuJoCo model from an MJCF file as a host environment (no termination).
+
+    Each step holds the control for ``frame_skip`` physics steps from a zero
+    constraint warm start, exactly as :func:`simulate_mjcf` does for one row.
+
+    Args:
+        path: the MJCF file.
+        frame_skip: physics steps per control period.
+        initial_qpos: the start configuration ``[nq]`` (at rest); None: the
+            model's ``qpos0``.
+    """
+
+    def __init__(
+        self,
+        path: str,
+        *,
+        frame_skip: int,
+        initial_qpos: tuple[float, ...] | None = None,
+    ):
+        import mujoco
+
+        self.model = load_mjcf(path)
+        self.data = mujoco.MjData(self.model)
+        self.frame_skip = int(frame_skip)
+        self.initial_qpos = (
+            self.model.qpos0.copy()
+            if initial_qpos is None
+            else np.asarray(initial_qpos, np.float64)
+        )
+        if self.initial_qpos.shape != (self.model.nq,):
+            raise ValueError(
+                f"initial_qpos must have {self.model.nq} entries for {path}, got "
+                f"{self.initial_qpos.shape}"
+            )
+
+    def state(self) -> np.ndarray:
+        """The current state ``(qpos, qvel)``, float32."""
+        return np.concatenate([self.data.qpos, self.data.qvel]).astype(np.float32)
+
+    def reset(self, key: Key) -> np.ndarray:
+        """The start configuration at rest (deterministic: ``key`` is unused)."""
+        import mujoco
+
+        del key
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = self.initial_qpos
+        mujoco.mj_forward(self.model, self.data)
+        return self.state()
+
+    def step(self, key: Key, action: np.ndarray) -> np.ndarray:
+        """Hold the control of the normalised ``action`` for one period; next state."""
+        import mujoco
+
+        del key
+        self.data.ctrl[:] = mjcf_controls(self.model, action)
+        self.data.qacc_warmstart[:] = 0.0
+        for _ in range(self.frame_skip):
+            mujoco.mj_step(self.model, self.data)
+        return self.state()
+
+
+class MjcfModel(eqx.Module):
+    """An MJCF model as a batched simulator model (:func:`simulate_mjcf` on the host).
+
+    Attributes:
+        path: static MJCF file.
+        frame_skip: static physics steps per control period.
+    """
+
+    path: str = eqx.field(static=True)
+    frame_skip: int = eqx.field(static=True, default=1)
+
+    def init_rollout(self, key: Key, num_rows: int) -> None:
+        """Deterministic simulator: nothing to fix along a rollout."""
+        del key, num_rows
+        return None
+
+    # Nothing per row either, for sequential steps.
+    init_step = init_rollout
+
+    def step(
+        self, key: Key, rollout_state: None, states: Array, actions: Array
+    ) -> Array:
+        """Next states ``[R, nq + nv]`` simulated on the host."""
+        del key, rollout_state
+        fn = functools.partial(simulate_mjcf, self.path, self.frame_skip)
+        return host_step(fn, states, actions)
+
+
+#: MUJOCO_GL backends and the system package that provides each one's library.
+GL_PACKAGES = {
+    "egl": "libegl1 (EGL)",
+    "osmesa": "libosmesa6 (OSMesa)",
+    "glfw": "libglfw3 and a display (GLFW)",
+}
+
+
+def gl_backend() -> str:
+    """The OpenGL backend MuJoCo renders with: ``MUJOCO_GL``, else ``egl``.
+
+    This module sets ``MUJOCO_GL=egl`` before mujoco is first imported for
+    rendering when the variable is unset, so that offscreen rendering needs no
+    display.
+    """
+    return os.environ.get("MUJOCO_GL", "egl").lower()
+
+
+class FrameRenderer:
+    """Offscreen frames of a MuJoCo model (``mujoco.Renderer``).
+
+    Args:
+        model: the ``mujoco.MjModel``.
+        width: frame width in pixels (at most the model's offscreen width).
+        height: frame height in pixels.
+        camera: a camera name of the model, or None for its first camera (the
+            free camera if it has none).
+        markers: ``((x, y, z), radius, (r, g, b, a))`` spheres drawn into every
+            frame (a goal).
+
+    Raises:
+        RuntimeError: MuJoCo cannot create an OpenGL context; the one-line message
+            names ``MUJOCO_GL`` and the system package it needs.
+        ValueError: an unknown camera, or a frame larger than the model allows.
+    """
+
+    def __init__(
+        self,
+        model,
+        *,
+        width: int = 480,
+        height: int = 360,
+        camera: str | None = None,
+        markers: tuple = (),
+    ):
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        import mujoco
+
+        if camera is not None and (
+            mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0
+        ):
+            names = [model.camera(i).name for i in range(model.ncam)]
+            raise ValueError(
+                f"unknown camera {camera!r}; the model has: {', '.join(names) or '(none)'}"
+            )
+        self.camera = camera if camera is not None else (0 if model.ncam else -1)
+        self.markers = tuple(markers)
+        backend = gl_backend()
+        try:
+            self._renderer = mujoco.Renderer(model, height=height, width=width)
+        except ValueError:
+            # A frame larger than the model's offscreen buffer: MuJoCo's own line.
+            raise
+        except Exception as err:
+            package = GL_PACKAGES.get(backend, f"the library of MUJOCO_GL={backend}")
+            first = (str(err).strip().splitlines() or [type(err).__name__])[0]
+            raise RuntimeError(
+                f"MuJoCo could not render offscreen with MUJOCO_GL={backend} "
+                f"({type(err).__name__}: {first}); install {package} or set "
+                "MUJOCO_GL to another of egl, osmesa"
+            ) from None
+
+    def frame(self, data) -> np.ndarray:
+        """The current frame ``[height, width, 3]`` uint8 of ``data``."""
+        import mujoco
+
+        self._renderer.update_scene(data, camera=self.camera)
+        scene = self._renderer.scene
+        for pos, radius, rgba in self.markers:
+            if scene.ngeom >= scene.maxgeom:
+                break
+            mujoco.mjv_initGeom(
+                scene.geoms[scene.ngeom],
+                mujoco.mjtGeom.mjGEOM_SPHERE,
+                np.array([radius, 0.0, 0.0]),
+                np.asarray(pos, np.float64),
+                np.eye(3).reshape(-1),
+                np.asarray(rgba, np.float32),
+            )
+            scene.ngeom += 1
+        return self._renderer.render().copy()
+
+    def close(self) -> None:
+        """Free the OpenGL context."""
+        self._renderer.close()

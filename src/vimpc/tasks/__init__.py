@@ -13,6 +13,7 @@ import dataclasses
 from collections.abc import Callable
 
 from vimpc.tasks._loading import is_reference, load_task
+from vimpc.tasks.arm import Arm7Reach
 from vimpc.tasks.base import Planar, Task
 from vimpc.tasks.cartpole import CartpoleSwingup
 from vimpc.tasks.functional import FunctionTask, task_from_functions
@@ -20,6 +21,7 @@ from vimpc.tasks.locomotion import Ant, HalfCheetah, Hopper, Walker2d
 from vimpc.tasks.motion_planning import MotionPlanning2D
 from vimpc.tasks.planar_nav import PlanarNav
 from vimpc.tasks.pointmass import PointmassObstacles, PointmassWall
+from vimpc.tasks.stochastic_halfcheetah import StochasticHalfCheetah
 
 TASKS: dict[str, Callable[..., Task]] = {
     "pointmass_obstacles": PointmassObstacles,
@@ -31,6 +33,8 @@ TASKS: dict[str, Callable[..., Task]] = {
     "ant": Ant,
     "hopper": Hopper,
     "walker2d": Walker2d,
+    "arm7_reach": Arm7Reach,
+    "stochastic_halfcheetah": StochasticHalfCheetah,
 }
 
 
