@@ -105,7 +105,7 @@ def test_render_without_the_gl_library_names_the_package(tmp_path):
         env={**os.environ, "PYTHONPATH": str(SRC), "MUJOCO_GL": "osmesa"},
         timeout=300,
     )
-    assert proc.returncode == 1, proc.stderr
+    assert proc.returncode == 2, proc.stderr
     line = one_error_line(proc.stderr)
     assert "MUJOCO_GL=osmesa" in line and "libosmesa6" in line
     assert not (tmp_path / "c.gif").exists()

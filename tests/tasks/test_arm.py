@@ -49,6 +49,20 @@ def test_table2_parameters(task):
     assert not task.is_jax and task.has_success
 
 
+def test_the_servos_track_the_commanded_joint_velocities(task):
+    # Joint-velocity control: a random command held for 3 steps (0.2 s) from rest
+    # is tracked within 5 % of the range (joint damping 1 against kv = 40 alone
+    # leaves 2.4 %), in free space and away from the limits.
+    model, data = _mj(task)
+    data.qpos[:] = task.start_qpos
+    command = np.random.default_rng(6).uniform(-1, 1, 7)
+    data.ctrl[:] = command
+    for _ in range(3 * task.frame_skip):
+        mujoco.mj_step(model, data)
+    assert data.ncon == 0
+    np.testing.assert_allclose(data.qvel, command, atol=0.05)
+
+
 def test_forward_kinematics_matches_mujoco(task):
     # MuJoCo's own kinematics is the independent reference (float32 FK: 1e-5 m).
     model, data = _mj(task)
@@ -212,7 +226,7 @@ def test_the_greedy_direction_is_a_trap(task):
         )
     )
     distance, _ = _greedy(task, free, 120)
-    assert distance < 0.01
+    assert distance < 0.5 * task.goal_radius
 
 
 def test_a_missing_model_file_is_one_line_naming_it(tmp_path):

@@ -22,6 +22,7 @@ from typing import Any
 REPRODUCTIONS: dict[str, str] = {
     "pets-cartpole": "vimpc.experiments.pets_cartpole:pets_cartpole",
     "paets-locomotion": "vimpc.experiments.paets_locomotion:paets_locomotion",
+    "paets-table2": "vimpc.experiments.paets_table2:run_table2",
     "svmpc-table6": "vimpc.experiments.svmpc_table6:run_table6",
     "svmpc-arm": "vimpc.experiments.svmpc_arm:run_arm",
     "svmpc-halfcheetah": "vimpc.experiments.svmpc_halfcheetah:run_halfcheetah",

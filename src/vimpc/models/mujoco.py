@@ -168,7 +168,12 @@ def simulate_batch(
     ctrl = action_scale * np.clip(actions, -1.0, 1.0)
     control = np.repeat(ctrl[:, None, :], env.frame_skip, axis=1)
     out, _ = rollout.rollout(
-        model, datas[: min(threads, num)], initial, control, nstep=env.frame_skip
+        model,
+        datas[: min(threads, num)],
+        initial,
+        control,
+        nstep=env.frame_skip,
+        persistent_pool=True,
     )
     final = out[:, -1]
     return np.concatenate(
@@ -242,6 +247,14 @@ class MujocoModel(eqx.Module):
         return host_step(fn, states, actions)
 
 
+#: MUJOCO_GL backends and the system package that provides each one's library.
+GL_PACKAGES = {
+    "egl": "libegl1 (EGL)",
+    "osmesa": "libosmesa6 (OSMesa)",
+    "glfw": "libglfw3 and a display (GLFW)",
+}
+
+
 def load_mjcf(path: str):
     """The compiled ``mujoco.MjModel`` of the MJCF file ``path`` (cached per path).
 
@@ -255,15 +268,39 @@ def load_mjcf(path: str):
     return _compile_mjcf(str(resolved.resolve()))
 
 
-@functools.lru_cache(maxsize=8)
-def _compile_mjcf(path: str):
+def import_mujoco(what: str):
+    """``import mujoco``, with a one-line ValueError naming what is missing.
+
+    Args:
+        what: what needs it, for the message (e.g. the model file).
+
+    Raises:
+        ValueError: the mujoco package is not installed, or importing it fails
+            because the OpenGL library that ``MUJOCO_GL`` names is missing (mujoco
+            loads it at import).
+    """
     try:
         import mujoco
     except ImportError:
         raise ValueError(
-            f"MuJoCo model file {path!r} needs the mujoco package; pip install "
-            "'vimpc[mujoco]'"
+            f"{what} needs the mujoco package; pip install 'vimpc[mujoco]'"
         ) from None
+    except Exception as err:
+        backend = os.environ.get("MUJOCO_GL", "")
+        package = GL_PACKAGES.get(
+            backend.lower(), f"the library of MUJOCO_GL={backend}"
+        )
+        first = (str(err).strip().splitlines() or [""])[0]
+        raise ValueError(
+            f"importing mujoco failed with MUJOCO_GL={backend} ({type(err).__name__}: "
+            f"{first}); install {package} or set MUJOCO_GL=egl"
+        ) from None
+    return mujoco
+
+
+@functools.lru_cache(maxsize=8)
+def _compile_mjcf(path: str):
+    mujoco = import_mujoco(f"MuJoCo model file {path!r}")
     try:
         return mujoco.MjModel.from_xml_path(path)
     except ValueError as err:
@@ -347,6 +384,9 @@ def simulate_mjcf(
         control,
         nstep=frame_skip,
         initial_warmstart=np.zeros((num, nv)),
+        # A pool kept between calls: starting threads at each of the H calls of
+        # a plan costs more than the simulation on a busy machine.
+        persistent_pool=True,
     )
     return out[:, -1, qpos_at : qpos_at + nq + nv].astype(np.float32)
 
@@ -439,14 +479,6 @@ class MjcfModel(eqx.Module):
         del key, rollout_state
         fn = functools.partial(simulate_mjcf, self.path, self.frame_skip)
         return host_step(fn, states, actions)
-
-
-#: MUJOCO_GL backends and the system package that provides each one's library.
-GL_PACKAGES = {
-    "egl": "libegl1 (EGL)",
-    "osmesa": "libosmesa6 (OSMesa)",
-    "glfw": "libglfw3 and a display (GLFW)",
-}
 
 
 def gl_backend() -> str:

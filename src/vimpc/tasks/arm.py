@@ -224,7 +224,7 @@ class Arm7Reach(Task):
     episode_length: int = 150
     horizon: int = 64
     model_file: str = ""
-    frame_skip: int = 4
+    frame_skip: int = 2
     goal: tuple[float, float, float] = (0.6, -0.3, 0.15)
     start_qpos: tuple[float, ...] = (
         0.2637,

@@ -6,15 +6,21 @@
   obstacles are this project's own (no mesh or file of another model is used).
   Gravity is off (a gravity-compensated arm); each joint has a velocity servo whose
   command, in rad/s, is the control in [-1, 1]. Only the arm's links and the
-  obstacles collide (contype/conaffinity), not the links with one another.
+  obstacles (and the floor) collide (contype/conaffinity), not the links with one
+  another. Two physics steps of 33.5 ms make one control period of 0.067 s; the
+  joint armature of 1 (reflected rotor inertia) keeps the implicit integrator stable
+  at that step (with 0.1 the wrist joints 5 and 7 spin up against their servos).
+  Obstacles: a box turned 45 degrees (the wedge) with a corner towards the start,
+  and a box beyond its outer corner; the opening between the two (4 cm) is
+  narrower than the hand (8 cm).
 -->
 <mujoco model="arm7">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.01675" gravity="0 0 0" integrator="implicitfast"/>
+  <option timestep="0.0335" gravity="0 0 0" integrator="implicitfast"/>
   <default>
-    <joint damping="1" armature="0.1"/>
+    <joint damping="1" armature="1"/>
     <geom type="capsule" contype="1" conaffinity="0" density="1000" rgba="0.85 0.85 0.9 1"
-          solref="0.04 1"/>
+          solref="0.067 1"/>
     <velocity kv="40" ctrlrange="-1 1" forcerange="-40 40"/>
     <default class="obstacle">
       <geom type="box" contype="0" conaffinity="1" rgba="0.8 0.3 0.3 1"/>
@@ -31,9 +37,9 @@
     <camera name="top" pos="0.45 0 2.2" xyaxes="0 -1 0 1 0 0"/>
     <geom name="base" type="cylinder" size="0.08 0.1" pos="0 0 0.1" contype="0"
           conaffinity="0" rgba="0.3 0.3 0.35 1"/>
-    <geom name="obstacle_wedge" class="obstacle" pos="0.52 0 0.4" size="0.106 0.106 0.4"
+    <geom name="obstacle_wedge" class="obstacle" pos="0.51 0 0.4" size="0.106 0.106 0.4"
           euler="0 0 0.7854"/>
-    <geom name="obstacle_outer" class="obstacle" pos="0.86 0 0.4" size="0.15 0.1 0.4"/>
+    <geom name="obstacle_outer" class="obstacle" pos="0.85 0 0.4" size="0.15 0.1 0.4"/>
     <body name="link1" pos="0 0 0.333">
       <joint name="joint1" axis="0 0 1" range="-2.8973 2.8973"/>
       <geom fromto="0 0 -0.13 0 0 0" size="0.06" contype="0"/>

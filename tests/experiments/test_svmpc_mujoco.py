@@ -1,0 +1,96 @@
+"""The statistics of svmpc-arm and svmpc-halfcheetah, against closed forms and
+vimpc.stats; the end-to-end runs are slow."""
+
+import dataclasses
+import json
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from vimpc import stats  # noqa: E402
+from vimpc.experiments import svmpc_arm, svmpc_halfcheetah  # noqa: E402
+from vimpc.tasks import make_task  # noqa: E402
+
+
+def test_normal_interval_closed_form():
+    low, high = svmpc_arm.normal_interval(np.array([1.0, 2.0, 3.0]))
+    half = stats.Z95 * 1.0 / math.sqrt(3.0)
+    np.testing.assert_allclose([low, high], [2.0 - half, 2.0 + half])
+    assert svmpc_arm.normal_interval(np.array([4.0])) == [4.0, 4.0]
+
+
+def test_row_stats_of_trials_that_stay_at_the_start():
+    task = make_task("arm7_reach")
+    start = np.asarray(task.initial_state(None))
+    states = np.repeat(start[None, None], 3, axis=1).repeat(2, axis=0)  # [2, 3, 14]
+    rewards = -np.ones((2, 2))
+    row = svmpc_arm.row_stats(task, states, rewards)
+    distance = float(task.goal_distance(jnp.asarray(start)))
+    # At rest: C_T = 5000 d^2 (eq. 95, no velocity term); no success.
+    np.testing.assert_allclose(row["terminal_cost"], 5000.0 * distance**2, rtol=1e-5)
+    assert row["successes"] == 0 and row["success_ci95"] == list(
+        stats.wilson_interval(0, 2)
+    )
+    np.testing.assert_allclose(row["final_distance_median"], distance, rtol=1e-6)
+    assert row["mean_cost"] == 2.0
+    # A goal at the start's end effector: success, zero terminal cost.
+    at_goal = dataclasses.replace(
+        task, goal=tuple(float(v) for v in task.end_effector(jnp.asarray(start))[0])
+    )
+    row = svmpc_arm.row_stats(at_goal, states, rewards)
+    assert row["success_rate"] == 1.0
+    np.testing.assert_allclose(row["terminal_cost"], 0.0, atol=1e-6)
+
+
+def test_rate_and_cost_tests_are_those_of_stats():
+    rows = [
+        {"label": "svmpc", "successes": 9, "trials": 10, "terminal_costs": [1, 2, 3]},
+        {"label": "mppi", "successes": 2, "trials": 10, "terminal_costs": [5, 7, 9]},
+    ]
+    svmpc_arm.add_tests(rows, ("mppi", "cem"))
+    assert rows[0]["p_value_vs"] == {"mppi": stats.two_proportion_test(9, 10, 2, 10)}
+    assert rows[0]["terminal_cost_p_value_vs"]["mppi"] == pytest.approx(
+        stats.welch_test([1, 2, 3], [5, 7, 9])["p_value"]
+    )
+    assert "p_value_vs" not in rows[1]
+
+
+def test_return_stats_and_welch_tests():
+    row = svmpc_halfcheetah.return_stats(np.array([1.0, 2.0, 6.0]))
+    assert row["mean_return"] == 3.0
+    np.testing.assert_allclose(row["std_return"], np.std([1, 2, 6], ddof=1))
+    rows = [
+        {"label": "svmpc-eu", "returns": [10.0, 11.0, 12.0]},
+        {"label": "mppi", "returns": [1.0, 2.0, 4.0]},
+        {"label": "cem", "returns": [5.0]},
+    ]
+    svmpc_halfcheetah.add_welch_tests(rows)
+    assert rows[0]["p_value_vs"] == {
+        "mppi": stats.welch_test([10, 11, 12], [1, 2, 4])["p_value"],
+        "cem": None,
+    }
+
+
+@pytest.mark.slow
+def test_svmpc_arm_end_to_end(tmp_path):
+    result = svmpc_arm.run_arm(
+        out_dir=tmp_path, num_trials=2, episode_length=2, only=("svmpc", "mppi")
+    )
+    assert [row["label"] for row in result["rows"]] == ["svmpc", "mppi"]
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["rows"][0]["trials"] == 2 and "mppi" in saved["rows"][0]["p_value_vs"]
+    assert all(np.isfinite(row["terminal_cost"]) for row in saved["rows"])
+
+
+@pytest.mark.slow
+def test_svmpc_halfcheetah_end_to_end(tmp_path):
+    result = svmpc_halfcheetah.run_halfcheetah(
+        quick=True, out_dir=tmp_path, num_trials=2, episode_length=2, only=("mppi",)
+    )
+    (row,) = result["rows"]
+    assert row["label"] == "mppi" and len(row["returns"]) == 2
+    assert (tmp_path / "fig4_returns.png").exists()
