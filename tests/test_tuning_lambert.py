@@ -19,7 +19,9 @@ def test_manipulation_column_of_table3():
     assert (sv["num_particles"], sv["samples_per_particle"]) == (4, 32)
     assert (sv["num_iterations"], sv["warmstart_iterations"]) == (1, 25)
     np.testing.assert_allclose(sv["noise_std"] ** 2, 0.25)  # sigma^2
-    np.testing.assert_allclose(sv["step_size"], 0.1)  # epsilon
+    # epsilon = sigma^2, the documented deviation from table 3's 0.1.
+    np.testing.assert_allclose(sv["step_size"], sv["noise_std"] ** 2)
+    assert sv["kernel_normalisation"] == "kernel_sum"
     np.testing.assert_allclose(1.0 / sv["temperature"], 0.1)  # alpha
     for name in ("mppi_fixed_cov", "cem"):
         other = tuned_settings("arm7_reach", name)

@@ -145,15 +145,17 @@ def _lambert_k(
 
 # Table 3 of Lambert et al. 2020, "Manipulation": H = 64, 25 warm-start
 # iterations, one per step, sigma^2 = 0.25 (controls in rad/s = normalised
-# units), SV-MPC m = 4 x 32 samples, epsilon = 0.1, EU; MPPI and CEM 128 samples,
-# alpha = 0.1 (temperature 10 on raw costs), elites 10 %.
+# units), SV-MPC m = 4 x 32 samples, EU; MPPI and CEM 128 samples, alpha = 0.1
+# (temperature 10 on raw costs), elites 10 %. The one deviation, as on
+# planar_nav: epsilon = sigma^2 (the MPPI limit of app. F) with the kernel-sum
+# normalisation, where table 3 has epsilon = 0.1 (row svmpc-eps0.1 of svmpc-arm).
 _ARM7 = _lambert_k(
     particles=4,
     per_particle=32,
     samples=128,
     sigma=0.5,
     temperature=10.0,
-    step_size=0.1,
+    step_size=0.25,
     kernel_normalisation="kernel_sum",
     num_iterations=1,
     warmstart_iterations=25,

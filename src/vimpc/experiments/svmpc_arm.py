@@ -4,7 +4,8 @@ Lambert et al., *Stein Variational Model Predictive Control*, CoRL 2020,
 https://arxiv.org/abs/2011.07641, sec. 6 ("Manipulation"), fig. 3, app. K.
 
 Closed-loop trials of ``arm7_reach`` (150 steps of 0.067 s, MuJoCo) for SV-MPC
-(4 particles x 32 samples, EU) against MPPI (fixed covariance, the Lambert baseline
+(4 particles x 32 samples, EU; epsilon = sigma^2 as on ``planar_nav``, and table
+3's epsilon = 0.1 as a second row) against MPPI (fixed covariance, the Lambert baseline
 ``mppi_fixed_cov``) and CEM (fixed spread), both with 128 samples: the same number
 of sampled sequences per step. Every planner has table 3's settings
 (``TUNING["arm7_reach"]`` in :mod:`vimpc.tuning`): H = 64, one iteration per step
@@ -14,7 +15,7 @@ a 25-iteration copy of themselves, ``warm_planner`` of
 itself (:class:`vimpc.models.mujoco.MjcfModel`), every trial runs through
 :func:`vimpc.control.run_host_episode`, and the rows share their trial keys.
 
-Rows ``svmpc``, ``mppi``, ``cem`` carry the success rate (final end effector
+Rows ``svmpc``, ``svmpc-eps0.1``, ``mppi``, ``cem`` carry the success rate (final end effector
 within ``goal_radius`` of the goal) with its 95 % Wilson interval, the mean terminal
 cost ``C_T(x_T)`` of eq. (95) over the trials with a normal 95 % interval (fig. 3's
 statistic), and, on the SV-MPC row, two-sided p-values against each baseline (the
@@ -42,14 +43,21 @@ from vimpc.io import write_json
 from vimpc.tasks import make_task
 from vimpc.tuning import tuned_settings
 
-#: ``(label, planner)`` of fig. 3's rows.
-ROWS = (("svmpc", "svmpc"), ("mppi", "mppi_fixed_cov"), ("cem", "cem"))
+#: ``(label, planner, settings)`` of fig. 3's rows. ``svmpc`` steps by epsilon =
+#: sigma^2 (``TUNING["arm7_reach"]``); ``svmpc-eps0.1`` is table 3's epsilon = 0.1
+#: taken literally (the same kernel-sum normalisation).
+ROWS = (
+    ("svmpc", "svmpc", {}),
+    ("svmpc-eps0.1", "svmpc", {"step_size": 0.1}),
+    ("mppi", "mppi_fixed_cov", {}),
+    ("cem", "cem", {}),
+)
 #: Iterations of the first MPC step of the planners without their own warm start.
 WARMSTART_ITERATIONS = 25
 #: Table 2: 24 trials of 150 steps.
 FULL_TRIALS, FULL_LENGTH = 24, 150
-#: ``--quick``: fewer and shorter trials (same settings otherwise).
-QUICK_TRIALS, QUICK_LENGTH = 4, 90
+#: ``--quick``: fewer trials (same settings and episodes otherwise).
+QUICK_TRIALS, QUICK_LENGTH = 4, 150
 PAPER_NOTE = (
     "fig. 3: MPPI and CEM get stuck in the trap, SV-MPC (m = 4) reaches the goal; "
     "the terminal costs are given in the figure only"
@@ -193,7 +201,7 @@ def run_arm(
     """``vimpc reproduce svmpc-arm``: fig. 3 of Lambert et al. (24 trials).
 
     Args:
-        quick: 4 trials of 90 steps instead of 24 of 150 (same planners).
+        quick: 4 trials instead of 24 (same planners and episode length).
         out_dir: where ``results.json`` and the figure are written.
         seed: PRNG seed.
         num_trials: override the trial count.
@@ -211,13 +219,15 @@ def run_arm(
     key = jax.random.key(seed)
     rows, trajectories = [], {}
     total_start = time.perf_counter()
-    for label, name in ROWS:
+    for label, name, extra in ROWS:
         if only is not None and label not in only:
             continue
-        planner = tuned_planner(task, name)
+        planner = tuned_planner(task, name, extra)
         warm = planner
         if name != "svmpc":
-            warm = tuned_planner(task, name, {"num_iterations": WARMSTART_ITERATIONS})
+            warm = tuned_planner(
+                task, name, {**extra, "num_iterations": WARMSTART_ITERATIONS}
+            )
         start = time.perf_counter()
         done = [0]
 
@@ -242,7 +252,7 @@ def run_arm(
                 np.median(np.concatenate([ep.ms_per_step for ep in episodes]))
             ),
             "wall_s": wall,
-            "settings": scalar_settings(tuned_settings(task, name)),
+            "settings": scalar_settings({**tuned_settings(task, name), **extra}),
             "paper": {},
         }
         rows.append(row)

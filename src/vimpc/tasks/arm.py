@@ -207,7 +207,8 @@ class Arm7Reach(Task):
         goal: ``(x, y, z)`` the end-effector goal in metres.
         start_qpos: the start configuration (rad), at rest.
         goal_radius: success: the final end-effector distance to the goal (m) is
-            at most this.
+            at most this (the paper reports terminal costs only; the trap holds
+            the hand at least 0.33 m away).
         w_pos: weight of ``||e - g||^2`` in eq. (94).
         w_vel: weight of ``||de/dt||^2`` in eq. (94).
         w_ctrl: weight of ``||u||^2`` in eq. (94), ``u`` in rad/s.
@@ -235,7 +236,7 @@ class Arm7Reach(Task):
         2.3064,
         0.8279,
     )
-    goal_radius: float = 0.05
+    goal_radius: float = 0.1
     w_pos: float = 1.0
     w_vel: float = 0.25
     w_ctrl: float = 0.1

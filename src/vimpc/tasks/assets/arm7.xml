@@ -6,9 +6,11 @@
   obstacles are this project's own (no mesh or file of another model is used).
   Gravity is off (a gravity-compensated arm); each joint has a velocity servo whose
   command, in rad/s, is the control in [-1, 1]. Only the arm's links and the
-  obstacles (and the floor) collide (contype/conaffinity), not the links with one
-  another. Two physics steps of 33.5 ms make one control period of 0.067 s; the
-  joint armature of 1 (reflected rotor inertia) keeps the implicit integrator stable
+  obstacles collide (contype/conaffinity), not the links with one another nor
+  with the floor, which is drawn only: the obstacles reach below it, so nothing
+  passes under them, and a hand pressed onto a colliding floor would stay there.
+  Two physics steps of 33.5 ms make one control period of 0.067 s; the joint
+  armature of 1 (reflected rotor inertia) keeps the implicit integrator stable
   at that step (with 0.1 the wrist joints 5 and 7 spin up against their servos).
   Obstacles: a box turned 45 degrees (the wedge) with a corner towards the start,
   and a box beyond its outer corner; the opening between the two (4 cm) is
@@ -31,15 +33,15 @@
   </visual>
   <worldbody>
     <light pos="0 0 3" dir="0 0 -1" directional="true"/>
-    <geom name="floor" type="plane" size="2 2 0.1" contype="0" conaffinity="1"
+    <geom name="floor" type="plane" size="2 2 0.1" contype="0" conaffinity="0"
           rgba="0.9 0.9 0.9 1"/>
     <camera name="front" pos="1.9 0.0 1.3" xyaxes="0 1 0 -0.5 0 0.87"/>
     <camera name="top" pos="0.45 0 2.2" xyaxes="0 -1 0 1 0 0"/>
     <geom name="base" type="cylinder" size="0.08 0.1" pos="0 0 0.1" contype="0"
           conaffinity="0" rgba="0.3 0.3 0.35 1"/>
-    <geom name="obstacle_wedge" class="obstacle" pos="0.51 0 0.4" size="0.106 0.106 0.4"
+    <geom name="obstacle_wedge" class="obstacle" pos="0.51 0 0.2" size="0.106 0.106 0.6"
           euler="0 0 0.7854"/>
-    <geom name="obstacle_outer" class="obstacle" pos="0.85 0 0.4" size="0.15 0.1 0.4"/>
+    <geom name="obstacle_outer" class="obstacle" pos="0.85 0 0.2" size="0.15 0.1 0.6"/>
     <body name="link1" pos="0 0 0.333">
       <joint name="joint1" axis="0 0 1" range="-2.8973 2.8973"/>
       <geom fromto="0 0 -0.13 0 0 0" size="0.06" contype="0"/>
