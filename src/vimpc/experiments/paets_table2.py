@@ -109,9 +109,9 @@ FULL = Table2Setting(
     trials=10,
 )
 #: A tiny version for a 2-core CPU: gym's torque range [-1, 1] (as the quick
-#: ``paets-locomotion``), 50-step episodes, 64 samples x 2 iterations, P = 4, H = 10,
-#: members 5 x 3 x 200 trained on 2 random and 2 oracle episodes of 100 steps, and
-#: 2 trials per row.
+#: ``paets-locomotion``), 100-step episodes, 64 samples x 2 iterations, P = 4,
+#: H = 10, members 5 x 3 x 200 trained for 100 epochs on 2 random and 4 oracle
+#: episodes of 250 steps, and 3 trials per row.
 QUICK = Table2Setting(
     loop=(
         "rollouts_per_sample=4",
@@ -120,21 +120,21 @@ QUICK = Table2Setting(
         "planner.num_samples=64",
         "planner.num_iterations=2",
         "planner.horizon=10",
-        "task.episode_length=50",
+        "task.episode_length=100",
         "task.action_scale=1.0",
-        "train.max_epochs=40",
+        "train.max_epochs=100",
         "train.holdout_fraction=0",
         "train.normalize_targets=true",
     ),
     random_episodes=2,
-    oracle_episodes=2,
+    oracle_episodes=4,
     oracle_planner=(
         "planner.num_samples=64",
         "planner.num_iterations=2",
         "planner.horizon=10",
     ),
-    data_length=100,
-    trials=2,
+    data_length=250,
+    trials=3,
 )
 
 

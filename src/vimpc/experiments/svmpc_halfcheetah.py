@@ -50,9 +50,9 @@ BASELINES = ("mppi", "cem")
 WARMSTART_ITERATIONS = 20
 #: Table 2: 16 trials of 300 steps.
 FULL_TRIALS, FULL_LENGTH = 16, 300
-#: ``--quick`` (this 2-core CPU): 4 trials of 50 steps, 2 iterations per step and 8
+#: ``--quick`` (this 2-core CPU): 6 trials of 100 steps, 2 iterations per step and 8
 #: at the first; the sample counts stay those of table 3.
-QUICK_TRIALS, QUICK_LENGTH = 4, 50
+QUICK_TRIALS, QUICK_LENGTH = 6, 100
 QUICK_ITERATIONS, QUICK_WARMSTART = 2, 8
 PAPER_NOTE = (
     "fig. 4: SV-MPC (EU and PLC) reaches higher returns than MPPI and CEM with the "
@@ -104,7 +104,7 @@ def run_halfcheetah(
     """``vimpc reproduce svmpc-halfcheetah``: fig. 4 of Lambert et al. (16 trials).
 
     Args:
-        quick: the reduced run of ``QUICK_*`` (4 trials of 50 steps, fewer
+        quick: the reduced run of ``QUICK_*`` (6 trials of 100 steps, fewer
             iterations); the sample counts are table 3's either way.
         out_dir: where ``results.json`` and the figure are written.
         seed: PRNG seed.
