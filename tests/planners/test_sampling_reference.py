@@ -350,7 +350,9 @@ def test_default_mppi_is_one_em_step_of_a_gaussian_then_resets_sigma():
             key, planner.init(jax.random.key(0)), Quad()
         )
         shifted = planner.shift(state, 1)
-    noise = np.asarray(jax.random.normal(iteration_keys(key)[0], (N, H, NU)), np.float64)
+    noise = np.asarray(
+        jax.random.normal(iteration_keys(key)[0], (N, H, NU)), np.float64
+    )
     samples = list(np.clip(init_std * noise, -1.0, 1.0))
     costs = [float(np.sum((a - TARGET) ** 2)) for a in samples]
     w, mean, std = np_gaussian_em_step(samples, costs, temperature=0.1)

@@ -28,6 +28,7 @@ REPRODUCTIONS: dict[str, str] = {
     "svmpc-halfcheetah": "vimpc.experiments.svmpc_halfcheetah:run_halfcheetah",
     "svtrajopt-fig5": "vimpc.experiments.svtrajopt_fig5:run_fig5",
     "smcp-toy": "vimpc.experiments.smcp_toy:run",
+    "smcp-mujoco": "vimpc.experiments.smcp_mujoco:run",
 }
 
 

@@ -15,7 +15,8 @@ stored there (its config, updated by ``--episodes``/``--set`` only where the val
 agree, must match). Bad input, and a checkpoint that is damaged, foreign or of the
 old pickle format, print one line on stderr and return 2. SIGINT or SIGTERM (under
 :func:`vimpc.cli.main`) ends the run at once; the completed episodes are kept and the
-one line says how to resume.
+one line says how to resume. ``--planner sac`` runs Soft Actor-Critic alone
+(:mod:`vimpc.experiments.sac_train`).
 """
 
 from __future__ import annotations
@@ -72,7 +73,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--env", metavar="GYM_ID", help="a gymnasium environment id (task gym:ID)"
     )
-    parser.add_argument("--planner", help="planner name (pets, paets, mppi, cem, ...)")
+    parser.add_argument(
+        "--planner", help="planner name (pets, paets, mppi, cem, ...) or sac"
+    )
     parser.add_argument(
         "--episodes",
         type=int,
@@ -170,6 +173,12 @@ def _validate(config: LoopConfig) -> None:
             f"unknown planner {config.planner!r}; valid planners: "
             f"{', '.join(sorted(PLANNERS))}"
         )
+
+
+def _is_sac_run(directory: str) -> bool:
+    from vimpc.experiments.sac_train import is_sac_run
+
+    return is_sac_run(directory)
 
 
 def _split_items(items: list[str]) -> tuple[list[str], list[str]]:
@@ -270,6 +279,12 @@ def _main(argv: list[str], created: list[Path]) -> int:
     try:
         args = _parser().parse_args(argv)
         progress.configure(quiet=args.quiet)
+        if args.planner == "sac" or (
+            args.resume and not args.planner and _is_sac_run(args.resume)
+        ):
+            from vimpc.experiments import sac_train
+
+            return sac_train.main(args)
         config, out, seed, resume = _resolve(args)
         loop_items, other_items = _split_items(args.set)
         if not resume:  # the task's tuned loop settings, under the user's --set
@@ -289,6 +304,8 @@ def _main(argv: list[str], created: list[Path]) -> int:
             raise ValueError(
                 f"{str(out)!r} already holds a run; use --resume {out} or another --out"
             )
+        if resume:
+            ckpt.verify(out)  # a damaged checkpoint is refused before any work
         created.extend(ensure_dir(out, what="--resume" if resume else "--out"))
         from vimpc.rl.loop import setup
 
