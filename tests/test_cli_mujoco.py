@@ -58,6 +58,12 @@ def test_an_actuator_count_not_matching_the_planner_exits_2(capsys, tmp_path):
     assert "six.xml" in line and "has 6 actuators; the planner controls 7" in line
 
 
+def test_an_unknown_backend_exits_2_naming_it(capsys):
+    code, out, err = run(capsys, "run", *ARM, "--set", "task.backend=gpu")
+    assert code == 2 and out == ""
+    assert "backend must be one of native, mjx, got 'gpu'" in one_error_line(err)
+
+
 def test_a_missing_mujoco_package_is_named(capsys, tmp_path, monkeypatch):
     copy = tmp_path / "arm.xml"  # a path not in the loader's cache
     copy.write_text(ARM7_XML.read_text())

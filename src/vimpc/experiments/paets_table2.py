@@ -281,11 +281,14 @@ def run_table2(
     setting = QUICK if quick else FULL
     key_model, key_trials = jax.random.split(jax.random.key(seed))
     total_start = time.perf_counter()
+    selected = [row for row in ROWS if only is None or row[0] in only]
+    # The command's bar counts the ensemble (trained or reused) as one unit and
+    # then the trials.
+    progress.set_total(1 + len(selected) * setting.trials)
     model, model_info = trained_model(key_model, setting, out_dir / "model")
+    progress.advance()
     rows, returns = [], {}
-    for label, planner, aggregation in ROWS:
-        if only is not None and label not in only:
-            continue
+    for label, planner, aggregation in selected:
         built = setup(_config(setting, planner, aggregation))
         env = make_env(built.task)
         act = eqx.filter_jit(built.controller.act)
@@ -303,6 +306,7 @@ def run_table2(
                     model=model,
                 )
             )
+            progress.advance()
             progress.log(
                 f"{label}: trial {trial + 1}/{setting.trials} return "
                 f"{episodes[-1].total_return:.1f}"

@@ -219,9 +219,10 @@ def run_arm(
     key = jax.random.key(seed)
     rows, trajectories = [], {}
     total_start = time.perf_counter()
-    for label, name, extra in ROWS:
-        if only is not None and label not in only:
-            continue
+    selected = [row for row in ROWS if only is None or row[0] in only]
+    # The command's bar counts trials (rows x trials in all).
+    progress.set_total(len(selected) * trials)
+    for label, name, extra in selected:
         planner = tuned_planner(task, name, extra)
         warm = planner
         if name != "svmpc":
@@ -234,6 +235,7 @@ def run_arm(
         def step_fn(trial, step, label=label, done=done):
             done[0] += 1
             if step == length:
+                progress.advance()
                 progress.log(f"{label}: trial {trial + 1}/{trials} done")
 
         # Every row sees the same trial keys (common random numbers).

@@ -123,9 +123,10 @@ def run_halfcheetah(
     key = jax.random.key(seed)
     rows, returns = [], {}
     total_start = time.perf_counter()
-    for label, name in ROWS:
-        if only is not None and label not in only:
-            continue
+    selected = [row for row in ROWS if only is None or row[0] in only]
+    # The command's bar counts trials (rows x trials in all).
+    progress.set_total(len(selected) * trials)
+    for label, name in selected:
         extra: dict[str, Any] = {}
         if quick:
             extra["num_iterations"] = QUICK_ITERATIONS
@@ -140,6 +141,7 @@ def run_halfcheetah(
 
         def step_fn(trial, step, label=label):
             if step == length:
+                progress.advance()
                 progress.log(f"{label}: trial {trial + 1}/{trials} done")
 
         episodes = run_trials(key, task, planner, warm, trials, length, step_fn)

@@ -568,3 +568,134 @@ class FrameRenderer:
     def close(self) -> None:
         """Free the OpenGL context."""
         self._renderer.close()
+
+
+#: The simulator backends of an MJCF model (:func:`mjcf_model`).
+BACKENDS = ("native", "mjx")
+#: Raised when ``backend="mjx"`` is asked for without the package.
+NO_MJX = (
+    "backend='mjx' needs the mujoco-mjx package (MuJoCo's JAX backend), at the "
+    "version of the installed mujoco; pip install 'vimpc[mjx]'"
+)
+
+
+def import_mjx():
+    """``from mujoco import mjx``, with a one-line ValueError when it is missing.
+
+    Raises:
+        ValueError: the mujoco-mjx package is not installed or does not import
+            (:data:`NO_MJX`, with the import error's first line).
+    """
+    import_mujoco("backend='mjx'")
+    try:
+        from mujoco import mjx
+    except Exception as err:  # ImportError, or a version that does not import
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0]
+        raise ValueError(f"{NO_MJX} ({type(err).__name__}: {first})") from None
+    return mjx
+
+
+@functools.lru_cache(maxsize=8)
+def _mjx_model(path: str):
+    # The MJX model of a compiled MJCF file (device arrays), put once per file.
+    mjx = import_mjx()
+    model = load_mjcf(path)
+    try:
+        return mjx.put_model(model)
+    except NotImplementedError as err:
+        first = (str(err).strip().splitlines() or ["a feature"])[0]
+        raise ValueError(
+            f"MuJoCo model file {path!r} uses what MJX does not support: {first}"
+        ) from None
+
+
+def mjx_step_fn(path: str, frame_skip: int):
+    """``(state[nq + nv], action[nu]) -> next_state`` of one row, in MJX (pure JAX).
+
+    The same transition as :func:`simulate_mjcf` for one row: ``(qpos, qvel) =
+    state`` from a fresh ``mjx.Data`` (its constraint warm start zero), the
+    normalised action mapped onto each actuator's ``ctrlrange`` and held for
+    ``frame_skip`` physics steps. MJX computes in the dtype of its model and data
+    (float32 unless ``jax_enable_x64``); the state comes back in the input's dtype.
+
+    Raises:
+        ValueError: no mujoco-mjx, or a model MJX cannot simulate (one line).
+    """
+    mjx = import_mjx()
+    model = load_mjcf(path)
+    mx = _mjx_model(str(pathlib.Path(path).expanduser().resolve()))
+    nq, nv = model.nq, model.nv
+    low = np.asarray(model.actuator_ctrlrange[:, 0], np.float32)
+    high = np.asarray(model.actuator_ctrlrange[:, 1], np.float32)
+
+    def step(state: Array, action: Array) -> Array:
+        import jax.numpy as jnp
+
+        dtype = state.dtype
+        data = mjx.make_data(mx)
+        fraction = 0.5 * (jnp.clip(action, -1.0, 1.0) + 1.0)
+        ctrl = low * (1.0 - fraction) + high * fraction
+        data = data.replace(
+            qpos=state[:nq].astype(data.qpos.dtype),
+            qvel=state[nq : nq + nv].astype(data.qvel.dtype),
+            ctrl=ctrl.astype(data.ctrl.dtype),
+        )
+        data = jax.lax.fori_loop(0, frame_skip, lambda _, d: mjx.step(mx, d), data)
+        return jnp.concatenate([data.qpos, data.qvel]).astype(dtype)
+
+    return step
+
+
+class MjxModel(eqx.Module):
+    """An MJCF model as a batched model on MuJoCo's JAX backend (MJX).
+
+    The contract of :class:`MjcfModel` (same state, action mapping and transition),
+    but the rows are stepped by ``jax.vmap`` of ``mjx.step`` inside the planner's
+    compiled program rather than on the host: on a GPU the whole batch runs on the
+    device. The model is read from ``path`` (cached per file), not carried as a
+    leaf, so a planner's pytree holds only the two static fields.
+
+    Attributes:
+        path: static MJCF file.
+        frame_skip: static physics steps per control period.
+    """
+
+    path: str = eqx.field(static=True)
+    frame_skip: int = eqx.field(static=True, default=1)
+
+    def __check_init__(self):
+        # Fails here, at construction, with one line when mjx or the model is bad.
+        mjx_step_fn(self.path, self.frame_skip)
+
+    def init_rollout(self, key: Key, num_rows: int) -> None:
+        """Deterministic simulator: nothing to fix along a rollout."""
+        del key, num_rows
+        return None
+
+    # Nothing per row either, for sequential steps.
+    init_step = init_rollout
+
+    def step(
+        self, key: Key, rollout_state: None, states: Array, actions: Array
+    ) -> Array:
+        """Next states ``[R, nq + nv]`` of every row, in MJX."""
+        del key, rollout_state
+        return jax.vmap(mjx_step_fn(self.path, self.frame_skip))(states, actions)
+
+
+def mjcf_model(path: str, frame_skip: int, backend: str = "native"):
+    """The batched model of an MJCF file on ``backend`` (one of :data:`BACKENDS`).
+
+    ``"native"``: :class:`MjcfModel` (``mujoco.rollout`` on the host);
+    ``"mjx"``: :class:`MjxModel` (MuJoCo's JAX backend).
+
+    Raises:
+        ValueError: an unknown backend, or ``"mjx"`` without mujoco-mjx.
+    """
+    if backend == "native":
+        return MjcfModel(path, frame_skip)
+    if backend == "mjx":
+        return MjxModel(path, frame_skip)
+    raise ValueError(
+        f"unknown MuJoCo backend {backend!r}; expected one of {', '.join(BACKENDS)}"
+    )

@@ -214,6 +214,9 @@ class Arm7Reach(Task):
         w_ctrl: weight of ``||u||^2`` in eq. (94), ``u`` in rad/s.
         w_terminal_pos: weight of ``||e - g||^2`` in eq. (95).
         w_terminal_vel: weight of ``||de/dt||^2`` in eq. (95).
+        backend: the simulator of the planner's model, ``"native"``
+            (``mujoco.rollout`` on the host) or ``"mjx"`` (MuJoCo's JAX backend,
+            the package ``mujoco-mjx``); the true environment is always native.
     """
 
     name: ClassVar[str] = "arm7_reach"
@@ -242,6 +245,7 @@ class Arm7Reach(Task):
     w_ctrl: float = 0.1
     w_terminal_pos: float = 5000.0
     w_terminal_vel: float = 0.1
+    backend: str = "native"
 
     def __post_init__(self):
         if len(self.goal) != 3:
@@ -253,6 +257,12 @@ class Arm7Reach(Task):
             )
         if self.frame_skip < 1:
             raise ValueError(f"frame_skip must be >= 1, got {self.frame_skip}")
+        from vimpc.models.mujoco import BACKENDS
+
+        if self.backend not in BACKENDS:
+            raise ValueError(
+                f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}"
+            )
         # Loads and checks the model now, so that a bad file fails at make_task.
         self.chain  # noqa: B018
 
@@ -364,7 +374,10 @@ class Arm7Reach(Task):
         )
 
     def oracle_model(self):
-        """The simulator as a batched model (``mujoco.rollout`` on the host)."""
-        from vimpc.models.mujoco import MjcfModel
+        """The simulator as a batched model on ``backend``.
 
-        return MjcfModel(self.model_path, self.frame_skip)
+        ``"native"``: ``mujoco.rollout`` on the host; ``"mjx"``: MJX in JAX.
+        """
+        from vimpc.models.mujoco import mjcf_model
+
+        return mjcf_model(self.model_path, self.frame_skip, self.backend)

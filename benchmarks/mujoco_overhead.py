@@ -1,0 +1,179 @@
+"""Overhead of the native MuJoCo backend through the planner's model contract.
+
+One command (from the repository root, with the project's environment):
+
+    python benchmarks/mujoco_overhead.py            # arm7_reach, 128 rows x H 64
+    python benchmarks/mujoco_overhead.py --json     # one JSON object
+
+It times, in one process and on one batch (``--rows`` control sequences of
+``--horizon`` steps from the task's start state, ``frame_skip`` physics steps per
+control step), the physics steps per second of
+
+* ``direct``: ``mujoco.rollout.rollout`` called directly with NumPy arrays, the
+  same thread count and persistent pool as the backend: the floor;
+* ``contract``: the jitted ``ModelProblem.rollout`` of the planners with the
+  native backend (``MjcfModel``) and a zero cost, i.e. the model contract alone
+  (the per-step ``jax.pure_callback``, the float32 states, the clipping);
+* ``contract+cost``: the same with the task's own cost (eq. 94-95 through JAX
+  forward kinematics), which is what a planner pays per evaluation.
+
+The cases alternate within each repeat, so a changing load hits all of them; the
+medians are reported with the ratio ``contract / direct`` (the issue's target:
+within 15 %, i.e. a ratio of at least 0.85) and the load average. A figure taken
+while other jobs run is loaded: rerun on an idle machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def _zero_cost(state, action, next_state):
+    del action, next_state
+    return jnp.zeros((), state.dtype)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--task", default="arm7_reach")
+    parser.add_argument("--rows", type=int, default=128)
+    parser.add_argument("--horizon", type=int, default=64)
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+
+    import mujoco
+    from mujoco import rollout
+
+    from vimpc.models import mujoco as backend
+    from vimpc.rollout import ModelProblem
+    from vimpc.tasks import make_task
+
+    task = make_task(args.task)
+    path, frame_skip = task.model_path, task.frame_skip
+    model = backend.load_mjcf(path)
+    rows, horizon = args.rows, args.horizon
+    rng = np.random.default_rng(args.seed)
+    controls = rng.uniform(-1, 1, (rows, horizon, task.action_dim)).astype(np.float32)
+    state0 = np.asarray(task.initial_state(jax.random.key(0)))
+
+    # The direct call: the same workspace (threads, MjData, state template) and
+    # the same batch, all H x frame_skip physics steps in one call.
+    threads = backend._num_threads()
+    resolved = os.path.realpath(path)
+    datas, template, qpos_at = backend._mjcf_workspace(resolved, threads)
+    initial = np.tile(template, (rows, 1))
+    initial[:, qpos_at : qpos_at + state0.size] = state0
+    ctrl = np.repeat(
+        backend.mjcf_controls(model, controls.astype(np.float64)), frame_skip, axis=1
+    )
+
+    def direct():
+        out, _ = rollout.rollout(
+            model,
+            datas[: min(threads, rows)],
+            initial,
+            ctrl,
+            nstep=horizon * frame_skip,
+            initial_warmstart=np.zeros((rows, model.nv)),
+            persistent_pool=True,
+        )
+        return out
+
+    native = backend.MjcfModel(path, frame_skip)
+    state = jnp.asarray(state0)
+    zero = ModelProblem(native, state, _zero_cost, action_dim=task.action_dim)
+    full = task.problem(state)
+    key = jax.random.key(args.seed)
+    jcontrols = jnp.asarray(controls)
+    contract_fn = eqx.filter_jit(lambda p, k, c: p.rollout(k, c)[0])
+    cost_fn = eqx.filter_jit(lambda p, k, c: p.rollout(k, c)[1])
+
+    cases = {
+        "direct": direct,
+        "contract": lambda: jax.block_until_ready(contract_fn(zero, key, jcontrols)),
+        "contract+cost": lambda: jax.block_until_ready(cost_fn(full, key, jcontrols)),
+    }
+    compile_s = {}
+    for name, fn in cases.items():  # compile and warm the pool
+        start = time.perf_counter()
+        fn()
+        compile_s[name] = time.perf_counter() - start
+    # The contract's final states against the direct call's: they differ by the
+    # float32 rounding between control steps and the solver's warm start, which
+    # the backend zeroes at each control step (printed, not asserted).
+    traj = np.asarray(contract_fn(zero, key, jcontrols))[:, 0, -1]
+    last = direct()[:, -1, qpos_at : qpos_at + state0.size]
+    max_diff = float(np.abs(traj - last).max())
+
+    times: dict[str, list[float]] = {name: [] for name in cases}
+    for _ in range(args.repeats):
+        for name, fn in cases.items():
+            start = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - start)
+    steps = rows * horizon * frame_skip
+    result = {
+        "name": "mujoco_overhead",
+        "task": args.task,
+        "rows": rows,
+        "horizon": horizon,
+        "frame_skip": frame_skip,
+        "physics_steps_per_call": steps,
+        "threads": threads,
+        "mujoco_version": mujoco.__version__,
+        "jax_version": jax.__version__,
+        "cpu_count": os.cpu_count(),
+        "loadavg": list(os.getloadavg()),
+        "repeats": args.repeats,
+        "final_state_max_abs_diff": max_diff,
+        "compile_s": compile_s,
+    }
+    for name, values in times.items():
+        median = float(np.median(values))
+        result[name] = {
+            "median_s": median,
+            "p90_s": float(np.quantile(values, 0.9)),
+            "steps_per_s": steps / median,
+        }
+    result["ratio_contract_to_direct"] = (
+        result["contract"]["steps_per_s"] / result["direct"]["steps_per_s"]
+    )
+    result["ratio_contract_cost_to_direct"] = (
+        result["contract+cost"]["steps_per_s"] / result["direct"]["steps_per_s"]
+    )
+    result["loadavg_after"] = list(os.getloadavg())
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(
+            f"{args.task}: {rows} rows x H {horizon} x {frame_skip} physics steps, "
+            f"{threads} threads, load {result['loadavg'][0]:.1f} -> "
+            f"{result['loadavg_after'][0]:.1f}"
+        )
+        for name in cases:
+            r = result[name]
+            print(
+                f"  {name:<14} {r['steps_per_s']:>12.0f} steps/s  (median "
+                f"{1e3 * r['median_s']:.1f} ms, p90 {1e3 * r['p90_s']:.1f} ms)"
+            )
+        print(
+            f"  contract / direct = {result['ratio_contract_to_direct']:.3f}, "
+            f"with the cost {result['ratio_contract_cost_to_direct']:.3f} "
+            f"(final states agree to {max_diff:.1e})"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,76 @@
+"""The MJX backend (``backend="mjx"``) against the native one on ``arm7_reach``.
+
+MJX computes in float32 here (no ``jax_enable_x64``), MuJoCo natively in float64
+with float32 states between control steps; the stated tolerance is 1e-4 (rad and
+rad/s) over a 10-step horizon in free space. Compiling MJX's step of the arm takes
+minutes on two shared cores, so the MJX checks are in the slow suite; the bad-input
+checks run in the default suite, without mujoco-mjx installed.
+"""
+
+import importlib.util
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from vimpc.models import mujoco as backend  # noqa: E402
+from vimpc.tasks import make_task  # noqa: E402
+
+HAS_MJX = importlib.util.find_spec("mujoco.mjx") is not None
+needs_mjx = pytest.mark.skipif(not HAS_MJX, reason="mujoco-mjx is not installed")
+#: Largest |MJX - native| of a state entry over the horizon (see the module text).
+TOLERANCE = 1e-4
+
+
+@pytest.mark.slow
+@needs_mjx
+def test_mjx_equals_native_on_a_short_horizon(key):
+    task = make_task("arm7_reach", backend="mjx")
+    native = make_task("arm7_reach")
+    assert isinstance(task.oracle_model(), backend.MjxModel)
+    rng = np.random.default_rng(0)
+    # Small commands: 10 steps stay in free space (no contact, no joint limit).
+    controls = jnp.asarray(rng.uniform(-0.5, 0.5, (3, 10, 7)), jnp.float32)
+    state = task.initial_state(key)
+    mjx_states, mjx_costs = eqx.filter_jit(task.problem(state).rollout)(key, controls)
+    nat_states, nat_costs = eqx.filter_jit(native.problem(state).rollout)(key, controls)
+    assert mjx_states.shape == nat_states.shape == (3, 1, 11, 14)
+    assert mjx_states.dtype == jnp.float32
+    np.testing.assert_allclose(
+        np.asarray(mjx_states), np.asarray(nat_states), atol=TOLERANCE, rtol=0
+    )
+    np.testing.assert_allclose(np.asarray(mjx_costs), np.asarray(nat_costs), rtol=1e-3)
+
+
+@pytest.mark.slow
+@needs_mjx
+def test_mjx_model_is_differentiable(key):
+    # Pure JAX, unlike the host simulator: a gradient of the final state.
+    model = make_task("arm7_reach", backend="mjx").oracle_model()
+    state = make_task("arm7_reach").initial_state(key)[None]
+
+    def final_q0(actions):
+        return model.step(key, None, state, actions)[0, 0]
+
+    grad = jax.grad(final_q0)(jnp.full((1, 7), 0.3))
+    assert np.all(np.isfinite(np.asarray(grad))) and float(grad[0, 0]) > 0.0
+
+
+def test_an_unknown_backend_is_named():
+    with pytest.raises(
+        ValueError, match="backend must be one of native, mjx, got 'gpu'"
+    ):
+        make_task("arm7_reach", backend="gpu")
+    with pytest.raises(ValueError, match="unknown MuJoCo backend 'gpu'"):
+        backend.mjcf_model("x.xml", 1, "gpu")
+
+
+@pytest.mark.skipif(HAS_MJX, reason="mujoco-mjx is installed here")
+def test_mjx_without_the_package_is_one_line():
+    task = make_task("arm7_reach", backend="mjx")
+    with pytest.raises(ValueError, match=r"needs the mujoco-mjx package.*vimpc\[mjx\]"):
+        task.oracle_model()
