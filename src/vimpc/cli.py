@@ -559,6 +559,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_render(args: argparse.Namespace) -> int:
     """``vimpc render``: one episode of a MuJoCo task as a ``.gif`` or ``.mp4``."""
+    # MuJoCo reads MUJOCO_GL when it is first imported, which building the task
+    # does: headless EGL unless the user chose a backend.
+    os.environ.setdefault("MUJOCO_GL", "egl")
     task_spec, settings = resolve_settings(args.task, args.planner, args.set)
     try:
         from vimpc.experiments.render import check_renderable

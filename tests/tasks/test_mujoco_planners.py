@@ -4,7 +4,8 @@ One jitted ``act`` per (planner, task) at tiny settings from the start state,
 planning with the simulator (``mujoco.rollout`` through ``jax.pure_callback``):
 a finite action in [-1, 1] of the task's shape. SV-TrajOpt differentiates the model,
 which a host simulator cannot: it gets the one-line error instead. The default suite
-runs ``arm7_reach``; ``stochastic_halfcheetah`` is in the slow suite (26 compiles
+runs every planner on ``arm7_reach`` and the four planners of ``svmpc-halfcheetah``
+on ``stochastic_halfcheetah``; its other planners are in the slow suite (26 compiles
 take about two minutes on two shared cores).
 """
 
@@ -32,8 +33,16 @@ TINY = {
     "refine_iterations": 1,
 }
 NEEDS_GRADIENTS = {"svtrajopt"}
+#: The rows of svmpc-halfcheetah: in the default suite on stochastic_halfcheetah.
+CHEETAH_DEFAULT = {"svmpc", "svmpc_plc", "mppi_fixed_cov", "cem"}
 CASES = [
-    pytest.param(task, name, marks=() if task == "arm7_reach" else pytest.mark.slow)
+    pytest.param(
+        task,
+        name,
+        marks=()
+        if task == "arm7_reach" or name in CHEETAH_DEFAULT
+        else pytest.mark.slow,
+    )
     for task in ("arm7_reach", "stochastic_halfcheetah")
     for name in sorted(PLANNERS)
 ]

@@ -680,7 +680,10 @@ class MjxModel(eqx.Module):
     ) -> Array:
         """Next states ``[R, nq + nv]`` of every row, in MJX."""
         del key, rollout_state
-        return jax.vmap(mjx_step_fn(self.path, self.frame_skip))(states, actions)
+        # MJX relies on implicit rank and dtype promotion internally; allowed here
+        # even where the caller made them errors (this project's tests do).
+        with jax.numpy_rank_promotion("allow"), jax.numpy_dtype_promotion("standard"):
+            return jax.vmap(mjx_step_fn(self.path, self.frame_skip))(states, actions)
 
 
 def mjcf_model(path: str, frame_skip: int, backend: str = "native"):
