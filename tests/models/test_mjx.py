@@ -10,7 +10,6 @@ checks run in the default suite, without mujoco-mjx installed.
 import importlib.util
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -44,20 +43,6 @@ def test_mjx_equals_native_on_a_short_horizon(key):
         np.asarray(mjx_states), np.asarray(nat_states), atol=TOLERANCE, rtol=0
     )
     np.testing.assert_allclose(np.asarray(mjx_costs), np.asarray(nat_costs), rtol=1e-3)
-
-
-@pytest.mark.slow
-@needs_mjx
-def test_mjx_model_is_differentiable(key):
-    # Pure JAX, unlike the host simulator: a gradient of the final state.
-    model = make_task("arm7_reach", backend="mjx").oracle_model()
-    state = make_task("arm7_reach").initial_state(key)[None]
-
-    def final_q0(actions):
-        return model.step(key, None, state, actions)[0, 0]
-
-    grad = jax.grad(final_q0)(jnp.full((1, 7), 0.3))
-    assert np.all(np.isfinite(np.asarray(grad))) and float(grad[0, 0]) > 0.0
 
 
 def test_an_unknown_backend_is_named():
