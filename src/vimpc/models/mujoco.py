@@ -11,13 +11,17 @@ torque range widened from [-1, 1] to [-5, 5]. This module is the only place outs
   normalised action ``u`` in [-1, 1] applies the torque ``action_scale * u``;
 * :class:`MujocoModel`: the same simulator as a batched :class:`vimpc.types.Model`
   (oracle planner), through ``jax.pure_callback``: each planning step's rows are
-  simulated in one call of ``mujoco.rollout`` (native, multithreaded).
+  simulated in one call of ``mujoco.rollout`` (native, multithreaded);
+* :class:`MjcfEnv` and :class:`MjcfModel`: the same pair for a model read from an
+  MJCF file (the arm of ``arm7_reach``), with ``state = (qpos, qvel)`` and the
+  normalised action mapped affinely onto each actuator's ``ctrlrange``.
 """
 
 from __future__ import annotations
 
 import functools
 import os
+import pathlib
 
 import equinox as eqx
 import jax
@@ -54,6 +58,21 @@ class MujocoEnv:
         self.action_scale = float(action_scale)
         self.qpos_drop = int(qpos_drop)
         _widen(self.env.model, self.action_scale)
+
+    @property
+    def model(self):
+        """The ``mujoco.MjModel`` (for rendering)."""
+        return self.env.model
+
+    @property
+    def data(self):
+        """The ``mujoco.MjData`` of the current state (for rendering)."""
+        return self.env.data
+
+    @property
+    def frame_skip(self) -> int:
+        """Physics steps per control period."""
+        return int(self.env.frame_skip)
 
     @property
     def state_dim(self) -> int:
@@ -149,7 +168,12 @@ def simulate_batch(
     ctrl = action_scale * np.clip(actions, -1.0, 1.0)
     control = np.repeat(ctrl[:, None, :], env.frame_skip, axis=1)
     out, _ = rollout.rollout(
-        model, datas[: min(threads, num)], initial, control, nstep=env.frame_skip
+        model,
+        datas[: min(threads, num)],
+        initial,
+        control,
+        nstep=env.frame_skip,
+        persistent_pool=True,
     )
     final = out[:, -1]
     return np.concatenate(
@@ -159,6 +183,35 @@ def simulate_batch(
         ],
         axis=1,
     ).astype(np.float32)
+
+
+#: Raised when a planner differentiates through the host simulator.
+NO_GRADIENT = (
+    "the MuJoCo simulator model has no gradients (it runs on the host through "
+    "mujoco.rollout); use a sampling planner, not svtrajopt or gradient='autodiff'"
+)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def host_step(fn, states: Array, actions: Array) -> Array:
+    """``fn(states, actions)`` on the host (``jax.pure_callback``), same shape as states.
+
+    Differentiating it raises a ValueError (:data:`NO_GRADIENT`) at trace time
+    rather than JAX's generic callback error.
+    """
+    return jax.pure_callback(
+        fn,
+        jax.ShapeDtypeStruct(states.shape, states.dtype),
+        states,
+        actions,
+        vmap_method="sequential",
+    )
+
+
+@host_step.defjvp
+def _host_step_jvp(fn, primals, tangents):
+    del fn, primals, tangents
+    raise ValueError(NO_GRADIENT)
 
 
 class MujocoModel(eqx.Module):
@@ -191,10 +244,461 @@ class MujocoModel(eqx.Module):
         fn = functools.partial(
             simulate_batch, self.env_id, self.action_scale, self.qpos_drop
         )
-        return jax.pure_callback(
-            fn,
-            jax.ShapeDtypeStruct(states.shape, states.dtype),
-            states,
-            actions,
-            vmap_method="sequential",
+        return host_step(fn, states, actions)
+
+
+#: MUJOCO_GL backends and the system package that provides each one's library.
+GL_PACKAGES = {
+    "egl": "libegl1 (EGL)",
+    "osmesa": "libosmesa6 (OSMesa)",
+    "glfw": "libglfw3 and a display (GLFW)",
+}
+
+
+def load_mjcf(path: str):
+    """The compiled ``mujoco.MjModel`` of the MJCF file ``path`` (cached per path).
+
+    Raises:
+        ValueError: the file does not exist, MuJoCo cannot compile it or the
+            mujoco package is missing (one line naming the file).
+    """
+    resolved = pathlib.Path(path).expanduser()
+    if not resolved.is_file():
+        raise ValueError(f"MuJoCo model file {str(path)!r} does not exist")
+    return _compile_mjcf(str(resolved.resolve()))
+
+
+def import_mujoco(what: str):
+    """``import mujoco``, with a one-line ValueError naming what is missing.
+
+    Args:
+        what: what needs it, for the message (e.g. the model file).
+
+    Raises:
+        ValueError: the mujoco package is not installed, or importing it fails
+            because the OpenGL library that ``MUJOCO_GL`` names is missing (mujoco
+            loads it at import).
+    """
+    try:
+        import mujoco
+    except ImportError:
+        raise ValueError(
+            f"{what} needs the mujoco package; pip install 'vimpc[mujoco]'"
+        ) from None
+    except Exception as err:
+        backend = os.environ.get("MUJOCO_GL", "")
+        package = GL_PACKAGES.get(
+            backend.lower(), f"the library of MUJOCO_GL={backend}"
         )
+        first = (str(err).strip().splitlines() or [""])[0]
+        raise ValueError(
+            f"importing mujoco failed with MUJOCO_GL={backend} ({type(err).__name__}: "
+            f"{first}); install {package} or set MUJOCO_GL=egl"
+        ) from None
+    return mujoco
+
+
+@functools.lru_cache(maxsize=8)
+def _compile_mjcf(path: str):
+    mujoco = import_mujoco(f"MuJoCo model file {path!r}")
+    try:
+        return mujoco.MjModel.from_xml_path(path)
+    except ValueError as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else "error"
+        raise ValueError(
+            f"MuJoCo model file {path!r} could not be loaded: {first}"
+        ) from None
+
+
+@functools.lru_cache(maxsize=8)
+def _mjcf_workspace(path: str, num_threads: int):
+    # As _rollout_workspace, for a model read from a file.
+    import mujoco
+
+    model = load_mjcf(path)
+    datas = [mujoco.MjData(model) for _ in range(num_threads)]
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    template = np.empty(mujoco.mj_stateSize(model, spec), np.float64)
+    mujoco.mj_getState(model, mujoco.MjData(model), template, spec)
+    qpos_at = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_TIME)
+    return datas, template, qpos_at
+
+
+def mjcf_controls(model, actions: np.ndarray) -> np.ndarray:
+    """Actuator controls of normalised ``actions[..., nu]``: [-1, 1] onto ``ctrlrange``.
+
+    ``low (1 - t) + high t`` with ``t = (clip(u) + 1) / 2``, exact at both ends.
+    """
+    low, high = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]
+    fraction = 0.5 * (np.clip(np.asarray(actions, np.float64), -1.0, 1.0) + 1.0)
+    return low * (1.0 - fraction) + high * fraction
+
+
+def simulate_mjcf(
+    path: str,
+    frame_skip: int,
+    states: np.ndarray,
+    actions: np.ndarray,
+    *,
+    num_threads: int | None = None,
+) -> np.ndarray:
+    """Next states ``[R, nq + nv]`` of ``states[R, nq + nv]`` under ``actions[R, nu]``.
+
+    One call of ``mujoco.rollout`` for all rows, ``frame_skip`` physics steps each
+    with the control held, from ``(qpos, qvel) = state``. Every row starts with a
+    zero constraint warm start, so a row's result does not depend on which row the
+    same thread simulated before it: the same batch gives the same states.
+
+    Raises:
+        ValueError: states or actions of the wrong shape (the model file named).
+    """
+    from mujoco import rollout
+
+    model = load_mjcf(path)
+    nq, nv, nu = model.nq, model.nv, model.nu
+    states = np.asarray(states, np.float64)
+    if states.ndim != 2 or states.shape[1] != nq + nv:
+        raise ValueError(
+            f"states must have shape [R, {nq + nv}] for {path}, got {states.shape}"
+        )
+    actions = np.asarray(actions, np.float64)
+    if actions.shape != (states.shape[0], nu):
+        raise ValueError(
+            f"actions must have shape [{states.shape[0]}, {nu}] for {path} ({nu} "
+            f"actuators), got {actions.shape}"
+        )
+    num = states.shape[0]
+    if num == 0:
+        return np.zeros((0, nq + nv), np.float32)
+    threads = _num_threads() if num_threads is None else max(1, int(num_threads))
+    datas, template, qpos_at = _mjcf_workspace(
+        str(pathlib.Path(path).expanduser().resolve()), threads
+    )
+    initial = np.tile(template, (num, 1))
+    initial[:, qpos_at : qpos_at + nq + nv] = states
+    control = np.repeat(mjcf_controls(model, actions)[:, None, :], frame_skip, axis=1)
+    out, _ = rollout.rollout(
+        model,
+        datas[: min(threads, num)],
+        initial,
+        control,
+        nstep=frame_skip,
+        initial_warmstart=np.zeros((num, nv)),
+        # A pool kept between calls: starting threads at each of the H calls of
+        # a plan costs more than the simulation on a busy machine.
+        persistent_pool=True,
+    )
+    return out[:, -1, qpos_at : qpos_at + nq + nv].astype(np.float32)
+
+
+class MjcfEnv:
+    """A MuJoCo model from an MJCF file as a host environment (no termination).
+
+    Each step holds the control for ``frame_skip`` physics steps from a zero
+    constraint warm start, exactly as :func:`simulate_mjcf` does for one row.
+
+    Args:
+        path: the MJCF file.
+        frame_skip: physics steps per control period.
+        initial_qpos: the start configuration ``[nq]`` (at rest); None: the
+            model's ``qpos0``.
+    """
+
+    def __init__(
+        self,
+        path: str,
+        *,
+        frame_skip: int,
+        initial_qpos: tuple[float, ...] | None = None,
+    ):
+        import mujoco
+
+        self.model = load_mjcf(path)
+        self.data = mujoco.MjData(self.model)
+        self.frame_skip = int(frame_skip)
+        self.initial_qpos = (
+            self.model.qpos0.copy()
+            if initial_qpos is None
+            else np.asarray(initial_qpos, np.float64)
+        )
+        if self.initial_qpos.shape != (self.model.nq,):
+            raise ValueError(
+                f"initial_qpos must have {self.model.nq} entries for {path}, got "
+                f"{self.initial_qpos.shape}"
+            )
+
+    def state(self) -> np.ndarray:
+        """The current state ``(qpos, qvel)``, float32."""
+        return np.concatenate([self.data.qpos, self.data.qvel]).astype(np.float32)
+
+    def reset(self, key: Key) -> np.ndarray:
+        """The start configuration at rest (deterministic: ``key`` is unused)."""
+        import mujoco
+
+        del key
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = self.initial_qpos
+        mujoco.mj_forward(self.model, self.data)
+        return self.state()
+
+    def step(self, key: Key, action: np.ndarray) -> np.ndarray:
+        """Hold the control of the normalised ``action`` for one period; next state."""
+        import mujoco
+
+        del key
+        self.data.ctrl[:] = mjcf_controls(self.model, action)
+        self.data.qacc_warmstart[:] = 0.0
+        for _ in range(self.frame_skip):
+            mujoco.mj_step(self.model, self.data)
+        return self.state()
+
+
+class MjcfModel(eqx.Module):
+    """An MJCF model as a batched simulator model (:func:`simulate_mjcf` on the host).
+
+    Attributes:
+        path: static MJCF file.
+        frame_skip: static physics steps per control period.
+    """
+
+    path: str = eqx.field(static=True)
+    frame_skip: int = eqx.field(static=True, default=1)
+
+    def init_rollout(self, key: Key, num_rows: int) -> None:
+        """Deterministic simulator: nothing to fix along a rollout."""
+        del key, num_rows
+        return None
+
+    # Nothing per row either, for sequential steps.
+    init_step = init_rollout
+
+    def step(
+        self, key: Key, rollout_state: None, states: Array, actions: Array
+    ) -> Array:
+        """Next states ``[R, nq + nv]`` simulated on the host."""
+        del key, rollout_state
+        fn = functools.partial(simulate_mjcf, self.path, self.frame_skip)
+        return host_step(fn, states, actions)
+
+
+def gl_backend() -> str:
+    """The OpenGL backend MuJoCo renders with: ``MUJOCO_GL``, else ``egl``.
+
+    This module sets ``MUJOCO_GL=egl`` before mujoco is first imported for
+    rendering when the variable is unset, so that offscreen rendering needs no
+    display.
+    """
+    return os.environ.get("MUJOCO_GL", "egl").lower()
+
+
+class FrameRenderer:
+    """Offscreen frames of a MuJoCo model (``mujoco.Renderer``).
+
+    Args:
+        model: the ``mujoco.MjModel``.
+        width: frame width in pixels (at most the model's offscreen width).
+        height: frame height in pixels.
+        camera: a camera name of the model, or None for its first camera (the
+            free camera if it has none).
+        markers: ``((x, y, z), radius, (r, g, b, a))`` spheres drawn into every
+            frame (a goal).
+
+    Raises:
+        RuntimeError: MuJoCo cannot create an OpenGL context; the one-line message
+            names ``MUJOCO_GL`` and the system package it needs.
+        ValueError: an unknown camera, or a frame larger than the model allows.
+    """
+
+    def __init__(
+        self,
+        model,
+        *,
+        width: int = 480,
+        height: int = 360,
+        camera: str | None = None,
+        markers: tuple = (),
+    ):
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        import mujoco
+
+        if camera is not None and (
+            mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0
+        ):
+            names = [model.camera(i).name for i in range(model.ncam)]
+            raise ValueError(
+                f"unknown camera {camera!r}; the model has: {', '.join(names) or '(none)'}"
+            )
+        self.camera = camera if camera is not None else (0 if model.ncam else -1)
+        self.markers = tuple(markers)
+        backend = gl_backend()
+        try:
+            self._renderer = mujoco.Renderer(model, height=height, width=width)
+        except ValueError:
+            # A frame larger than the model's offscreen buffer: MuJoCo's own line.
+            raise
+        except Exception as err:
+            package = GL_PACKAGES.get(backend, f"the library of MUJOCO_GL={backend}")
+            first = (str(err).strip().splitlines() or [type(err).__name__])[0]
+            raise RuntimeError(
+                f"MuJoCo could not render offscreen with MUJOCO_GL={backend} "
+                f"({type(err).__name__}: {first}); install {package} or set "
+                "MUJOCO_GL to another of egl, osmesa"
+            ) from None
+
+    def frame(self, data) -> np.ndarray:
+        """The current frame ``[height, width, 3]`` uint8 of ``data``."""
+        import mujoco
+
+        self._renderer.update_scene(data, camera=self.camera)
+        scene = self._renderer.scene
+        for pos, radius, rgba in self.markers:
+            if scene.ngeom >= scene.maxgeom:
+                break
+            mujoco.mjv_initGeom(
+                scene.geoms[scene.ngeom],
+                mujoco.mjtGeom.mjGEOM_SPHERE,
+                np.array([radius, 0.0, 0.0]),
+                np.asarray(pos, np.float64),
+                np.eye(3).reshape(-1),
+                np.asarray(rgba, np.float32),
+            )
+            scene.ngeom += 1
+        return self._renderer.render().copy()
+
+    def close(self) -> None:
+        """Free the OpenGL context."""
+        self._renderer.close()
+
+
+#: The simulator backends of an MJCF model (:func:`mjcf_model`).
+BACKENDS = ("native", "mjx")
+#: Raised when ``backend="mjx"`` is asked for without the package.
+NO_MJX = (
+    "backend='mjx' needs the mujoco-mjx package (MuJoCo's JAX backend), at the "
+    "version of the installed mujoco; pip install 'vimpc[mjx]'"
+)
+
+
+def import_mjx():
+    """``from mujoco import mjx``, with a one-line ValueError when it is missing.
+
+    Raises:
+        ValueError: the mujoco-mjx package is not installed or does not import
+            (:data:`NO_MJX`, with the import error's first line).
+    """
+    import_mujoco("backend='mjx'")
+    try:
+        from mujoco import mjx
+    except Exception as err:  # ImportError, or a version that does not import
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0]
+        raise ValueError(f"{NO_MJX} ({type(err).__name__}: {first})") from None
+    return mjx
+
+
+@functools.lru_cache(maxsize=8)
+def _mjx_model(path: str):
+    # The MJX model of a compiled MJCF file (device arrays), put once per file.
+    mjx = import_mjx()
+    model = load_mjcf(path)
+    try:
+        return mjx.put_model(model)
+    except NotImplementedError as err:
+        first = (str(err).strip().splitlines() or ["a feature"])[0]
+        raise ValueError(
+            f"MuJoCo model file {path!r} uses what MJX does not support: {first}"
+        ) from None
+
+
+def mjx_step_fn(path: str, frame_skip: int):
+    """``(state[nq + nv], action[nu]) -> next_state`` of one row, in MJX (pure JAX).
+
+    The same transition as :func:`simulate_mjcf` for one row: ``(qpos, qvel) =
+    state`` from a fresh ``mjx.Data`` (its constraint warm start zero), the
+    normalised action mapped onto each actuator's ``ctrlrange`` and held for
+    ``frame_skip`` physics steps. MJX computes in the dtype of its model and data
+    (float32 unless ``jax_enable_x64``); the state comes back in the input's dtype.
+
+    Raises:
+        ValueError: no mujoco-mjx, or a model MJX cannot simulate (one line).
+    """
+    mjx = import_mjx()
+    model = load_mjcf(path)
+    mx = _mjx_model(str(pathlib.Path(path).expanduser().resolve()))
+    nq, nv = model.nq, model.nv
+    low = np.asarray(model.actuator_ctrlrange[:, 0], np.float32)
+    high = np.asarray(model.actuator_ctrlrange[:, 1], np.float32)
+
+    def step(state: Array, action: Array) -> Array:
+        import jax.numpy as jnp
+
+        dtype = state.dtype
+        data = mjx.make_data(mx)
+        fraction = 0.5 * (jnp.clip(action, -1.0, 1.0) + 1.0)
+        ctrl = low * (1.0 - fraction) + high * fraction
+        data = data.replace(
+            qpos=state[:nq].astype(data.qpos.dtype),
+            qvel=state[nq : nq + nv].astype(data.qvel.dtype),
+            ctrl=ctrl.astype(data.ctrl.dtype),
+        )
+        data = jax.lax.fori_loop(0, frame_skip, lambda _, d: mjx.step(mx, d), data)
+        return jnp.concatenate([data.qpos, data.qvel]).astype(dtype)
+
+    return step
+
+
+class MjxModel(eqx.Module):
+    """An MJCF model as a batched model on MuJoCo's JAX backend (MJX).
+
+    The contract of :class:`MjcfModel` (same state, action mapping and transition),
+    but the rows are stepped by ``jax.vmap`` of ``mjx.step`` inside the planner's
+    compiled program rather than on the host: on a GPU the whole batch runs on the
+    device. The model is read from ``path`` (cached per file), not carried as a
+    leaf, so a planner's pytree holds only the two static fields.
+
+    Attributes:
+        path: static MJCF file.
+        frame_skip: static physics steps per control period.
+    """
+
+    path: str = eqx.field(static=True)
+    frame_skip: int = eqx.field(static=True, default=1)
+
+    def __check_init__(self):
+        # Fails here, at construction, with one line when mjx or the model is bad.
+        mjx_step_fn(self.path, self.frame_skip)
+
+    def init_rollout(self, key: Key, num_rows: int) -> None:
+        """Deterministic simulator: nothing to fix along a rollout."""
+        del key, num_rows
+        return None
+
+    # Nothing per row either, for sequential steps.
+    init_step = init_rollout
+
+    def step(
+        self, key: Key, rollout_state: None, states: Array, actions: Array
+    ) -> Array:
+        """Next states ``[R, nq + nv]`` of every row, in MJX."""
+        del key, rollout_state
+        # MJX relies on implicit rank and dtype promotion internally; allowed here
+        # even where the caller made them errors (this project's tests do).
+        with jax.numpy_rank_promotion("allow"), jax.numpy_dtype_promotion("standard"):
+            return jax.vmap(mjx_step_fn(self.path, self.frame_skip))(states, actions)
+
+
+def mjcf_model(path: str, frame_skip: int, backend: str = "native"):
+    """The batched model of an MJCF file on ``backend`` (one of :data:`BACKENDS`).
+
+    ``"native"``: :class:`MjcfModel` (``mujoco.rollout`` on the host);
+    ``"mjx"``: :class:`MjxModel` (MuJoCo's JAX backend).
+
+    Raises:
+        ValueError: an unknown backend, or ``"mjx"`` without mujoco-mjx.
+    """
+    if backend == "native":
+        return MjcfModel(path, frame_skip)
+    if backend == "mjx":
+        return MjxModel(path, frame_skip)
+    raise ValueError(
+        f"unknown MuJoCo backend {backend!r}; expected one of {', '.join(BACKENDS)}"
+    )
