@@ -16,7 +16,7 @@ demo: $(VENV)/.installed
 
 # The suite in parallel processes, one per core and at most 4 (pytest-xdist).
 test: $(VENV)/.installed
-	$(PY) -m pytest -q --numprocesses=auto --maxprocesses=4
+	$(PY) -m pytest -q --numprocesses=auto --maxprocesses=4 --durations=25
 
 slow: $(VENV)/.installed
 	$(PY) -m pytest -q -m slow

@@ -584,6 +584,7 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise UsageError(str(err)) from None
     prepare_out(Path(args.out).parent if Path(args.out).parent != Path() else ".")
     from vimpc.experiments.render import render_episode
+    from vimpc.models.mujoco import RenderBackendError
 
     with progress.Bar(
         f"render: {args.planner} on {task.name}",
@@ -607,6 +608,9 @@ def cmd_render(args: argparse.Namespace) -> int:
                 f"vimpc render needs the mujoco package ({err}); pip install "
                 "'vimpc[mujoco]'"
             ) from None
+        except RenderBackendError as err:
+            # The machine lacks what MUJOCO_GL names: set-up, like a missing package.
+            raise UsageError(str(err)) from None
         except RuntimeError as err:
             raise RunFailedError(str(err)) from None
     if args.json:
@@ -813,6 +817,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             f"{outcome.failed} of {outcome.trials} trials failed after their retries "
             f"(first: {outcome.failures[0]}); see {report['summary']}; rerun with --resume"
         )
+    return 0
 
 
 def _bench_scaling(args: argparse.Namespace) -> int:

@@ -255,6 +255,10 @@ GL_PACKAGES = {
 }
 
 
+class RenderBackendError(RuntimeError):
+    """The OpenGL backend of ``MUJOCO_GL`` is missing or cannot render offscreen."""
+
+
 def load_mjcf(path: str):
     """The compiled ``mujoco.MjModel`` of the MJCF file ``path`` (cached per path).
 
@@ -539,7 +543,7 @@ class FrameRenderer:
         except Exception as err:
             package = GL_PACKAGES.get(backend, f"the library of MUJOCO_GL={backend}")
             first = (str(err).strip().splitlines() or [type(err).__name__])[0]
-            raise RuntimeError(
+            raise RenderBackendError(
                 f"MuJoCo could not render offscreen with MUJOCO_GL={backend} "
                 f"({type(err).__name__}: {first}); install {package} or set "
                 "MUJOCO_GL to another of egl, osmesa"
