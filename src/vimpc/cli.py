@@ -584,8 +584,13 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise UsageError(str(err)) from None
     prepare_out(Path(args.out).parent if Path(args.out).parent != Path() else ".")
     from vimpc.experiments.render import render_episode
-    from vimpc.models.mujoco import RenderBackendError
+    from vimpc.models.mujoco import RenderBackendError, check_gl_backend
 
+    try:
+        check_gl_backend()  # a missing OpenGL library: one line, before any step
+    except RenderBackendError as err:
+        # The machine lacks what MUJOCO_GL names: set-up, like a missing package.
+        raise UsageError(str(err)) from None
     with progress.Bar(
         f"render: {args.planner} on {task.name}",
         total=task.episode_length,

@@ -508,8 +508,8 @@ class FrameRenderer:
             frame (a goal).
 
     Raises:
-        RuntimeError: MuJoCo cannot create an OpenGL context; the one-line message
-            names ``MUJOCO_GL`` and the system package it needs.
+        RenderBackendError: MuJoCo cannot create an OpenGL context; the one-line
+            message names ``MUJOCO_GL`` and the system package it needs.
         ValueError: an unknown camera, or a frame larger than the model allows.
     """
 
@@ -572,6 +572,17 @@ class FrameRenderer:
     def close(self) -> None:
         """Free the OpenGL context."""
         self._renderer.close()
+
+
+def check_gl_backend() -> None:
+    """Raise :class:`RenderBackendError` unless ``MUJOCO_GL`` can render offscreen.
+
+    Opens and closes an 8 x 8 context on an empty model, so that a missing OpenGL
+    library is reported before an episode starts.
+    """
+    import mujoco
+
+    FrameRenderer(mujoco.MjModel.from_xml_string("<mujoco/>"), width=8, height=8).close()
 
 
 #: The simulator backends of an MJCF model (:func:`mjcf_model`).
