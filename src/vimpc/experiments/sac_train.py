@@ -20,7 +20,6 @@ returns) plus ``eval_returns`` (the deterministic policy after each episode) and
 from __future__ import annotations
 
 import json
-import shlex
 import sys
 import time
 from pathlib import Path
@@ -117,10 +116,7 @@ def main(args) -> int:
             config = apply_sac_overrides(config, [f"episodes={args.episodes}"])
         config = apply_sac_overrides(config, args.set)
         make_rl_task(config.task, dict(config.task_overrides))  # fails before output
-        if not resume and ckpt.exists(out):
-            raise ValueError(
-                f"{str(out)!r} already holds a run; use --resume {out} or another --out"
-            )
+        ckpt.check_folder(out, resume=resume)  # before any work
     except (ValueError, KeyError, TypeError) as err:
         message = err.args[0] if isinstance(err, KeyError) and err.args else str(err)
         print(f"vimpc train: error: {message}", file=sys.stderr)
@@ -155,12 +151,7 @@ def main(args) -> int:
         print(f"vimpc train: error: {message}", file=sys.stderr)
         return 2
     except _signals.Interrupted as stop:
-        stop.hint = (
-            "the completed episodes are kept: continue with "
-            f"'vimpc train --resume {shlex.quote(str(out))}'"
-            if ckpt.exists(out)
-            else "no episode was completed"
-        )
+        stop.hint = ckpt.resume_hint(out)
         raise
     result = summary(config, rows, seed, out)
     figure = None

@@ -24,7 +24,6 @@ end in the last 40 % of the steps, app. A.7), ``total_steps, out, wall_s``.
 from __future__ import annotations
 
 import json
-import shlex
 import sys
 import time
 from pathlib import Path
@@ -104,12 +103,7 @@ def main(args) -> int:
     try:
         config, out, seed, resume = _resolve(args)
         smcp.setup(config, jax.random.key(0))  # bad settings fail before any output
-        if resume:
-            ckpt.verify(out)  # a damaged checkpoint is refused before any work
-        elif ckpt.exists(out):
-            raise ValueError(
-                f"{str(out)!r} already holds a run; use --resume {out} or another --out"
-            )
+        ckpt.check_folder(out, resume=resume)  # before any work
     except (ValueError, KeyError, TypeError) as err:
         message = err.args[0] if isinstance(err, KeyError) and err.args else str(err)
         print(f"vimpc train: error: {message}", file=sys.stderr)
@@ -133,12 +127,7 @@ def main(args) -> int:
             extra_config={"kind": KIND, "seed": seed, "commit": git_commit()},
         )
     except _signals.Interrupted as stop:
-        stop.hint = (
-            "the completed episodes are kept: continue with "
-            f"'vimpc train --resume {shlex.quote(str(out))}'"
-            if ckpt.exists(out)
-            else "no episode was completed"
-        )
+        stop.hint = ckpt.resume_hint(out)
         raise
     mpc = [r for r in rows if r["kind"] == "mpc"]
     random = [r["return"] for r in rows if r["kind"] == "random"]

@@ -26,7 +26,6 @@ import argparse
 import dataclasses
 import json
 import os
-import shlex
 import sys
 import time
 from pathlib import Path
@@ -350,12 +349,7 @@ def _main(argv: list[str], created: list[Path]) -> int:
 
             return smcp_train.main(args)
         config, out, seed, resume = _prepare(args)
-        if not resume and ckpt.exists(out):
-            raise ValueError(
-                f"{str(out)!r} already holds a run; use --resume {out} or another --out"
-            )
-        if resume:
-            ckpt.verify(out)  # a damaged checkpoint is refused before any work
+        ckpt.check_folder(out, resume=resume)  # before any work
         created.extend(ensure_dir(out, what="--resume" if resume else "--out"))
         from vimpc.rl.loop import setup
 
@@ -409,12 +403,7 @@ def _main(argv: list[str], created: list[Path]) -> int:
         message = err.args[0] if isinstance(err, KeyError) and err.args else str(err)
         return _error(message)
     except _signals.Interrupted as stop:
-        stop.hint = (
-            "the completed episodes are kept: continue with "
-            f"'vimpc train --resume {shlex.quote(str(out))}'"
-            if ckpt.exists(out)
-            else "no episode was completed"
-        )
+        stop.hint = ckpt.resume_hint(out)
         raise
     kinds = metrics["kind"]
     returns = metrics["return"][kinds == "mpc"]

@@ -302,6 +302,35 @@ def _check_like(where: str, what: str, template: Any, value: np.ndarray) -> None
         )
 
 
+
+def check_folder(path: str | Path, *, resume: bool) -> None:
+    """Check a run folder before any work: a sound checkpoint to resume, or none.
+
+    A resume needs a sound checkpoint there; a new run needs none.
+
+    Raises:
+        ValueError: a damaged checkpoint (on resume) or an existing run (without
+            resume), in one line naming the folder.
+    """
+    if resume:
+        verify(path)
+    elif exists(path):
+        raise ValueError(
+            f"{str(path)!r} already holds a run; use --resume {path} or another --out"
+        )
+
+
+def resume_hint(path: str | Path) -> str:
+    """What an interrupted ``vimpc train`` says of its run folder."""
+    import shlex
+
+    if exists(path):
+        return (
+            "the completed episodes are kept: continue with "
+            f"'vimpc train --resume {shlex.quote(str(path))}'"
+        )
+    return "no episode was completed"
+
 def load(
     path: str | Path,
     config: dict[str, Any],
