@@ -6,8 +6,10 @@ https://arxiv.org/abs/2011.07641.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
+
+import numpy as np
 
 from vimpc.planners import build_planner
 from vimpc.tasks.base import Task
@@ -47,3 +49,33 @@ def scalar_settings(settings: Mapping[str, Any]) -> dict[str, Any]:
         for k, v in settings.items()
         if isinstance(v, int | float | str | bool) or v is None
     }
+
+
+def trial_fields(
+    episodes: Sequence[Any], trials: int, length: int, wall: float
+) -> dict[str, Any]:
+    """The row fields every MuJoCo reproduction reports of its host episodes.
+
+    ``trials``, ``episode_length``, ``ms_per_step_median`` (over every step of every
+    episode) and ``wall_s``.
+    """
+    return {
+        "trials": int(trials),
+        "episode_length": int(length),
+        "ms_per_step_median": float(
+            np.median(np.concatenate([ep.ms_per_step for ep in episodes]))
+        ),
+        "wall_s": float(wall),
+    }
+
+
+def trial_progress(label: str, trials: int, length: int) -> Callable[[int, int], None]:
+    """A ``step_fn(trial, step)`` that counts and logs each finished trial."""
+    from vimpc import progress
+
+    def step_fn(trial: int, step: int) -> None:
+        if step == length:
+            progress.advance()
+            progress.log(f"{label}: trial {trial + 1}/{trials} done")
+
+    return step_fn

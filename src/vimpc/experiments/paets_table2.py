@@ -38,6 +38,7 @@ import jax
 import numpy as np
 
 from vimpc import control, progress
+from vimpc.experiments._lambert import trial_fields
 from vimpc.experiments.svmpc_halfcheetah import return_stats
 from vimpc.io import write_json
 from vimpc.models.train import fit
@@ -319,12 +320,9 @@ def run_table2(
                 "planner": planner,
                 "aggregation": aggregation,
                 **return_stats(values),
-                "trials": setting.trials,
-                "episode_length": built.length,
-                "ms_per_step_median": float(
-                    np.median(np.concatenate([ep.ms_per_step for ep in episodes]))
+                **trial_fields(
+                    episodes, setting.trials, built.length, time.perf_counter() - start
                 ),
-                "wall_s": time.perf_counter() - start,
                 "paper": PAPER_TABLE2[label],
             }
         )

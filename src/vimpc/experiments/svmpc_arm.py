@@ -38,7 +38,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from vimpc import control, progress, stats
-from vimpc.experiments._lambert import scalar_settings, tuned_planner
+from vimpc.experiments._lambert import (
+    scalar_settings,
+    trial_fields,
+    trial_progress,
+    tuned_planner,
+)
 from vimpc.io import write_json
 from vimpc.tasks import make_task
 from vimpc.tuning import tuned_settings
@@ -230,14 +235,7 @@ def run_arm(
                 task, name, {**extra, "num_iterations": WARMSTART_ITERATIONS}
             )
         start = time.perf_counter()
-        done = [0]
-
-        def step_fn(trial, step, label=label, done=done):
-            done[0] += 1
-            if step == length:
-                progress.advance()
-                progress.log(f"{label}: trial {trial + 1}/{trials} done")
-
+        step_fn = trial_progress(label, trials, length)
         # Every row sees the same trial keys (common random numbers).
         episodes = run_trials(key, task, planner, warm, trials, length, step_fn)
         wall = time.perf_counter() - start
@@ -248,12 +246,7 @@ def run_arm(
             "label": label,
             "planner": name,
             **row_stats(task, states, rewards),
-            "trials": int(trials),
-            "episode_length": int(length),
-            "ms_per_step_median": float(
-                np.median(np.concatenate([ep.ms_per_step for ep in episodes]))
-            ),
-            "wall_s": wall,
+            **trial_fields(episodes, trials, length, wall),
             "settings": scalar_settings({**tuned_settings(task, name), **extra}),
             "paper": {},
         }

@@ -31,7 +31,12 @@ import jax
 import numpy as np
 
 from vimpc import progress, stats
-from vimpc.experiments._lambert import scalar_settings, tuned_planner
+from vimpc.experiments._lambert import (
+    scalar_settings,
+    trial_fields,
+    trial_progress,
+    tuned_planner,
+)
 from vimpc.experiments.svmpc_arm import run_trials
 from vimpc.io import write_json
 from vimpc.tasks import make_task
@@ -138,12 +143,7 @@ def run_halfcheetah(
             first = QUICK_WARMSTART if quick else WARMSTART_ITERATIONS
             warm = tuned_planner(task, name, {**extra, "num_iterations": first})
         start = time.perf_counter()
-
-        def step_fn(trial, step, label=label):
-            if step == length:
-                progress.advance()
-                progress.log(f"{label}: trial {trial + 1}/{trials} done")
-
+        step_fn = trial_progress(label, trials, length)
         episodes = run_trials(key, task, planner, warm, trials, length, step_fn)
         wall = time.perf_counter() - start
         values = np.asarray([ep.total_return for ep in episodes])
@@ -152,12 +152,7 @@ def run_halfcheetah(
             "label": label,
             "planner": name,
             **return_stats(values),
-            "trials": int(trials),
-            "episode_length": int(length),
-            "ms_per_step_median": float(
-                np.median(np.concatenate([ep.ms_per_step for ep in episodes]))
-            ),
-            "wall_s": wall,
+            **trial_fields(episodes, trials, length, wall),
             "settings": scalar_settings({**tuned_settings(task, name), **extra}),
             "paper": {},
         }
