@@ -22,6 +22,7 @@ from __future__ import annotations
 import functools
 import os
 import pathlib
+from typing import Any
 
 import equinox as eqx
 import jax
@@ -145,17 +146,7 @@ def simulate_batch(
     _widen(model, action_scale)
     nq, nv, nu = model.nq, model.nv, model.nu
     kept = nq - qpos_drop
-    states = np.asarray(states, np.float64)
-    if states.ndim != 2 or states.shape[1] != kept + nv:
-        raise ValueError(
-            f"states must have shape [R, {kept + nv}] for {env_id}, got {states.shape}"
-        )
-    actions = np.asarray(actions, np.float64)
-    if actions.shape != (states.shape[0], nu):
-        raise ValueError(
-            f"actions must have shape [{states.shape[0]}, {nu}] for {env_id}, got "
-            f"{actions.shape}"
-        )
+    states, actions = _checked_batch(states, actions, kept + nv, nu, env_id)
     num = states.shape[0]
     if num == 0:
         return np.zeros((0, kept + nv), np.float32)
@@ -253,6 +244,24 @@ GL_PACKAGES = {
     "osmesa": "libosmesa6 (OSMesa)",
     "glfw": "libglfw3 and a display (GLFW)",
 }
+
+
+def _checked_batch(
+    states: Any, actions: Any, state_dim: int, nu: int, where: Any, note: str = ""
+) -> tuple[np.ndarray, np.ndarray]:
+    """``states[R, state_dim]`` and ``actions[R, nu]`` as float64, or a one-line error."""
+    states = np.asarray(states, np.float64)
+    if states.ndim != 2 or states.shape[1] != state_dim:
+        raise ValueError(
+            f"states must have shape [R, {state_dim}] for {where}, got {states.shape}"
+        )
+    actions = np.asarray(actions, np.float64)
+    if actions.shape != (states.shape[0], nu):
+        raise ValueError(
+            f"actions must have shape [{states.shape[0]}, {nu}] for {where}{note}, "
+            f"got {actions.shape}"
+        )
+    return states, actions
 
 
 class RenderBackendError(RuntimeError):
@@ -360,17 +369,9 @@ def simulate_mjcf(
 
     model = load_mjcf(path)
     nq, nv, nu = model.nq, model.nv, model.nu
-    states = np.asarray(states, np.float64)
-    if states.ndim != 2 or states.shape[1] != nq + nv:
-        raise ValueError(
-            f"states must have shape [R, {nq + nv}] for {path}, got {states.shape}"
-        )
-    actions = np.asarray(actions, np.float64)
-    if actions.shape != (states.shape[0], nu):
-        raise ValueError(
-            f"actions must have shape [{states.shape[0]}, {nu}] for {path} ({nu} "
-            f"actuators), got {actions.shape}"
-        )
+    states, actions = _checked_batch(
+        states, actions, nq + nv, nu, path, f" ({nu} actuators)"
+    )
     num = states.shape[0]
     if num == 0:
         return np.zeros((0, nq + nv), np.float32)
