@@ -84,14 +84,10 @@ def train_sac(budget: Budget, out: pathlib.Path, seed: int) -> None:
     resume = ckpt.exists(out)
     if resume:
         meta = json.loads((out / "config.json").read_text())
+        # A run of other settings starts afresh; a finished one resumes to nothing.
         if meta.get("config") != json.loads(json.dumps(config.to_dict())):
             ckpt.remove(out)
             resume = False
-        else:
-            lines = (out / "metrics.jsonl").read_text().splitlines()
-            done = [json.loads(line) for line in lines]
-            if done and done[-1]["total_steps"] >= budget.sac_steps:
-                return
 
     def show(event):
         if event["event"] == "episode":
