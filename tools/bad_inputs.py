@@ -76,6 +76,12 @@ CASES = [
     "sweep nofile.yaml",
     "sweep afile",
     "sweep afile --max-concurrent 0",
+    "render --task pointmass_wall --planner cem --out a.gif",
+    "render --task arm7_reach --planner cem --out a.txt",
+    "render --task arm7_reach --planner cem --out a.gif --width 0",
+    "run --task planar_nav --planner smc_sir --set proposal=sac:nowhere",
+    "train --planner sac --env Nope-v0",
+    "train --planner smcp --env Pendulum-v1 --set nope=1",
     "frobnicate",
 ]
 
