@@ -167,10 +167,60 @@ def test_same_under_jit_vmap_scan(generator):
     assert not np.allclose(eager[0], eager[1])
 
 
-def test_threefry_is_jax_random_normal(key):
-    got = noise.normal(key, (7, 3), jnp.float32, generator="threefry")
+# Random123's known-answer vectors of Threefry-2x32-20: (counter, key) -> output.
+THREEFRY_KAT = [
+    ((0, 0), (0, 0), (0x6B200159, 0x99BA4EFE)),
+    ((0xFFFFFFFF,) * 2, (0xFFFFFFFF,) * 2, (0x1CB996FC, 0xBB002BE7)),
+    ((0x243F6A88, 0x85A308D3), (0x13198A2E, 0x03707344), (0xC4923A9C, 0x483DF7A0)),
+]
+
+
+@pytest.mark.parametrize("counter, key_words, expected", THREEFRY_KAT)
+def test_threefry_known_answers(counter, key_words, expected):
+    out = noise.threefry2x32(
+        tuple(jnp.uint32(w) for w in key_words),
+        tuple(jnp.asarray([w], jnp.uint32) for w in counter),
+    )
+    assert tuple(int(w[0]) for w in out) == expected
+
+
+@pytest.mark.parametrize(
+    "shape", [(1,), (7, 3), (1000, 30, 2), (4096, 64, 2), (3, 1, 5, 2)]
+)
+@pytest.mark.parametrize("seed", [0, 2**40 + 7])
+def test_threefry_is_jax_random_normal(seed, shape):
+    # Bit for bit, with typed and raw keys, eager and jitted.
+    for key in (jax.random.key(seed), jax.random.PRNGKey(seed)):
+        want = np.asarray(jax.random.normal(key, shape, jnp.float32))
+        got = noise.normal(key, shape, jnp.float32, generator="threefry")
+        np.testing.assert_array_equal(np.asarray(got), want)
+        jitted = jax.jit(lambda k: noise.normal(k, shape, generator="threefry"))
+        np.testing.assert_array_equal(np.asarray(jitted(key)), want)
+
+
+def test_threefry_under_vmap_and_scan_is_jax_random_normal():
+    keys = jax.random.split(jax.random.key(5), 6)
+    want = np.asarray(jax.vmap(lambda k: jax.random.normal(k, (40, 3)))(keys))
+    got = jax.jit(jax.vmap(lambda k: noise.normal(k, (40, 3), generator="threefry")))
+    np.testing.assert_array_equal(np.asarray(got(keys)), want)
+    _, scanned = jax.lax.scan(
+        lambda c, k: (c, noise.normal(k, (40, 3), generator="threefry")), 0, keys
+    )
+    np.testing.assert_array_equal(np.asarray(scanned), want)
+
+
+@pytest.mark.parametrize(
+    "key, dtype",
+    [
+        (jax.random.key(3, impl="rbg"), jnp.float32),  # another PRNG: jax's own
+        (jax.random.key(3), jnp.bfloat16),  # not float32: jax's own
+        (jax.random.key(3), jnp.float16),
+    ],
+)
+def test_threefry_falls_back_to_jax_random_normal(key, dtype):
     np.testing.assert_array_equal(
-        np.asarray(got), np.asarray(jax.random.normal(key, (7, 3), jnp.float32))
+        np.asarray(noise.normal(key, (9, 2), dtype, generator="threefry")),
+        np.asarray(jax.random.normal(key, (9, 2), dtype)),
     )
 
 

@@ -4,8 +4,15 @@ Every sampling planner first draws standard-normal base noise ``[N, H, nu]`` fro
 key and only then transforms it (STYLE.md section 4). This module draws that noise
 with one of two generators:
 
-* ``"threefry"`` (the default): :func:`jax.random.normal`, JAX's Threefry-2x32
-  (20 rounds) with the inverse-error-function transform.
+* ``"threefry"`` (the default): the numbers of :func:`jax.random.normal`, bit for
+  bit: JAX's Threefry-2x32 (20 rounds; Salmon et al., below) with the
+  inverse-error-function transform. On the CPU JAX lowers Threefry as a loop of five
+  trips over the whole array, which XLA cannot fuse with what follows; here the 20
+  rounds are written out in ``jax.numpy`` (:func:`threefry2x32`), so the bits, the
+  transform and the planner's use of the noise fuse into one pass (docs/speed.md).
+  Where this path does not apply (a key of another PRNG implementation, a dtype
+  other than float32, ``jax_threefry_partitionable`` off, 2**32 numbers or more)
+  :func:`jax.random.normal` itself is called.
 * ``"philox"``: Philox-4x32-10 (Salmon, Moraes, Dror and Shaw, *Parallel random
   numbers: as easy as 1, 2, 3*, SC 2011, https://doi.org/10.1145/2063384.2063405),
   written in ``jax.numpy``, each 32-bit word turned into one normal by the inverse
@@ -37,6 +44,7 @@ from collections.abc import Iterator, Sequence
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from vimpc.types import Array, Key
 
@@ -44,6 +52,11 @@ GENERATORS = ("threefry", "philox")
 #: The generator of planners that name none (docs/speed.md: Philox was not faster).
 DEFAULT_GENERATOR = "threefry"
 ENV_VAR = "VIMPC_NOISE_GENERATOR"
+
+# Threefry-2x32 rotation constants of the two alternating groups of four rounds and
+# its key-schedule parity (Salmon et al. 2011, table 4; as in jax.random).
+_THREEFRY_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
+_THREEFRY_PARITY = 0x1BD11BDA
 
 # Philox-4x32 multipliers and Weyl key increments (Salmon et al. 2011, sec. 5.1).
 _M0 = 0xD2511F53
@@ -144,6 +157,75 @@ def philox4x32(counters: Sequence[Array], key: tuple[Array, Array]) -> list[Arra
     return [c0, c1, c2, c3]
 
 
+def _rotate_left(x: Array, r: int) -> Array:
+    return (x << jnp.uint32(r)) | (x >> jnp.uint32(32 - r))
+
+
+def threefry2x32(
+    key: tuple[Array, Array], counters: tuple[Array, Array]
+) -> tuple[Array, Array]:
+    """Threefry-2x32 (20 rounds) of two uint32 counter words, unrolled.
+
+    The same function as JAX's ``threefry2x32`` primitive, written out round by
+    round so that XLA fuses it into its consumers.
+
+    Args:
+        key: two uint32 scalars (or arrays that broadcast with the counters).
+        counters: two uint32 arrays of one shape.
+
+    Returns:
+        The two output words, uint32 arrays of the counters' shape.
+    """
+    k0, k1 = (jnp.asarray(k, jnp.uint32) for k in key)
+    schedule = (k0, k1, k0 ^ k1 ^ jnp.uint32(_THREEFRY_PARITY))
+    x0 = jnp.asarray(counters[0], jnp.uint32) + schedule[0]
+    x1 = jnp.asarray(counters[1], jnp.uint32) + schedule[1]
+    for group in range(5):
+        for r in _THREEFRY_ROTATIONS[group % 2]:
+            x0 = x0 + x1
+            x1 = x0 ^ _rotate_left(x1, r)
+        x0 = x0 + schedule[(group + 1) % 3]
+        x1 = x1 + schedule[(group + 2) % 3] + jnp.uint32(group + 1)
+    return x0, x1
+
+
+def _unrolled_threefry_applies(key: Key, size: int, dtype) -> bool:
+    """Whether :func:`_threefry_normal` gives jax.random.normal's numbers here."""
+    if jnp.dtype(dtype) != jnp.float32 or not 0 < size < 2**32:
+        return False
+    if not jax.config.jax_threefry_partitionable:
+        return False
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        return key.shape == () and "threefry" in str(jax.random.key_impl(key))
+    return key.shape == (2,) and "threefry" in str(jax.config.jax_default_prng_impl)
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _threefry_normal(key: Key, shape: tuple[int, ...], dtype) -> Array:
+    """``jax.random.normal(key, shape, dtype)``, with the Threefry rounds unrolled."""
+    size = math.prod(shape)
+    if not _unrolled_threefry_applies(key, size, dtype):
+        return jax.random.normal(key, shape, dtype)
+    # The partitionable layout of jax.random.bits: element i has the 64-bit counter
+    # i as (high word, low word), and its 32 bits are the XOR of the two outputs.
+    low = jax.lax.iota(jnp.uint32, size)
+    high = jnp.zeros((size,), jnp.uint32)
+    out0, out1 = threefry2x32(_key_words(key), (high, low))
+    words = (out0 ^ out1).reshape(shape)
+    # jax.random.uniform on [nextafter(-1, 0), 1): 23 mantissa bits, then the
+    # inverse error function (jax.random.normal).
+    one = jnp.float32(1.0)
+    mantissa = (words >> jnp.uint32(9)) | jnp.uint32(0x3F800000)
+    floats = jax.lax.bitcast_convert_type(mantissa, jnp.float32) - one
+    low_end = np.nextafter(np.float32(-1.0), np.float32(0.0))
+    u = jax.lax.max(jnp.float32(low_end), floats * (one - low_end) + low_end)
+    normals = jnp.float32(math.sqrt(2.0)) * jax.lax.erf_inv(u)
+    # Computed once, as one fused loop: without the barrier XLA CPU fuses the rounds
+    # into each consumer of the noise (the rollout's input and the moment update),
+    # which computes them again for each.
+    return jax.lax.optimization_barrier(normals)
+
+
 def bits(key: Key, num_blocks: int) -> list[Array]:
     """The four ``uint32[num_blocks]`` Philox output words of blocks ``0..num_blocks-1``."""
     if num_blocks >= 2**32:
@@ -222,5 +304,5 @@ def normal(
     name = default_generator() if generator is None else check_generator(generator)
     shape = tuple(int(s) for s in shape)
     if name == "threefry":
-        return jax.random.normal(key, shape, dtype)
+        return _threefry_normal(key, shape, jnp.dtype(dtype))
     return _philox_normal(key, shape, jnp.dtype(dtype))
