@@ -98,9 +98,12 @@ def gaussian(
     def update(
         params: GaussianParams, controls: Array, log_weights: Array
     ) -> GaussianParams:
-        w = jnp.exp(log_weights)[:, None, None]
-        mean = jnp.sum(w * controls, axis=0)
-        var = jnp.sum(w * (controls - mean[None]) ** 2, axis=0)
+        # Weighted sums over the samples as contractions (a matrix-vector product):
+        # XLA CPU's reduce over the leading axis of [N, H, nu] is many times slower
+        # (docs/speed.md).
+        w = jnp.exp(log_weights)
+        mean = jnp.einsum("k,khu->hu", w, controls)
+        var = jnp.einsum("k,khu->hu", w, (controls - mean[None]) ** 2)
         mean = smoothing * params.mean + (1 - smoothing) * mean
         if not update_std:
             return GaussianParams(mean=mean, std=params.std)
