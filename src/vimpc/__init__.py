@@ -13,6 +13,12 @@ from __future__ import annotations
 import importlib.metadata
 from typing import Any
 
+from vimpc import _xla_flags
+
+# Before any JAX backend starts: XLA CPU's YNNPACK reductions are slow for sampling
+# MPC (vimpc/_xla_flags.py, docs/speed.md).
+_xla_flags.apply()
+
 try:
     __version__ = importlib.metadata.version("vimpc")
 except importlib.metadata.PackageNotFoundError:  # a source tree, not installed
