@@ -198,6 +198,24 @@ def test_threefry_is_jax_random_normal(seed, shape):
         np.testing.assert_array_equal(np.asarray(jitted(key)), want)
 
 
+@pytest.mark.parametrize("num", [1, 2, 3, 500])
+def test_split_is_jax_random_split(num):
+    for key in (jax.random.key(9), jax.random.PRNGKey(9), jax.random.key(2**50 + 1)):
+        got, want = noise.split(key, num), jax.random.split(key, num)
+        assert got.dtype == want.dtype and got.shape == want.shape
+        if jnp.issubdtype(want.dtype, jax.dtypes.prng_key):
+            got, want = jax.random.key_data(got), jax.random.key_data(want)
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+    keys = jax.random.split(jax.random.key(0), 4)
+    batched = jax.jit(jax.vmap(lambda k: noise.split(k, 7)))(keys)
+    np.testing.assert_array_equal(
+        np.asarray(jax.random.key_data(batched)),
+        np.asarray(
+            jax.random.key_data(jax.vmap(lambda k: jax.random.split(k, 7))(keys))
+        ),
+    )
+
+
 def test_threefry_under_vmap_and_scan_is_jax_random_normal():
     keys = jax.random.split(jax.random.key(5), 6)
     want = np.asarray(jax.vmap(lambda k: jax.random.normal(k, (40, 3)))(keys))

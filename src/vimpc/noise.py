@@ -226,6 +226,29 @@ def _threefry_normal(key: Key, shape: tuple[int, ...], dtype) -> Array:
     return jax.lax.optimization_barrier(normals)
 
 
+def split(key: Key, num: int = 2) -> Key:
+    """``jax.random.split(key, num)``, bit for bit, with the Threefry rounds unrolled.
+
+    For the keys :func:`normal` unrolls (a Threefry key, the partitionable layout);
+    any other key goes to :func:`jax.random.split` itself.
+    """
+    return _split(key, int(num))
+
+
+@functools.partial(jax.jit, static_argnums=(1,))
+def _split(key: Key, num: int) -> Key:
+    if not _unrolled_threefry_applies(key, max(num, 1), jnp.float32):
+        return jax.random.split(key, num)
+    # jax.random.split of a Threefry key in the partitionable layout: new key i is
+    # the two output words of the 64-bit counter i.
+    low = jax.lax.iota(jnp.uint32, num)
+    high = jnp.zeros((num,), jnp.uint32)
+    data = jnp.stack(threefry2x32(_key_words(key), (high, low)), axis=-1)
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        return jax.random.wrap_key_data(data, impl=jax.random.key_impl(key))
+    return data
+
+
 def bits(key: Key, num_blocks: int) -> list[Array]:
     """The four ``uint32[num_blocks]`` Philox output words of blocks ``0..num_blocks-1``."""
     if num_blocks >= 2**32:

@@ -16,6 +16,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from vimpc import noise
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PyTree
 
 CostFn = Callable[[Array, Array, Array], Array]
@@ -85,7 +86,7 @@ class ModelProblem(eqx.Module):
         rows = num * self.rollouts_per_sample
         controls = jnp.clip(controls, CONTROL_LOW, CONTROL_HIGH)
         actions = jnp.repeat(controls, self.rollouts_per_sample, axis=0)  # [R, H, nu]
-        key_init, key_steps = jax.random.split(key)
+        key_init, key_steps = noise.split(key)
         rollout_state = self.model.init_rollout(key_init, rows)
         states0 = jnp.broadcast_to(self.state, (rows,) + self.state.shape)
 
@@ -95,7 +96,7 @@ class ModelProblem(eqx.Module):
             cost_t = jax.vmap(self.cost_fn)(states, action_t, next_states)
             return next_states, (next_states, cost_t)
 
-        keys = jax.random.split(key_steps, horizon)
+        keys = noise.split(key_steps, horizon)
         final, (traj, step_costs) = jax.lax.scan(
             body, states0, (keys, jnp.swapaxes(actions, 0, 1))
         )

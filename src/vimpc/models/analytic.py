@@ -13,6 +13,7 @@ from collections.abc import Callable
 import equinox as eqx
 import jax
 
+from vimpc import noise
 from vimpc.types import Array, Key
 
 DynamicsFn = Callable[[Key, Array, Array], Array]
@@ -40,5 +41,5 @@ class AnalyticModel(eqx.Module):
     ) -> Array:
         """Next states ``[R, nx]`` of ``states[R, nx]`` under ``actions[R, nu]``."""
         del rollout_state
-        keys = jax.random.split(key, states.shape[0])
+        keys = noise.split(key, states.shape[0])  # jax.random.split's keys, fused
         return jax.vmap(self.dynamics_fn)(keys, states, actions)

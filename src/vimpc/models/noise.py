@@ -13,6 +13,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from vimpc import noise as base_noise
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PyTree
 
 
@@ -27,7 +28,7 @@ def noisy_controls(key: Key, actions: Array, noise_std: float) -> Array:
     Returns:
         The noisy controls, same shape and dtype.
     """
-    eps = jax.random.normal(key, actions.shape, actions.dtype)
+    eps = base_noise.normal(key, actions.shape, actions.dtype, generator="threefry")
     return jnp.clip(actions + noise_std * eps, CONTROL_LOW, CONTROL_HIGH)
 
 

@@ -29,9 +29,9 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import jax
 import jax.numpy as jnp
 
+from vimpc import noise as base_noise
 from vimpc.tasks.base import Planar
 from vimpc.types import Array, Key
 
@@ -119,7 +119,8 @@ class PlanarNav(Planar):
 
     def dynamics(self, key: Key, state: Array, action: Array) -> Array:
         """Double integrator with acceleration noise; frozen after a crash."""
-        noise = math.sqrt(self.noise_var) * jax.random.normal(key, (2,), state.dtype)
+        eps = base_noise.normal(key, (2,), state.dtype, generator="threefry")
+        noise = math.sqrt(self.noise_var) * eps
         return self._step(state, self.max_accel * action + noise)
 
     def cost(self, state: Array, action: Array, next_state: Array) -> Array:
