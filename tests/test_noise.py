@@ -228,18 +228,28 @@ def test_threefry_under_vmap_and_scan_is_jax_random_normal():
 
 
 @pytest.mark.parametrize(
-    "key, dtype",
+    "impl, dtype",
     [
-        (jax.random.key(3, impl="rbg"), jnp.float32),  # another PRNG: jax's own
-        (jax.random.key(3), jnp.bfloat16),  # not float32: jax's own
-        (jax.random.key(3), jnp.float16),
+        ("rbg", jnp.float32),  # another PRNG: jax's own numbers
+        ("threefry4x32", jnp.float32),  # another Threefry (where JAX has it)
+        ("threefry2x32", jnp.bfloat16),  # not float32: jax's own
+        ("threefry2x32", jnp.float16),
     ],
 )
-def test_threefry_falls_back_to_jax_random_normal(key, dtype):
+def test_threefry_falls_back_to_jax_random_normal(impl, dtype):
+    try:
+        key = jax.random.key(3, impl=impl)
+    except (ValueError, KeyError, TypeError):
+        pytest.skip(f"this JAX has no {impl} PRNG")
     np.testing.assert_array_equal(
         np.asarray(noise.normal(key, (9, 2), dtype, generator="threefry")),
         np.asarray(jax.random.normal(key, (9, 2), dtype)),
     )
+    if dtype == jnp.float32:
+        np.testing.assert_array_equal(
+            np.asarray(jax.random.key_data(noise.split(key, 3))),
+            np.asarray(jax.random.key_data(jax.random.split(key, 3))),
+        )
 
 
 @pytest.mark.parametrize("shape", [(0,), (1,), (5,), (3, 7, 2)])

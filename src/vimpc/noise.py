@@ -57,6 +57,7 @@ ENV_VAR = "VIMPC_NOISE_GENERATOR"
 # its key-schedule parity (Salmon et al. 2011, table 4; as in jax.random).
 _THREEFRY_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
 _THREEFRY_PARITY = 0x1BD11BDA
+_THREEFRY = "threefry2x32"  # the name of JAX's default PRNG implementation
 
 # Philox-4x32 multipliers and Weyl key increments (Salmon et al. 2011, sec. 5.1).
 _M0 = 0xD2511F53
@@ -193,11 +194,11 @@ def _unrolled_threefry_applies(key: Key, size: int, dtype) -> bool:
     """Whether :func:`_threefry_normal` gives jax.random.normal's numbers here."""
     if jnp.dtype(dtype) != jnp.float32 or not 0 < size < 2**32:
         return False
-    if not jax.config.jax_threefry_partitionable:
+    if not getattr(jax.config, "jax_threefry_partitionable", False):
         return False
     if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
-        return key.shape == () and "threefry" in str(jax.random.key_impl(key))
-    return key.shape == (2,) and "threefry" in str(jax.config.jax_default_prng_impl)
+        return key.shape == () and str(jax.random.key_impl(key)) == _THREEFRY
+    return key.shape == (2,) and str(jax.config.jax_default_prng_impl) == _THREEFRY
 
 
 @functools.partial(jax.jit, static_argnums=(1, 2))
