@@ -12,15 +12,19 @@ control step), the physics steps per second of
 * ``direct``: ``mujoco.rollout.rollout`` called directly with NumPy arrays, the
   same thread count and persistent pool as the backend: the floor;
 * ``contract``: the jitted ``ModelProblem.rollout`` of the planners with the
-  native backend (``MjcfModel``) and a zero cost, i.e. the model contract alone
-  (the per-step ``jax.pure_callback``, the float32 states, the clipping);
+  native backend (``MjcfModel``) and a zero cost, i.e. the model contract alone:
+  the whole-horizon hook (``MjcfModel.simulate``, one ``jax.pure_callback`` and
+  one ``mujoco.rollout`` call per evaluation), the float32 states, the clipping;
 * ``contract+cost``: the same with the task's own cost (eq. 94-95 through JAX
-  forward kinematics), which is what a planner pays per evaluation.
+  forward kinematics), which is what a planner pays per evaluation;
+* ``per-step`` and ``per-step+cost``: the same two through the per-step path
+  (``StepOnly(MjcfModel)``: one host call and one ``mujoco.rollout`` call per
+  control step, H per evaluation), the contract before the hook.
 
 The cases alternate within each repeat, so a changing load hits all of them; the
-medians are reported with the ratio ``contract / direct`` (the issue's target:
-within 15 %, i.e. a ratio of at least 0.85) and the load average. A figure taken
-while other jobs run is loaded: rerun on an idle machine.
+medians are reported with the ratios to ``direct`` (the issue's target for
+``contract / direct``: within 15 %, i.e. a ratio of at least 0.85) and the load
+average. A figure taken while other jobs run is loaded: rerun on an idle machine.
 """
 
 from __future__ import annotations
@@ -56,6 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     from mujoco import rollout
 
     from vimpc.models import mujoco as backend
+    from vimpc.models.horizon import StepOnly
     from vimpc.rollout import ModelProblem
     from vimpc.tasks import make_task
 
@@ -94,6 +99,10 @@ def main(argv: list[str] | None = None) -> int:
     state = jnp.asarray(state0)
     zero = ModelProblem(native, state, _zero_cost, action_dim=task.action_dim)
     full = task.problem(state)
+    zero_steps = ModelProblem(
+        StepOnly(native), state, _zero_cost, action_dim=task.action_dim
+    )
+    full_steps = eqx.tree_at(lambda p: p.model, full, StepOnly(full.model))
     key = jax.random.key(args.seed)
     jcontrols = jnp.asarray(controls)
     contract_fn = eqx.filter_jit(lambda p, k, c: p.rollout(k, c)[0])
@@ -103,18 +112,27 @@ def main(argv: list[str] | None = None) -> int:
         "direct": direct,
         "contract": lambda: jax.block_until_ready(contract_fn(zero, key, jcontrols)),
         "contract+cost": lambda: jax.block_until_ready(cost_fn(full, key, jcontrols)),
+        "per-step": lambda: jax.block_until_ready(
+            contract_fn(zero_steps, key, jcontrols)
+        ),
+        "per-step+cost": lambda: jax.block_until_ready(
+            cost_fn(full_steps, key, jcontrols)
+        ),
     }
     compile_s = {}
     for name, fn in cases.items():  # compile and warm the pool
         start = time.perf_counter()
         fn()
         compile_s[name] = time.perf_counter() - start
-    # The contract's final states against the direct call's: they differ by the
+    # The states at the end of each control step against the direct call's: the
+    # hook's are the direct call's in float32; the per-step path's differ by the
     # float32 rounding between control steps and the solver's warm start, which
-    # the backend zeroes at each control step (printed, not asserted).
-    traj = np.asarray(contract_fn(zero, key, jcontrols))[:, 0, -1]
-    last = direct()[:, -1, qpos_at : qpos_at + state0.size]
-    max_diff = float(np.abs(traj - last).max())
+    # it zeroes at each control step (printed, not asserted).
+    ends = direct()[:, frame_skip - 1 :: frame_skip, qpos_at : qpos_at + state0.size]
+    hooked = np.asarray(contract_fn(zero, key, jcontrols))[:, 0, 1:]
+    stepped = np.asarray(contract_fn(zero_steps, key, jcontrols))[:, 0, 1:]
+    max_diff = float(np.abs(hooked - ends.astype(np.float32)).max())
+    max_diff_steps = float(np.abs(stepped - ends).max())
 
     times: dict[str, list[float]] = {name: [] for name in cases}
     for _ in range(args.repeats):
@@ -136,7 +154,8 @@ def main(argv: list[str] | None = None) -> int:
         "cpu_count": os.cpu_count(),
         "loadavg": list(os.getloadavg()),
         "repeats": args.repeats,
-        "final_state_max_abs_diff": max_diff,
+        "states_max_abs_diff": max_diff,
+        "per_step_states_max_abs_diff": max_diff_steps,
         "compile_s": compile_s,
     }
     for name, values in times.items():
@@ -146,12 +165,13 @@ def main(argv: list[str] | None = None) -> int:
             "p90_s": float(np.quantile(values, 0.9)),
             "steps_per_s": steps / median,
         }
-    result["ratio_contract_to_direct"] = (
-        result["contract"]["steps_per_s"] / result["direct"]["steps_per_s"]
-    )
-    result["ratio_contract_cost_to_direct"] = (
-        result["contract+cost"]["steps_per_s"] / result["direct"]["steps_per_s"]
-    )
+    for name, label in (
+        ("contract", "ratio_contract_to_direct"),
+        ("contract+cost", "ratio_contract_cost_to_direct"),
+        ("per-step", "ratio_per_step_to_direct"),
+        ("per-step+cost", "ratio_per_step_cost_to_direct"),
+    ):
+        result[label] = result[name]["steps_per_s"] / result["direct"]["steps_per_s"]
     result["loadavg_after"] = list(os.getloadavg())
     if args.json:
         print(json.dumps(result))
@@ -169,8 +189,13 @@ def main(argv: list[str] | None = None) -> int:
             )
         print(
             f"  contract / direct = {result['ratio_contract_to_direct']:.3f}, "
-            f"with the cost {result['ratio_contract_cost_to_direct']:.3f} "
-            f"(final states agree to {max_diff:.1e})"
+            f"with the cost {result['ratio_contract_cost_to_direct']:.3f}; "
+            f"per-step / direct = {result['ratio_per_step_to_direct']:.3f}, "
+            f"with the cost {result['ratio_per_step_cost_to_direct']:.3f}"
+        )
+        print(
+            f"  states against the direct call's: contract {max_diff:.1e}, "
+            f"per-step {max_diff_steps:.1e}"
         )
     return 0
 

@@ -5,7 +5,9 @@ with a task's per-transition cost and terminal cost, both written for one exampl
 and vmapped here. Each of the N sequences is rolled out P times (trajectory samples,
 P = 1 for a deterministic model); the rows are laid out sequence-major, ``row = n * P +
 p``, so that a model sees the whole ``N * P`` batch in every call, as an ensemble
-routing rows to members in blocks must.
+routing rows to members in blocks must. A model with the whole-horizon hook
+(``simulate``, :mod:`vimpc.models.horizon`: a host simulator) is simulated over all
+H steps in one call; any other is stepped in a ``lax.scan``.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from vimpc.models.horizon import offers_simulate
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PyTree
 
 CostFn = Callable[[Array, Array, Array], Array]
@@ -89,16 +92,29 @@ class ModelProblem(eqx.Module):
         rollout_state = self.model.init_rollout(key_init, rows)
         states0 = jnp.broadcast_to(self.state, (rows,) + self.state.shape)
 
-        def body(states, inputs):
-            key_t, action_t = inputs
-            next_states = self.model.step(key_t, rollout_state, states, action_t)
-            cost_t = jax.vmap(self.cost_fn)(states, action_t, next_states)
-            return next_states, (next_states, cost_t)
-
         keys = jax.random.split(key_steps, horizon)
-        final, (traj, step_costs) = jax.lax.scan(
-            body, states0, (keys, jnp.swapaxes(actions, 0, 1))
-        )
+        if offers_simulate(self.model):
+            # The whole horizon in one call (a host simulator's one host call),
+            # with the keys the steps below would get; then the costs, time-major
+            # as the scan stacks them.
+            simulated = self.model.simulate(keys, rollout_state, states0, actions)
+            traj = jnp.swapaxes(simulated, 0, 1)  # [H, R, nx]
+            before = jnp.concatenate([states0[None], traj[:-1]], axis=0)
+            step_costs = jax.vmap(jax.vmap(self.cost_fn))(
+                before, jnp.swapaxes(actions, 0, 1), traj
+            )
+            final = traj[-1]
+        else:
+
+            def body(states, inputs):
+                key_t, action_t = inputs
+                next_states = self.model.step(key_t, rollout_state, states, action_t)
+                cost_t = jax.vmap(self.cost_fn)(states, action_t, next_states)
+                return next_states, (next_states, cost_t)
+
+            final, (traj, step_costs) = jax.lax.scan(
+                body, states0, (keys, jnp.swapaxes(actions, 0, 1))
+            )
         costs = step_costs.sum(axis=0) + jax.vmap(self.terminal_fn)(final)
         traj = jnp.concatenate([states0[None], traj], axis=0)  # [H + 1, R, nx]
         traj = jnp.swapaxes(traj, 0, 1).reshape(

@@ -12,7 +12,10 @@ section 3:
   actions[R, nu]) -> next_states[R, nx]``, after ``init_rollout(key, num_rows)`` (a
   whole-batch rollout) or ``init_step(key, num_rows)`` (sequential steps whose rows may
   be resampled) has drawn whatever must stay fixed along one rollout (the member of a
-  TS-infinity ensemble);
+  TS-infinity ensemble); a model may also offer ``simulate(keys[H], rollout_state,
+  states[R, nx], actions[R, H, nu]) -> next_states[R, H, nx]``, every step of a
+  rollout in one call (a host simulator's one host call), which the planners'
+  rollout then uses (:mod:`vimpc.models.horizon`);
 * a **planner** is a NamedTuple of pure functions built by a keyword-only factory.
 
 Controls are always in normalised units, ``[-1, 1]`` per axis; tasks scale them to the
@@ -89,6 +92,11 @@ class Model(Protocol):
         ``rollout_state`` is that of :meth:`init_rollout` or :meth:`init_step`.
         """
         ...
+
+    # Optional, not part of the protocol's required methods:
+    # ``simulate(keys[H], rollout_state, states[R, nx], actions[R, H, nu]) ->
+    # next_states[R, H, nx]``, the same transitions as H calls of ``step`` with
+    # ``keys[t]`` at step t, in one call (see vimpc.models.horizon).
 
 
 class PlanInfo(NamedTuple):

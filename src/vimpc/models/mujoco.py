@@ -10,8 +10,10 @@ torque range widened from [-1, 1] to [-5, 5]. This module is the only place outs
   leading root coordinates that the dynamics do not depend on are dropped), and a
   normalised action ``u`` in [-1, 1] applies the torque ``action_scale * u``;
 * :class:`MujocoModel`: the same simulator as a batched :class:`vimpc.types.Model`
-  (oracle planner), through ``jax.pure_callback``: each planning step's rows are
-  simulated in one call of ``mujoco.rollout`` (native, multithreaded);
+  (oracle planner), through ``jax.pure_callback``: ``step`` simulates one control
+  step of all rows in one call of ``mujoco.rollout`` (native, multithreaded), and
+  ``simulate`` (the whole-horizon hook of :mod:`vimpc.models.horizon`, which the
+  planners' rollout uses) all rows over the whole horizon in one call;
 * :class:`MjcfEnv` and :class:`MjcfModel`: the same pair for a model read from an
   MJCF file (the arm of ``arm7_reach``), with ``state = (qpos, qvel)`` and the
   normalised action mapped affinely onto each actuator's ``ctrlrange``.
@@ -139,6 +141,43 @@ def simulate_batch(
     Raises:
         ValueError: states or actions of the wrong shape.
     """
+    env = _load(env_id)
+    nu = env.model.nu
+    states, actions = _checked_batch(
+        states, actions, env.model.nq - qpos_drop + env.model.nv, nu, env_id
+    )
+    return simulate_batch_horizon(
+        env_id,
+        action_scale,
+        qpos_drop,
+        states,
+        actions[:, None, :],
+        num_threads=num_threads,
+    )[:, 0]
+
+
+def simulate_batch_horizon(
+    env_id: str,
+    action_scale: float,
+    qpos_drop: int,
+    states: np.ndarray,
+    actions: np.ndarray,
+    *,
+    num_threads: int | None = None,
+) -> np.ndarray:
+    """The states ``[R, H, nx]`` after each of ``actions[R, H, nu]``'s steps (host).
+
+    All rows and all H control steps in one call of ``mujoco.rollout``
+    (``H * frame_skip`` physics steps per row, each control held for
+    ``frame_skip`` of them), from the start state as in :func:`simulate_batch`.
+    With ``H = 1`` this is :func:`simulate_batch`. Over several steps the physics
+    runs on in float64 with its constraint warm start, where H calls of
+    :func:`simulate_batch` start each step from the float32 state with the
+    root coordinates reset to 0; the two agree to that rounding.
+
+    Raises:
+        ValueError: states or actions of the wrong shape.
+    """
     from mujoco import rollout
 
     env = _load(env_id)
@@ -146,10 +185,12 @@ def simulate_batch(
     _widen(model, action_scale)
     nq, nv, nu = model.nq, model.nv, model.nu
     kept = nq - qpos_drop
-    states, actions = _checked_batch(states, actions, kept + nv, nu, env_id)
-    num = states.shape[0]
-    if num == 0:
-        return np.zeros((0, kept + nv), np.float32)
+    states, actions = _checked_batch(
+        states, actions, kept + nv, nu, env_id, horizon=True
+    )
+    num, horizon = actions.shape[:2]
+    if num == 0 or horizon == 0:
+        return np.zeros((num, horizon, kept + nv), np.float32)
     threads = _num_threads() if num_threads is None else max(1, int(num_threads))
     datas, template, qpos_at = _rollout_workspace(env_id, threads)
     initial = np.tile(template, (num, 1))
@@ -157,22 +198,22 @@ def simulate_batch(
     initial[:, qpos_at + qpos_drop : qpos_at + nq] = states[:, :kept]
     initial[:, qpos_at + nq : qpos_at + nq + nv] = states[:, kept:]
     ctrl = action_scale * np.clip(actions, -1.0, 1.0)
-    control = np.repeat(ctrl[:, None, :], env.frame_skip, axis=1)
+    skip = env.frame_skip
     out, _ = rollout.rollout(
         model,
         datas[: min(threads, num)],
         initial,
-        control,
-        nstep=env.frame_skip,
+        np.repeat(ctrl, skip, axis=1),
+        nstep=horizon * skip,
         persistent_pool=True,
     )
-    final = out[:, -1]
+    ends = out[:, skip - 1 :: skip]  # [R, H, state] at the end of each control step
     return np.concatenate(
         [
-            final[:, qpos_at + qpos_drop : qpos_at + nq],
-            final[:, qpos_at + nq : qpos_at + nq + nv],
+            ends[..., qpos_at + qpos_drop : qpos_at + nq],
+            ends[..., qpos_at + nq : qpos_at + nq + nv],
         ],
-        axis=1,
+        axis=-1,
     ).astype(np.float32)
 
 
@@ -201,6 +242,30 @@ def host_step(fn, states: Array, actions: Array) -> Array:
 
 @host_step.defjvp
 def _host_step_jvp(fn, primals, tangents):
+    del fn, primals, tangents
+    raise ValueError(NO_GRADIENT)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def host_simulate(fn, states: Array, actions: Array) -> Array:
+    """``fn(states[R, nx], actions[R, H, nu]) -> [R, H, nx]`` in one host call.
+
+    The whole-horizon counterpart of :func:`host_step` (``jax.pure_callback``,
+    batched sequentially under ``vmap``); differentiating it raises a ValueError
+    (:data:`NO_GRADIENT`).
+    """
+    shape = (states.shape[0], actions.shape[1]) + states.shape[1:]
+    return jax.pure_callback(
+        fn,
+        jax.ShapeDtypeStruct(shape, states.dtype),
+        states,
+        actions,
+        vmap_method="sequential",
+    )
+
+
+@host_simulate.defjvp
+def _host_simulate_jvp(fn, primals, tangents):
     del fn, primals, tangents
     raise ValueError(NO_GRADIENT)
 
@@ -237,6 +302,17 @@ class MujocoModel(eqx.Module):
         )
         return host_step(fn, states, actions)
 
+    def simulate(
+        self, keys: Array, rollout_state: None, states: Array, actions: Array
+    ) -> Array:
+        """States ``[R, H, nx]`` after each step: the whole batch and horizon in one
+        ``mujoco.rollout`` call (:func:`simulate_batch_horizon`)."""
+        del keys, rollout_state
+        fn = functools.partial(
+            simulate_batch_horizon, self.env_id, self.action_scale, self.qpos_drop
+        )
+        return host_simulate(fn, states, actions)
+
 
 #: MUJOCO_GL backends and the system package that provides each one's library.
 GL_PACKAGES = {
@@ -247,18 +323,33 @@ GL_PACKAGES = {
 
 
 def _checked_batch(
-    states: Any, actions: Any, state_dim: int, nu: int, where: Any, note: str = ""
+    states: Any,
+    actions: Any,
+    state_dim: int,
+    nu: int,
+    where: Any,
+    note: str = "",
+    *,
+    horizon: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``states[R, state_dim]`` and ``actions[R, nu]`` as float64, or a one-line error."""
+    """``states[R, state_dim]`` and ``actions[R, nu]`` (``[R, H, nu]`` with
+    ``horizon``) as float64, or a one-line error."""
     states = np.asarray(states, np.float64)
     if states.ndim != 2 or states.shape[1] != state_dim:
         raise ValueError(
             f"states must have shape [R, {state_dim}] for {where}, got {states.shape}"
         )
     actions = np.asarray(actions, np.float64)
-    if actions.shape != (states.shape[0], nu):
+    rows = states.shape[0]
+    if horizon:
+        if actions.ndim != 3 or actions.shape[0] != rows or actions.shape[2] != nu:
+            raise ValueError(
+                f"actions must have shape [{rows}, H, {nu}] for {where}{note}, "
+                f"got {actions.shape}"
+            )
+    elif actions.shape != (rows, nu):
         raise ValueError(
-            f"actions must have shape [{states.shape[0]}, {nu}] for {where}{note}, "
+            f"actions must have shape [{rows}, {nu}] for {where}{note}, "
             f"got {actions.shape}"
         )
     return states, actions
@@ -365,35 +456,66 @@ def simulate_mjcf(
     Raises:
         ValueError: states or actions of the wrong shape (the model file named).
     """
+    model = load_mjcf(path)
+    states, actions = _checked_batch(
+        states, actions, model.nq + model.nv, model.nu, path, f" ({model.nu} actuators)"
+    )
+    return simulate_mjcf_horizon(
+        path, frame_skip, states, actions[:, None, :], num_threads=num_threads
+    )[:, 0]
+
+
+def simulate_mjcf_horizon(
+    path: str,
+    frame_skip: int,
+    states: np.ndarray,
+    actions: np.ndarray,
+    *,
+    num_threads: int | None = None,
+) -> np.ndarray:
+    """The states ``[R, H, nq + nv]`` after each of ``actions[R, H, nu]``'s steps.
+
+    All rows and all H control steps in one call of ``mujoco.rollout``
+    (``H * frame_skip`` physics steps per row, each control held for
+    ``frame_skip`` of them), from ``(qpos, qvel) = state`` with a zero constraint
+    warm start per row (deterministic, whatever thread simulates a row). With
+    ``H = 1`` this is :func:`simulate_mjcf`. Over several steps the physics runs
+    on in float64 with its warm start, where H calls of :func:`simulate_mjcf`
+    start each step from the float32 state with a zero warm start; the two agree
+    to that rounding and the solver's tolerance.
+
+    Raises:
+        ValueError: states or actions of the wrong shape (the model file named).
+    """
     from mujoco import rollout
 
     model = load_mjcf(path)
     nq, nv, nu = model.nq, model.nv, model.nu
     states, actions = _checked_batch(
-        states, actions, nq + nv, nu, path, f" ({nu} actuators)"
+        states, actions, nq + nv, nu, path, f" ({nu} actuators)", horizon=True
     )
-    num = states.shape[0]
-    if num == 0:
-        return np.zeros((0, nq + nv), np.float32)
+    num, horizon = actions.shape[:2]
+    if num == 0 or horizon == 0:
+        return np.zeros((num, horizon, nq + nv), np.float32)
     threads = _num_threads() if num_threads is None else max(1, int(num_threads))
     datas, template, qpos_at = _mjcf_workspace(
         str(pathlib.Path(path).expanduser().resolve()), threads
     )
     initial = np.tile(template, (num, 1))
     initial[:, qpos_at : qpos_at + nq + nv] = states
-    control = np.repeat(mjcf_controls(model, actions)[:, None, :], frame_skip, axis=1)
     out, _ = rollout.rollout(
         model,
         datas[: min(threads, num)],
         initial,
-        control,
-        nstep=frame_skip,
+        np.repeat(mjcf_controls(model, actions), frame_skip, axis=1),
+        nstep=horizon * frame_skip,
         initial_warmstart=np.zeros((num, nv)),
-        # A pool kept between calls: starting threads at each of the H calls of
-        # a plan costs more than the simulation on a busy machine.
+        # A pool kept between calls: starting threads at each call costs more
+        # than the simulation on a busy machine.
         persistent_pool=True,
     )
-    return out[:, -1, qpos_at : qpos_at + nq + nv].astype(np.float32)
+    ends = out[:, frame_skip - 1 :: frame_skip]  # the end of each control step
+    return ends[..., qpos_at : qpos_at + nq + nv].astype(np.float32)
 
 
 class MjcfEnv:
@@ -459,7 +581,12 @@ class MjcfEnv:
 
 
 class MjcfModel(eqx.Module):
-    """An MJCF model as a batched simulator model (:func:`simulate_mjcf` on the host).
+    """An MJCF model as a batched simulator model on the host.
+
+    ``step`` is :func:`simulate_mjcf` (one control step, one host call);
+    ``simulate`` is :func:`simulate_mjcf_horizon` (every step of a rollout in one
+    host call and one ``mujoco.rollout`` call), which
+    :meth:`vimpc.rollout.ModelProblem.rollout` uses.
 
     Attributes:
         path: static MJCF file.
@@ -484,6 +611,15 @@ class MjcfModel(eqx.Module):
         del key, rollout_state
         fn = functools.partial(simulate_mjcf, self.path, self.frame_skip)
         return host_step(fn, states, actions)
+
+    def simulate(
+        self, keys: Array, rollout_state: None, states: Array, actions: Array
+    ) -> Array:
+        """States ``[R, H, nq + nv]`` after each step: the whole batch and horizon
+        in one ``mujoco.rollout`` call (:func:`simulate_mjcf_horizon`)."""
+        del keys, rollout_state
+        fn = functools.partial(simulate_mjcf_horizon, self.path, self.frame_skip)
+        return host_simulate(fn, states, actions)
 
 
 def gl_backend() -> str:

@@ -4,7 +4,8 @@ Lambert et al., *Stein Variational Model Predictive Control*, CoRL 2020,
 https://arxiv.org/abs/2011.07641, sec. 6 and app. K, table 2: the stochastic
 HalfCheetah adds Gaussian noise to the control before the simulator applies it.
 :class:`ControlNoise` does that in JAX, so that the wrapped model (a simulator behind
-``jax.pure_callback`` or an analytic one) sees ``clip(u + sigma eps, -1, 1)``.
+``jax.pure_callback`` or an analytic one) sees ``clip(u + sigma eps, -1, 1)``, on the
+per-step path and on the whole-horizon one alike (the same noise from the same keys).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from vimpc.models.horizon import offers_simulate, simulate
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PyTree
 
 
@@ -61,3 +63,20 @@ class ControlNoise(eqx.Module):
         key_noise, key_model = jax.random.split(key)
         noisy = noisy_controls(key_noise, actions, self.noise_std)
         return self.model.step(key_model, rollout_state, states, noisy)
+
+    @property
+    def simulate(self):
+        """The whole-horizon hook (:mod:`vimpc.models.horizon`) where the wrapped
+        model has one, else None."""
+        return self._simulate if offers_simulate(self.model) else None
+
+    def _simulate(
+        self, keys: Array, rollout_state: PyTree, states: Array, actions: Array
+    ) -> Array:
+        # Step t's key splits as in step(): the same noise on both paths, drawn
+        # per step with that step's [R, nu] shape.
+        pairs = jax.vmap(jax.random.split)(keys)  # [H, 2]
+        noisy = jax.vmap(noisy_controls, in_axes=(0, 1, None), out_axes=1)(
+            pairs[:, 0], actions, self.noise_std
+        )
+        return simulate(self.model, pairs[:, 1], rollout_state, states, noisy)

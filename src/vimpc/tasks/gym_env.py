@@ -39,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vimpc.models.analytic import AnalyticModel
+from vimpc.models.horizon import offers_simulate, simulate
 from vimpc.rollout import ModelProblem
 from vimpc.tasks.base import Task, to_normalised, to_physical
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
@@ -516,6 +517,21 @@ class _Absorbing(eqx.Module):
         next_alive = jnp.where(done, jnp.zeros_like(alive), alive)
         return jnp.concatenate([next_inner, next_alive[:, None]], axis=1)
 
+    @property
+    def simulate(self):
+        """The whole-horizon hook where the wrapped model has one, else None."""
+        return self._simulate if offers_simulate(self.model) else None
+
+    def _simulate(self, keys: Array, rollout_state: Any, states: Array, actions: Array):
+        inner, alive = states[:, :-1], states[:, -1]
+        traj = simulate(self.model, keys, rollout_state, inner, actions)  # [R, H, nx]
+        before = jnp.concatenate([inner[:, None], traj[:, :-1]], axis=1)
+        done = jax.vmap(jax.vmap(self.terminated))(before, actions, traj)
+        # As step() does one step at a time: 0 from the first terminating step on.
+        ended = jax.lax.cummax(done.astype(jnp.int32), axis=1) > 0
+        next_alive = jnp.where(ended, jnp.zeros_like(alive)[:, None], alive[:, None])
+        return jnp.concatenate([traj, next_alive[..., None]], axis=-1)
+
 
 class _ScaledMujocoModel(eqx.Module):
     """The MuJoCo simulator on ``(qpos, qvel)``, actions mapped to ``[low, high]``."""
@@ -531,17 +547,26 @@ class _ScaledMujocoModel(eqx.Module):
     # Nothing per row either, for sequential steps.
     init_step = init_rollout
 
-    def step(self, key: Key, rollout_state: None, states: Array, actions: Array):
+    def _inner(self, actions: Array) -> tuple[Any, Array]:
+        # MujocoModel applies scale * u: give it u = physical / scale in [-1, 1].
         from vimpc.models.mujoco import MujocoModel
 
-        low = jnp.asarray(self.action_low, actions.dtype)[None]
-        high = jnp.asarray(self.action_high, actions.dtype)[None]
+        lead = (1,) * (actions.ndim - 1)  # [R, nu] or [R, H, nu]
+        low = jnp.asarray(self.action_low, actions.dtype).reshape(lead + (-1,))
+        high = jnp.asarray(self.action_high, actions.dtype).reshape(lead + (-1,))
         scale = max(max(abs(v) for v in self.action_low + self.action_high), 1e-12)
         fraction = 0.5 * (jnp.clip(actions, CONTROL_LOW, CONTROL_HIGH) + 1.0)
         physical = low * (1.0 - fraction) + high * fraction
-        # MujocoModel applies scale * u: give it u = physical / scale in [-1, 1].
-        inner = MujocoModel(self.env_id, scale, 0)
-        return inner.step(key, None, states, physical / scale)
+        return MujocoModel(self.env_id, scale, 0), physical / scale
+
+    def step(self, key: Key, rollout_state: None, states: Array, actions: Array):
+        inner, scaled = self._inner(actions)
+        return inner.step(key, None, states, scaled)
+
+    def simulate(self, keys: Array, rollout_state: None, states: Array, actions: Array):
+        """The whole horizon in one host call (``MujocoModel.simulate``)."""
+        inner, scaled = self._inner(actions)
+        return inner.simulate(keys, None, states, scaled)
 
 
 def reset_seed(key: Key) -> int:
