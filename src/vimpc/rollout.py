@@ -95,13 +95,17 @@ class ModelProblem(eqx.Module):
         keys = jax.random.split(key_steps, horizon)
         if offers_simulate(self.model):
             # The whole horizon in one call (a host simulator's one host call),
-            # with the keys the steps below would get; then the costs, time-major
-            # as the scan stacks them.
+            # with the keys the steps below would get; then the costs, step by
+            # step as below, so that they are the per-step path's to the bit.
             simulated = self.model.simulate(keys, rollout_state, states0, actions)
             traj = jnp.swapaxes(simulated, 0, 1)  # [H, R, nx]
             before = jnp.concatenate([states0[None], traj[:-1]], axis=0)
-            step_costs = jax.vmap(jax.vmap(self.cost_fn))(
-                before, jnp.swapaxes(actions, 0, 1), traj
+
+            def cost_body(carry, inputs):
+                return carry, jax.vmap(self.cost_fn)(*inputs)
+
+            _, step_costs = jax.lax.scan(
+                cost_body, None, (before, jnp.swapaxes(actions, 0, 1), traj)
             )
             final = traj[-1]
         else:

@@ -305,8 +305,11 @@ class MujocoModel(eqx.Module):
     def simulate(
         self, keys: Array, rollout_state: None, states: Array, actions: Array
     ) -> Array:
-        """States ``[R, H, nx]`` after each step: the whole batch and horizon in one
-        ``mujoco.rollout`` call (:func:`simulate_batch_horizon`)."""
+        """States ``[R, H, nx]`` after each step, in one host call.
+
+        The whole batch and horizon in one ``mujoco.rollout`` call
+        (:func:`simulate_batch_horizon`): the hook of :mod:`vimpc.models.horizon`.
+        """
         del keys, rollout_state
         fn = functools.partial(
             simulate_batch_horizon, self.env_id, self.action_scale, self.qpos_drop
@@ -332,8 +335,10 @@ def _checked_batch(
     *,
     horizon: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``states[R, state_dim]`` and ``actions[R, nu]`` (``[R, H, nu]`` with
-    ``horizon``) as float64, or a one-line error."""
+    """``states[R, state_dim]`` and ``actions[R, nu]`` as float64, or a one-line error.
+
+    With ``horizon``, ``actions[R, H, nu]``.
+    """
     states = np.asarray(states, np.float64)
     if states.ndim != 2 or states.shape[1] != state_dim:
         raise ValueError(
@@ -615,8 +620,11 @@ class MjcfModel(eqx.Module):
     def simulate(
         self, keys: Array, rollout_state: None, states: Array, actions: Array
     ) -> Array:
-        """States ``[R, H, nq + nv]`` after each step: the whole batch and horizon
-        in one ``mujoco.rollout`` call (:func:`simulate_mjcf_horizon`)."""
+        """States ``[R, H, nq + nv]`` after each step, in one host call.
+
+        The whole batch and horizon in one ``mujoco.rollout`` call
+        (:func:`simulate_mjcf_horizon`): the hook of :mod:`vimpc.models.horizon`.
+        """
         del keys, rollout_state
         fn = functools.partial(simulate_mjcf_horizon, self.path, self.frame_skip)
         return host_simulate(fn, states, actions)
@@ -719,7 +727,9 @@ def check_gl_backend() -> None:
     """
     import mujoco
 
-    FrameRenderer(mujoco.MjModel.from_xml_string("<mujoco/>"), width=8, height=8).close()
+    FrameRenderer(
+        mujoco.MjModel.from_xml_string("<mujoco/>"), width=8, height=8
+    ).close()
 
 
 #: The simulator backends of an MJCF model (:func:`mjcf_model`).

@@ -66,8 +66,10 @@ class ControlNoise(eqx.Module):
 
     @property
     def simulate(self):
-        """The whole-horizon hook (:mod:`vimpc.models.horizon`) where the wrapped
-        model has one, else None."""
+        """The whole-horizon hook where the wrapped model has one, else None.
+
+        See :mod:`vimpc.models.horizon`; the noise is the per-step path's.
+        """
         return self._simulate if offers_simulate(self.model) else None
 
     def _simulate(
