@@ -4,6 +4,7 @@ One command (from the repository root, with the project's environment):
 
     python benchmarks/mujoco_overhead.py            # arm7_reach, 128 rows x H 64
     python benchmarks/mujoco_overhead.py --json     # one JSON object
+    python benchmarks/mujoco_overhead.py --task halfcheetah --horizon 30
 
 It times, in one process and on one batch (``--rows`` control sequences of
 ``--horizon`` steps from the task's start state, ``frame_skip`` physics steps per
@@ -12,14 +13,16 @@ control step), the physics steps per second of
 * ``direct``: ``mujoco.rollout.rollout`` called directly with NumPy arrays, the
   same thread count and persistent pool as the backend: the floor;
 * ``contract``: the jitted ``ModelProblem.rollout`` of the planners with the
-  native backend (``MjcfModel``) and a zero cost, i.e. the model contract alone:
-  the whole-horizon hook (``MjcfModel.simulate``, one ``jax.pure_callback`` and
-  one ``mujoco.rollout`` call per evaluation), the float32 states, the clipping;
-* ``contract+cost``: the same with the task's own cost (eq. 94-95 through JAX
-  forward kinematics), which is what a planner pays per evaluation;
+  native backend (``MjcfModel``; ``MujocoModel`` for a gymnasium task) and a zero
+  cost, i.e. the model contract alone: the whole-horizon hook (the model's
+  ``simulate``, one ``jax.pure_callback`` and one ``mujoco.rollout`` call per
+  evaluation), the float32 states, the clipping;
+* ``contract+cost``: the same with the task's own problem and cost (for the arm
+  eq. 94-95 through JAX forward kinematics; for ``stochastic_halfcheetah`` with its
+  control noise), which is what a planner pays per evaluation;
 * ``per-step`` and ``per-step+cost``: the same two through the per-step path
-  (``StepOnly(MjcfModel)``: one host call and one ``mujoco.rollout`` call per
-  control step, H per evaluation), the contract before the hook.
+  (``StepOnly(model)``: one host call and one ``mujoco.rollout`` call per control
+  step, H per evaluation), the contract before the hook.
 
 The cases alternate within each repeat, so a changing load hits all of them; the
 medians are reported with the ratios to ``direct`` (the issue's target for
@@ -65,23 +68,36 @@ def main(argv: list[str] | None = None) -> int:
     from vimpc.tasks import make_task
 
     task = make_task(args.task)
-    path, frame_skip = task.model_path, task.frame_skip
-    model = backend.load_mjcf(path)
     rows, horizon = args.rows, args.horizon
     rng = np.random.default_rng(args.seed)
     controls = rng.uniform(-1, 1, (rows, horizon, task.action_dim)).astype(np.float32)
     state0 = np.asarray(task.initial_state(jax.random.key(0)))
+    threads = backend._num_threads()
 
     # The direct call: the same workspace (threads, MjData, state template) and
     # the same batch, all H x frame_skip physics steps in one call.
-    threads = backend._num_threads()
-    resolved = os.path.realpath(path)
-    datas, template, qpos_at = backend._mjcf_workspace(resolved, threads)
+    if hasattr(task, "model_path"):  # an MJCF task (arm7_reach)
+        frame_skip = task.frame_skip
+        model = backend.load_mjcf(task.model_path)
+        native = backend.MjcfModel(task.model_path, frame_skip)
+        resolved = os.path.realpath(task.model_path)
+        datas, template, qpos_at = backend._mjcf_workspace(resolved, threads)
+        first = qpos_at  # the state's columns in MuJoCo's state vector
+        ctrl = backend.mjcf_controls(model, controls.astype(np.float64))
+        warmstart = {"initial_warmstart": np.zeros((rows, model.nv))}
+    else:  # a gymnasium locomotion task (halfcheetah, stochastic_halfcheetah, ...)
+        env = backend._load(task.env_id)
+        frame_skip, model = env.frame_skip, env.model
+        backend._widen(model, task.action_scale)
+        native = backend.MujocoModel(task.env_id, task.action_scale, task.qpos_drop)
+        datas, template, qpos_at = backend._rollout_workspace(task.env_id, threads)
+        first = qpos_at + task.qpos_drop  # the dropped root coordinates stay 0
+        ctrl = task.action_scale * np.clip(controls.astype(np.float64), -1.0, 1.0)
+        warmstart = {}
     initial = np.tile(template, (rows, 1))
-    initial[:, qpos_at : qpos_at + state0.size] = state0
-    ctrl = np.repeat(
-        backend.mjcf_controls(model, controls.astype(np.float64)), frame_skip, axis=1
-    )
+    initial[:, qpos_at:first] = 0.0
+    initial[:, first : first + state0.size] = state0
+    ctrl = np.repeat(ctrl, frame_skip, axis=1)
 
     def direct():
         out, _ = rollout.rollout(
@@ -90,12 +106,11 @@ def main(argv: list[str] | None = None) -> int:
             initial,
             ctrl,
             nstep=horizon * frame_skip,
-            initial_warmstart=np.zeros((rows, model.nv)),
             persistent_pool=True,
+            **warmstart,
         )
         return out
 
-    native = backend.MjcfModel(path, frame_skip)
     state = jnp.asarray(state0)
     zero = ModelProblem(native, state, _zero_cost, action_dim=task.action_dim)
     full = task.problem(state)
@@ -128,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     # hook's are the direct call's in float32; the per-step path's differ by the
     # float32 rounding between control steps and the solver's warm start, which
     # it zeroes at each control step (printed, not asserted).
-    ends = direct()[:, frame_skip - 1 :: frame_skip, qpos_at : qpos_at + state0.size]
+    ends = direct()[:, frame_skip - 1 :: frame_skip, first : first + state0.size]
     hooked = np.asarray(contract_fn(zero, key, jcontrols))[:, 0, 1:]
     stepped = np.asarray(contract_fn(zero_steps, key, jcontrols))[:, 0, 1:]
     max_diff = float(np.abs(hooked - ends.astype(np.float32)).max())
