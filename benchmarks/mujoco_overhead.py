@@ -149,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     max_diff = float(np.abs(hooked - ends.astype(np.float32)).max())
     max_diff_steps = float(np.abs(stepped - ends).max())
 
+    load_before = list(os.getloadavg())  # before the timed repeats
     times: dict[str, list[float]] = {name: [] for name in cases}
     for _ in range(args.repeats):
         for name, fn in cases.items():
@@ -167,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
         "mujoco_version": mujoco.__version__,
         "jax_version": jax.__version__,
         "cpu_count": os.cpu_count(),
-        "loadavg": list(os.getloadavg()),
+        "loadavg": load_before,
         "repeats": args.repeats,
         "states_max_abs_diff": max_diff,
         "per_step_states_max_abs_diff": max_diff_steps,
