@@ -93,7 +93,7 @@ class ModelProblem(eqx.Module):
         states0 = jnp.broadcast_to(self.state, (rows,) + self.state.shape)
 
         keys = jax.random.split(key_steps, horizon)
-        if offers_simulate(self.model):
+        if horizon > 0 and offers_simulate(self.model):
             # The whole horizon in one call (a host simulator's one host call),
             # with the keys the steps below would get; then the costs, step by
             # step as below, so that they are the per-step path's to the bit.
