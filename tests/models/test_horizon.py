@@ -151,3 +151,15 @@ def test_rollouts_per_sample_rows_are_sequence_major(key):
     assert states.shape == (3, 2, 5, 4) and costs.shape == (3, 2)
     np.testing.assert_array_equal(np.asarray(states), np.asarray(states_s))
     np.testing.assert_array_equal(np.asarray(costs), np.asarray(costs_s))
+
+
+def test_an_empty_horizon_takes_the_per_step_path(key):
+    # H = 0: no step to simulate; both paths return the start state and the
+    # terminal cost alone.
+    controls = jnp.zeros((3, 0, 2))
+    states, costs = _problem(Hooked()).rollout(key, controls)
+    states_s, costs_s = _problem(StepOnly(Hooked())).rollout(key, controls)
+    assert states.shape == (3, 1, 1, 4)
+    np.testing.assert_array_equal(np.asarray(states), np.asarray(states_s))
+    np.testing.assert_array_equal(np.asarray(costs), np.asarray(costs_s))
+    np.testing.assert_array_equal(np.asarray(costs), np.float32(-0.2))
