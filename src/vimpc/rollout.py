@@ -5,7 +5,9 @@ with a task's per-transition cost and terminal cost, both written for one exampl
 and vmapped here. Each of the N sequences is rolled out P times (trajectory samples,
 P = 1 for a deterministic model); the rows are laid out sequence-major, ``row = n * P +
 p``, so that a model sees the whole ``N * P`` batch in every call, as an ensemble
-routing rows to members in blocks must.
+routing rows to members in blocks must. A model with the whole-horizon hook
+(``simulate``, :mod:`vimpc.models.horizon`: a host simulator) is simulated over all
+H steps in one call; any other is stepped in a ``lax.scan``.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import jax
 import jax.numpy as jnp
 
 from vimpc import noise
+from vimpc.models.horizon import offers_simulate
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key, PyTree
 
 CostFn = Callable[[Array, Array, Array], Array]
@@ -90,16 +93,33 @@ class ModelProblem(eqx.Module):
         rollout_state = self.model.init_rollout(key_init, rows)
         states0 = jnp.broadcast_to(self.state, (rows,) + self.state.shape)
 
-        def body(states, inputs):
-            key_t, action_t = inputs
-            next_states = self.model.step(key_t, rollout_state, states, action_t)
-            cost_t = jax.vmap(self.cost_fn)(states, action_t, next_states)
-            return next_states, (next_states, cost_t)
-
         keys = noise.split(key_steps, horizon)
-        final, (traj, step_costs) = jax.lax.scan(
-            body, states0, (keys, jnp.swapaxes(actions, 0, 1))
-        )
+        if horizon > 0 and offers_simulate(self.model):
+            # The whole horizon in one call (a host simulator's one host call),
+            # with the keys the steps below would get; then the costs, step by
+            # step as below, so that they are the per-step path's to the bit.
+            simulated = self.model.simulate(keys, rollout_state, states0, actions)
+            traj = jnp.swapaxes(simulated, 0, 1)  # [H, R, nx]
+            before = jnp.concatenate([states0[None], traj[:-1]], axis=0)
+
+            def cost_body(carry, inputs):
+                return carry, jax.vmap(self.cost_fn)(*inputs)
+
+            _, step_costs = jax.lax.scan(
+                cost_body, None, (before, jnp.swapaxes(actions, 0, 1), traj)
+            )
+            final = traj[-1]
+        else:
+
+            def body(states, inputs):
+                key_t, action_t = inputs
+                next_states = self.model.step(key_t, rollout_state, states, action_t)
+                cost_t = jax.vmap(self.cost_fn)(states, action_t, next_states)
+                return next_states, (next_states, cost_t)
+
+            final, (traj, step_costs) = jax.lax.scan(
+                body, states0, (keys, jnp.swapaxes(actions, 0, 1))
+            )
         costs = step_costs.sum(axis=0) + jax.vmap(self.terminal_fn)(final)
         traj = jnp.concatenate([states0[None], traj], axis=0)  # [H + 1, R, nx]
         traj = jnp.swapaxes(traj, 0, 1).reshape(
