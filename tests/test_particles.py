@@ -184,6 +184,33 @@ def test_resample_ignores_minus_inf_and_survives_all_minus_inf():
         resample(jax.random.key(0), log_w, "stratified")
 
 
+@pytest.mark.parametrize("num", [1, 7, 1500])
+def test_systematic_linear_pass_equals_the_binary_search(num):
+    # Systematic resampling counts positions in one linear pass; it must give the
+    # indices of searchsorted at the positions (i + u) / N, bit for bit, including
+    # -inf weights, all -inf (uniform) and uniform weights.
+    search = jax.jit(
+        lambda key, log_w: jnp.searchsorted(
+            jnp.cumsum(jnp.exp(opt.normalize(log_w))).at[-1].set(jnp.inf),
+            (jnp.arange(num, dtype=jnp.float32) + jax.random.uniform(key, ())) / num,
+            side="right",
+        ).astype(jnp.int32)
+    )
+    for seed in range(40):
+        key_w, key = jax.random.split(jax.random.key(seed))
+        log_w = [0.1, 3.0, 30.0][seed % 3] * jax.random.normal(key_w, (num,))
+        if seed % 5 == 0:
+            log_w = log_w.at[: num // 2].set(-jnp.inf)
+        if seed % 7 == 0:
+            log_w = jnp.full((num,), -jnp.inf)
+        if seed % 11 == 0:
+            log_w = jnp.zeros((num,))
+        np.testing.assert_array_equal(
+            np.asarray(jresample(key, log_w, "systematic", None)),
+            np.asarray(search(key, log_w)),
+        )
+
+
 def test_take_rows_gathers_every_leaf():
     tree = (jnp.arange(4), {"x": jnp.arange(8).reshape(4, 2)}, None)
     rows, nested, none = jax.jit(take_rows)(tree, jnp.asarray([3, 3, 0]))

@@ -14,7 +14,8 @@ once here:
 * :func:`init_opt_state` and :func:`ascent_step`: a plain or optax step of the
   particles along an ascent direction, clipped to the control box;
 * :func:`resample`: multinomial or systematic ancestor indices (Douc & Cappé 2005,
-  https://arxiv.org/abs/cs/0507025);
+  https://arxiv.org/abs/cs/0507025), also in two halves, :func:`resample_uniforms`
+  (the random part) and :func:`resample_with`;
 * :func:`take_rows`: the rows of every leaf of a per-row pytree (a resampled state);
 * :func:`particle_posterior`: ``num`` sequences and their log-weights from weighted particles;
 * :func:`uniform_log_weights`: ``log(1 / N)`` for N samples.
@@ -198,6 +199,91 @@ def ascent_step(
     return jnp.clip(particles + delta, CONTROL_LOW, CONTROL_HIGH), opt_state
 
 
+def resample_uniforms(
+    key: Key, num: int, method: str = "multinomial", dtype: Any = jnp.float32
+) -> Array:
+    """The uniform numbers that :func:`resample` draws, before it sees the weights.
+
+    They depend on the key only, so a sweep can draw every depth's uniforms before
+    it runs and pass them to :func:`resample_with`.
+
+    Args:
+        key: randomness.
+        num: how many indices will be drawn.
+        method: ``"multinomial"`` or ``"systematic"``.
+        dtype: float dtype of the weights.
+
+    Returns:
+        ``[num]`` i.i.d. positions for ``"multinomial"``; ``[]`` the offset ``u``
+        of the positions ``(i + u) / num`` for ``"systematic"``.
+
+    Raises:
+        ValueError: for an unknown method.
+    """
+    if method not in RESAMPLE_METHODS:
+        raise ValueError(
+            f"resampling method must be one of {RESAMPLE_METHODS}, got {method!r}"
+        )
+    if method == "multinomial":
+        # i.i.d. inverse-CDF draws: O(N log N), where Gumbel-max categorical
+        # sampling would draw N x N noise.
+        return jax.random.uniform(key, (num,), dtype)
+    return jax.random.uniform(key, (), dtype)
+
+
+def _systematic_positions(index: Array, offset: Array, num: int) -> Array:
+    return (index.astype(offset.dtype) + offset) / num
+
+
+def _systematic_counts(cdf: Array, offset: Array, num: int) -> Array:
+    """``searchsorted(cdf, (arange(num) + offset) / num, side="right")`` in O(N).
+
+    The positions ``p_i`` are sorted, so ``cdf_k <= p_i`` holds exactly for
+    ``i >= j_k``, the first position at or above ``cdf_k``; the result is the
+    running count of the ``j_k``. Each ``j_k`` starts from the estimate
+    ``ceil(num cdf_k - offset)``, off by at most one in float32, and is corrected
+    with the same comparisons against the positions as the binary search makes.
+    """
+    last = jnp.asarray(num, jnp.int32)
+    j = jnp.ceil(cdf * num - offset)
+    j = jnp.clip(jnp.where(jnp.isfinite(j), j, num), 0, num).astype(jnp.int32)
+    for _ in range(2):
+        below = _systematic_positions(j - 1, offset, num) >= cdf
+        j = jnp.where((j > 0) & below, j - 1, j)
+    for _ in range(2):
+        above = _systematic_positions(j, offset, num) < cdf
+        j = jnp.where((j < last) & above, j + 1, j)
+    counts = jnp.zeros((num + 1,), jnp.int32).at[j].add(1)
+    return jnp.cumsum(counts[:num]).astype(jnp.int32)
+
+
+def resample_with(
+    log_weights: Array, uniforms: Array, method: str = "multinomial"
+) -> Array:
+    """Indices drawn in proportion to the weights at given uniforms.
+
+    Args:
+        log_weights: ``[N]`` log-weights (need not be normalised; ``-inf`` allowed:
+            such an index is never drawn unless all are ``-inf``, which counts as
+            uniform).
+        uniforms: from :func:`resample_uniforms` with the same ``method``.
+        method: ``"multinomial"`` or ``"systematic"``.
+
+    Returns:
+        ``[num]`` int32 indices into ``log_weights`` (``num = N`` for systematic).
+    """
+    log_weights = opt.normalize(log_weights)
+    cdf = jnp.cumsum(jnp.exp(log_weights))
+    # Rounding can leave cdf[-1] a little below 1; pin it so that no index falls off
+    # the end.
+    cdf = cdf.at[-1].set(jnp.inf)
+    if method == "systematic":
+        # Sorted positions: a linear pass instead of a binary search, which XLA
+        # CPU runs as log2(N) rounds of small kernels (docs/speed.md).
+        return _systematic_counts(cdf, uniforms, log_weights.shape[0])
+    return jnp.searchsorted(cdf, uniforms, side="right").astype(jnp.int32)
+
+
 def resample(
     key: Key,
     log_weights: Array,
@@ -227,24 +313,12 @@ def resample(
     Raises:
         ValueError: for an unknown method.
     """
-    if method not in RESAMPLE_METHODS:
-        raise ValueError(
-            f"resampling method must be one of {RESAMPLE_METHODS}, got {method!r}"
-        )
     num = log_weights.shape[0] if num is None else num
-    log_weights = opt.normalize(log_weights)
-    cdf = jnp.cumsum(jnp.exp(log_weights))
-    # Rounding can leave cdf[-1] a little below 1; pin it so that no index falls off
-    # the end.
-    cdf = cdf.at[-1].set(jnp.inf)
-    if method == "multinomial":
-        # i.i.d. inverse-CDF draws: O(N log N), where Gumbel-max categorical
-        # sampling would draw N x N noise.
-        positions = jax.random.uniform(key, (num,), log_weights.dtype)
-    else:
-        offset = jax.random.uniform(key, (), log_weights.dtype)
-        positions = (jnp.arange(num, dtype=log_weights.dtype) + offset) / num
-    return jnp.searchsorted(cdf, positions, side="right").astype(jnp.int32)
+    uniforms = resample_uniforms(key, num, method, log_weights.dtype)
+    if method == "systematic" and num != log_weights.shape[0]:
+        positions = _systematic_positions(jnp.arange(num), uniforms, num)
+        return resample_with(log_weights, positions, "multinomial")
+    return resample_with(log_weights, uniforms, method)
 
 
 def take_rows(tree: PyTree, index: Array) -> PyTree:

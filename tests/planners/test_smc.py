@@ -406,6 +406,86 @@ def test_proposals_sample_in_bounds_with_matching_log_prob():
     )
 
 
+@pytest.mark.parametrize("truncate", [True, False])
+def test_gaussian_mixture_draws_one_component_per_particle(truncate):
+    # The fast path of a mixture of normals: each particle's component is chosen by
+    # one uniform against the mixture's CDF, then one draw from that component only,
+    # the inverse-CDF draw of jax.random.truncated_normal with that component's
+    # bounds (the same numbers, to float32 rounding).
+    num = 20000
+    states = jnp.zeros((num, 3), jnp.float32)
+    nominal = jnp.asarray([0.6, -0.9], jnp.float32)
+    mix = MixtureProposal(
+        (
+            PlanProposal(0.3, truncate=truncate),
+            GaussianProposal(0.8, truncate=truncate),
+        ),
+        (0.25, 0.75),
+    )
+    key = jax.random.key(3)
+    actions, log_prob = jax.jit(lambda k, s, n: mix.sample(k, s, n))(
+        key, states, nominal
+    )
+    key_pick, key_draw = jax.random.split(key)
+    pick = np.asarray(jax.random.uniform(key_pick, (num,)) >= 0.25)
+    # 5 standard errors of the share of component 0.
+    assert abs((~pick).mean() - 0.25) < 5 * math.sqrt(0.25 * 0.75 / num)
+    mean = jnp.where(pick[:, None], jnp.zeros(2), nominal)
+    std = jnp.where(pick[:, None], 0.8, 0.3)
+    if truncate:
+        z = jax.random.truncated_normal(
+            key_draw, (-1.0 - mean) / std, (1.0 - mean) / std, (num, 2)
+        )
+        expected = jnp.clip(mean + std * z, -1.0, 1.0)
+    else:
+        expected = mean + std * jax.random.normal(key_draw, (num, 2))
+    np.testing.assert_allclose(np.asarray(actions), np.asarray(expected), atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(log_prob),
+        np.asarray(mix.log_prob(states, actions, nominal)),
+        atol=1e-5,
+    )
+
+
+class StatefulMixture(MixtureProposal):
+    """The built-in mixture, declared state-dependent: drawn depth by depth."""
+
+    @property
+    def uses_state(self):
+        return True
+
+
+@pytest.mark.parametrize("resampling", ["systematic", "multinomial", None])
+def test_draws_made_before_the_sweep_equal_draws_made_depth_by_depth(resampling):
+    # A proposal that does not use the states is drawn for every depth before the
+    # sweep; the particles must be the same as when it is drawn inside the loop.
+    components = (PlanProposal(0.4), GaussianProposal(0.6))
+    nominal = 0.3 * jnp.ones((6, 1), jnp.float32)
+    run = jax.jit(
+        lambda key, proposal: smc_particles(
+            key,
+            line(),
+            proposal=proposal,
+            value=ZeroValue(),
+            nominal=nominal,
+            num_samples=64,
+            resampling=resampling,
+        )
+    )
+    key = jax.random.key(5)
+    early = run(key, MixtureProposal(components, (0.5, 0.5)))
+    late = run(key, StatefulMixture(components, (0.5, 0.5)))
+    # The same random numbers and arithmetic; XLA fuses the two programs
+    # differently, so floats agree to float32 rounding and the indices exactly.
+    for a, b in zip(early, late, strict=True):
+        if jnp.issubdtype(a.dtype, jnp.integer):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        else:
+            np.testing.assert_allclose(
+                np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6
+            )
+
+
 def test_swapping_proposal_parameters_does_not_retrace():
     # The proposal lives in the planner state: new parameters (a learned policy) reuse
     # the compiled plan.

@@ -28,6 +28,7 @@ Shipped: :class:`GaussianProposal` (isotropic, the paper's toy proposal, sec. 4.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 
@@ -41,6 +42,16 @@ from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
 
 class Proposal(eqx.Module):
     """A batched policy ``pi(a | s)`` that SMC draws actions from (sec. 3.4)."""
+
+    @property
+    def uses_state(self) -> bool:
+        """Whether ``sample`` depends on ``states`` beyond their number (default True).
+
+        A proposal that returns False promises that its draws at one depth are a
+        function of the key and the nominal only, so SMC may draw every depth's
+        actions at once, before the particles are propagated.
+        """
+        return True
 
     def sample(self, key: Key, states: Array, nominal: Array) -> tuple[Array, Array]:
         """Draw one action per state.
@@ -91,42 +102,159 @@ class FunctionValue(Value):
         return jax.vmap(self.fn)(states)
 
 
-def _truncated_log_prob(actions: Array, mean: Array, std: Array) -> Array:
-    """Log-density ``[N]`` of a diagonal normal truncated to ``[-1, 1]^nu``."""
-    mean = jnp.broadcast_to(mean, actions.shape)
-    z = (actions - mean) / std
+#: Largest last axis that :func:`_sum_last` adds up element by element.
+_UNROLL_SUM = 8
+
+
+def _sum_last(values: Array) -> Array:
+    """``sum(values, axis=-1)``, written as element-wise adds for a short last axis.
+
+    XLA CPU reduces a short minor axis (``nu = 2``) far slower than it adds the
+    slices: 15x on ``[50, 1500, 2]`` (docs/speed.md).
+    """
+    size = values.shape[-1]
+    if size > _UNROLL_SUM:
+        return jnp.sum(values, axis=-1)
+    total = values[..., 0]
+    for i in range(1, size):
+        total = total + values[..., i]
+    return total
+
+
+def _logsumexp_list(values: Sequence[Array]) -> Array:
+    """``logsumexp`` over a short list of equal-shape arrays, element-wise.
+
+    The same as ``jax.nn.logsumexp(jnp.stack(values), axis=0)`` (``-inf`` when
+    every entry is ``-inf``), without a reduction over a short stacked axis.
+    """
+    if len(values) == 1:
+        return values[0]
+    top = functools.reduce(jnp.maximum, values)
+    shift = jnp.where(jnp.isfinite(top), top, jnp.zeros_like(top))
+    total = functools.reduce(jnp.add, [jnp.exp(v - shift) for v in values])
+    return shift + jnp.log(total)
+
+
+def _log_truncated_mass(mean: Array, std: Array) -> Array:
+    """``log(Phi(b) - Phi(a))`` of the box ``[-1, 1]`` for ``N(mean, std^2)``."""
     lower = (CONTROL_LOW - mean) / std
     upper = (CONTROL_HIGH - mean) / std
-    # log(Phi(b) - Phi(a)) written so that neither tail underflows: use the tail
-    # that holds the smaller mass.
+    # Written so that neither tail underflows: use the tail that holds the smaller
+    # mass.
     mass = jnp.where(
         lower > 0,
         ndtr(-lower) - ndtr(-upper),
         ndtr(upper) - ndtr(lower),
     )
-    log_mass = jnp.log(jnp.maximum(mass, jnp.finfo(actions.dtype).tiny))
-    per_axis = -0.5 * z**2 - jnp.log(std) - 0.5 * math.log(2 * math.pi) - log_mass
-    return jnp.sum(per_axis, axis=-1)
+    return jnp.log(jnp.maximum(mass, jnp.finfo(mean.dtype).tiny))
+
+
+def _truncated_log_prob(actions: Array, mean: Array, std: Array) -> Array:
+    """Log-density ``[N]`` of a diagonal normal truncated to ``[-1, 1]^nu``.
+
+    ``mean`` is ``[nu]`` (shared by every row) or ``[N, nu]``: the normalising
+    terms are computed at its shape, so a shared mean costs one ``ndtr`` per axis,
+    not one per row.
+    """
+    z = (actions - jnp.broadcast_to(mean, actions.shape)) / std
+    const = -jnp.log(std) - 0.5 * math.log(2 * math.pi) - _log_truncated_mass(mean, std)
+    return _sum_last(-0.5 * z**2 + jnp.broadcast_to(const, actions.shape))
 
 
 def _normal_log_prob(actions: Array, mean: Array, std: Array) -> Array:
     z = (actions - jnp.broadcast_to(mean, actions.shape)) / std
-    per_axis = -0.5 * z**2 - jnp.log(std) - 0.5 * math.log(2 * math.pi)
-    return jnp.sum(per_axis, axis=-1)
+    return _sum_last(-0.5 * z**2 - jnp.log(std) - 0.5 * math.log(2 * math.pi))
 
 
 def _gaussian_sample(
     key: Key, mean: Array, std: Array, num: int, truncate: bool, dtype
 ) -> tuple[Array, Array]:
-    mean = jnp.broadcast_to(mean, (num, mean.shape[-1]))
+    # The bounds and the truncated mass depend on the mean only: they are computed
+    # at its shape ``[nu]`` and broadcast over the ``num`` rows.
+    shape = (num, mean.shape[-1])
+    rows = jnp.broadcast_to(mean, shape)
     if truncate:
-        lower = (CONTROL_LOW - mean) / std
-        upper = (CONTROL_HIGH - mean) / std
-        z = jax.random.truncated_normal(key, lower, upper, mean.shape, dtype)
-        actions = jnp.clip(mean + std * z, CONTROL_LOW, CONTROL_HIGH)
+        lower = jnp.broadcast_to((CONTROL_LOW - mean) / std, shape)
+        upper = jnp.broadcast_to((CONTROL_HIGH - mean) / std, shape)
+        z = jax.random.truncated_normal(key, lower, upper, shape, dtype)
+        actions = jnp.clip(rows + std * z, CONTROL_LOW, CONTROL_HIGH)
         return actions, _truncated_log_prob(actions, mean, std)
-    actions = mean + std * jax.random.normal(key, mean.shape, dtype)
+    actions = rows + std * jax.random.normal(key, shape, dtype)
     return actions, _normal_log_prob(actions, mean, std)
+
+
+def _select_rows(pick: Array, values: Sequence[Array]) -> Array:
+    """Row ``i`` of ``values[pick[i]]``: a chain of element-wise selects.
+
+    ``values`` are ``[nu]`` (one per component, broadcast over the rows) or
+    ``[N, nu]``; ``pick`` is ``[N]`` int. Selects, unlike a gather, stay
+    vectorised on XLA CPU.
+    """
+    out = jnp.broadcast_to(values[0], pick.shape + values[0].shape[-1:])
+    for k in range(1, len(values)):
+        out = jnp.where((pick == k)[:, None], values[k], out)
+    return out
+
+
+def _gaussian_mixture_sample(
+    key_pick: Key,
+    key_draw: Key,
+    log_mix: Array,
+    params: Sequence[tuple[Array, Array]],
+    num: int,
+    truncate: bool,
+    dtype,
+) -> Array:
+    """``num`` draws of a mixture of (truncated) normals, one draw per row.
+
+    Each row picks component ``k`` with probability ``exp(log_mix[k])`` by
+    inverting the mixture's CDF at one uniform, then draws from that component
+    only. For truncated components the draw is the inverse-CDF draw of
+    :func:`jax.random.truncated_normal` (``sqrt(2) erfinv(u)``, ``u`` uniform
+    between the bounds' ``erf`` values), with those values computed per component
+    and selected per row.
+
+    Args:
+        key_pick: randomness of the component choice.
+        key_draw: randomness of the draw.
+        log_mix: ``[K]`` normalised log mixture weights.
+        params: ``K`` pairs ``(mean[nu], std[])``.
+        num: N rows.
+        truncate: truncate every component to the control box.
+        dtype: float dtype.
+
+    Returns:
+        ``actions[N, nu]``, within the box when ``truncate``.
+    """
+    num_components = len(params)
+    nu = params[0][0].shape[-1]
+    u = jax.random.uniform(key_pick, (num,), dtype)
+    cdf = jnp.cumsum(jnp.exp(log_mix.astype(dtype)))
+    pick = jnp.zeros((num,), jnp.int32)
+    for k in range(num_components - 1):
+        pick = pick + (u >= cdf[k]).astype(jnp.int32)
+    means = [jnp.broadcast_to(m, (nu,)).astype(dtype) for m, _ in params]
+    stds = [jnp.broadcast_to(sd, (nu,)).astype(dtype) for _, sd in params]
+    mean = _select_rows(pick, means)
+    std = _select_rows(pick, stds)
+    if not truncate:
+        return mean + std * jax.random.normal(key_draw, (num, nu), dtype)
+    sqrt2 = math.sqrt(2.0)
+    lowers = [(CONTROL_LOW - m) / sd for m, sd in zip(means, stds, strict=True)]
+    uppers = [(CONTROL_HIGH - m) / sd for m, sd in zip(means, stds, strict=True)]
+    erf_low = _select_rows(pick, [jax.lax.erf(lo / sqrt2) for lo in lowers])
+    erf_high = _select_rows(pick, [jax.lax.erf(hi / sqrt2) for hi in uppers])
+    lower = _select_rows(pick, lowers)
+    upper = _select_rows(pick, uppers)
+    u = jax.random.uniform(key_draw, (num, nu), dtype, minval=erf_low, maxval=erf_high)
+    z = sqrt2 * jax.lax.erf_inv(u)
+    # Rounding must not push z out of the open interval (as jax.random does).
+    z = jnp.clip(
+        z,
+        jnp.nextafter(lower, jnp.asarray(jnp.inf, dtype)),
+        jnp.nextafter(upper, jnp.asarray(-jnp.inf, dtype)),
+    )
+    return jnp.clip(mean + std * z, CONTROL_LOW, CONTROL_HIGH)
 
 
 class GaussianProposal(Proposal):
@@ -162,8 +290,17 @@ class GaussianProposal(Proposal):
         self.mean = jnp.asarray(mean, jnp.float32)
         self.truncate = truncate
 
+    @property
+    def uses_state(self) -> bool:
+        """False: the draws do not depend on the states."""
+        return False
+
     def _mean(self, nominal: Array) -> Array:
         return jnp.broadcast_to(self.mean, nominal.shape).astype(nominal.dtype)
+
+    def gaussian_params(self, nominal: Array) -> tuple[Array, Array]:
+        """``(mean[nu], std[])`` of the (untruncated) normal, in ``nominal``'s dtype."""
+        return self._mean(nominal), self.noise_std.astype(nominal.dtype)
 
     def sample(self, key: Key, states: Array, nominal: Array) -> tuple[Array, Array]:
         """Draw ``[N, nu]`` actions around ``mean``; ``states`` only give N."""
@@ -202,6 +339,16 @@ class PlanProposal(Proposal):
         self.noise_std = jnp.asarray(noise_std, jnp.float32)
         self.truncate = truncate
 
+    @property
+    def uses_state(self) -> bool:
+        """False: the draws do not depend on the states."""
+        return False
+
+    def gaussian_params(self, nominal: Array) -> tuple[Array, Array]:
+        """``(mean[nu], std[])`` of the (untruncated) normal, in ``nominal``'s dtype."""
+        mean = jnp.clip(nominal, CONTROL_LOW, CONTROL_HIGH)
+        return mean, self.noise_std.astype(nominal.dtype)
+
     def sample(self, key: Key, states: Array, nominal: Array) -> tuple[Array, Array]:
         """Draw ``[N, nu]`` actions around ``nominal``."""
         std = self.noise_std.astype(nominal.dtype)
@@ -221,6 +368,11 @@ class PlanProposal(Proposal):
 
 class UniformProposal(Proposal):
     """Uniform on the control box ``[-1, 1]^nu`` (log-density ``-nu log 2``)."""
+
+    @property
+    def uses_state(self) -> bool:
+        """False: the draws do not depend on the states."""
+        return False
 
     def sample(self, key: Key, states: Array, nominal: Array) -> tuple[Array, Array]:
         """Draw ``[N, nu]`` uniform actions."""
@@ -279,10 +431,42 @@ class MixtureProposal(Proposal):
         with jax.numpy_dtype_promotion("standard"):
             self.log_mix = jnp.log(weights / jnp.sum(weights))
 
+    @property
+    def uses_state(self) -> bool:
+        """Whether any component's draws depend on the states."""
+        return any(c.uses_state for c in self.components)
+
+    def _gaussian_family(self) -> bool:
+        """Whether every component is a normal of one kind (truncated or not)."""
+        kinds = {
+            getattr(c, "truncate", None) if hasattr(c, "gaussian_params") else None
+            for c in self.components
+        }
+        return len(kinds) == 1 and None not in kinds
+
     def sample(self, key: Key, states: Array, nominal: Array) -> tuple[Array, Array]:
-        """Draw a component per particle, then its action."""
+        """Draw a component per particle, then its action.
+
+        When every component is a :class:`GaussianProposal` or
+        :class:`PlanProposal` of one kind, each particle draws from its own
+        component only (:func:`_gaussian_mixture_sample`); otherwise every
+        component draws for every particle and each particle keeps its
+        component's draw.
+        """
         key_pick, key_draw = jax.random.split(key)
         num = states.shape[0]
+        if self._gaussian_family():
+            params = [c.gaussian_params(nominal) for c in self.components]
+            actions = _gaussian_mixture_sample(
+                key_pick,
+                key_draw,
+                self.log_mix,
+                params,
+                num,
+                self.components[0].truncate,
+                nominal.dtype,
+            )
+            return actions, self.log_prob(states, actions, nominal)
         keys = jax.random.split(key_draw, len(self.components))
         draws = jnp.stack(
             [
@@ -298,8 +482,13 @@ class MixtureProposal(Proposal):
 
     def log_prob(self, states: Array, actions: Array, nominal: Array) -> Array:
         """``logsumexp_k (log c_k + log pi_k(a | s))``."""
-        per = jnp.stack([c.log_prob(states, actions, nominal) for c in self.components])
-        return jax.nn.logsumexp(per + self.log_mix.astype(per.dtype)[:, None], axis=0)
+        log_mix = self.log_mix.astype(actions.dtype)
+        return _logsumexp_list(
+            [
+                c.log_prob(states, actions, nominal) + log_mix[k]
+                for k, c in enumerate(self.components)
+            ]
+        )
 
 
 def _log_one_minus_tanh_sq(pre_tanh: Array) -> Array:

@@ -48,6 +48,8 @@ from vimpc.particles import (
     particle_components,
     particle_posterior,
     resample,
+    resample_uniforms,
+    resample_with,
     shift_sequences,
     take_rows,
     uniform_log_weights,
@@ -263,10 +265,7 @@ def smc_particles(
     uniform = uniform_log_weights(num_samples, dtype)
     identity = jnp.arange(num_samples, dtype=jnp.int32)
 
-    def depth(carry, inputs):
-        states, step_state, log_w, cum_cost, v_now, min_finite = carry
-        key_t, nominal_t, t = inputs
-        key_prop, key_step, key_res = jax.random.split(key_t, 3)
+    def draw(key_prop, states, nominal_t):
         actions, log_q = proposal.sample(key_prop, states, nominal_t)
         ok = jnp.all(jnp.isfinite(actions), axis=-1)
         # A broken proposal must not turn into NaN controls: its actions become 0
@@ -274,6 +273,20 @@ def smc_particles(
         actions = jnp.where(
             jnp.isfinite(actions), jnp.clip(actions, CONTROL_LOW, CONTROL_HIGH), 0.0
         )
+        return actions, log_q, ok
+
+    def depth(carry, inputs):
+        unsampled, pending, step_state, log_w, cum_cost, v_now, min_finite = carry
+        keys_t, nominal_t, t, drawn, uniforms = inputs
+        key_prop, key_step, _ = keys_t
+        # The states are resampled here, one depth late, from the loop's carried
+        # buffer: gathered in the depth that computed them, XLA CPU fused the model
+        # step into the gather and reran it per gathered element.
+        states = unsampled[pending]
+        if drawn is None:
+            actions, log_q, ok = draw(key_prop, states, nominal_t)
+        else:
+            actions, log_q, ok = drawn
         next_states, costs = problem.step(key_step, step_state, states, actions)
         costs = costs.astype(dtype)
         if terminal_fn is not None:
@@ -297,18 +310,17 @@ def smc_particles(
             if ess_threshold is not None:
                 is_inner = is_inner & (ess < ess_threshold * num_samples)
             ancestors = jnp.where(
-                is_inner, resample(key_res, log_w, resampling), identity
+                is_inner, resample_with(log_w, uniforms, resampling), identity
             )
-            states_out = next_states[ancestors]
             step_state = take_rows(step_state, ancestors)
             cum_cost = cum_cost[ancestors]
             v_next = v_next[ancestors]
             log_w = jnp.where(is_inner, uniform, log_w)
         else:
             ancestors = identity
-            states_out = next_states
         carry = (
-            states_out,
+            next_states,
+            ancestors,
             step_state,
             log_w,
             cum_cost,
@@ -324,14 +336,30 @@ def smc_particles(
     v0 = value.value(states0).astype(dtype)
     init = (
         states0,
+        identity,
         problem.init_step(keys[horizon], num_samples),
         uniform,
         jnp.zeros((num_samples,), dtype),
         v0,
         jnp.asarray(num_samples, jnp.int32),
     )
-    inputs = (keys[:horizon], nominal, jnp.arange(horizon))
-    (_, _, log_w, cum_cost, _, min_finite), (actions, states, ancestors, ess) = (
+    depth_keys = jax.vmap(lambda k: jax.random.split(k, 3))(keys[:horizon])
+    drawn = None
+    if not proposal.uses_state:
+        # The draws of every depth at once, before the sweep: one vectorised
+        # computation instead of H small ones inside the loop (the same numbers,
+        # since they depend on the key and the nominal only).
+        drawn = jax.vmap(lambda k, nom: draw(k, states0, nom))(
+            depth_keys[:, 0], nominal
+        )
+    uniforms = None
+    if resampling is not None:
+        # Like the draws, the resampling's uniforms depend on the keys only.
+        uniforms = jax.vmap(
+            lambda k: resample_uniforms(k, num_samples, resampling, dtype)
+        )(depth_keys[:, 2])
+    inputs = (depth_keys, nominal, jnp.arange(horizon), drawn, uniforms)
+    (_, _, _, log_w, cum_cost, _, min_finite), (actions, states, ancestors, ess) = (
         jax.lax.scan(depth, init, inputs)
     )
 
@@ -339,13 +367,13 @@ def smc_particles(
     # depth t are indexed by the particles before the resampling that followed t.
     previous = jnp.concatenate([identity[None], ancestors[:-1]], axis=0)
 
-    def back(index, record):
-        actions_t, states_t, ancestors_prev = record
-        return ancestors_prev[index], (actions_t[index], states_t[index])
+    def back(index, ancestors_prev):
+        return ancestors_prev[index], index
 
-    _, (path_actions, path_states) = jax.lax.scan(
-        back, identity, (actions, states, previous), reverse=True
-    )
+    # Only the indices are traced back; the records are gathered once afterwards.
+    _, path_index = jax.lax.scan(back, identity, previous, reverse=True)  # [H, N]
+    path_actions = jnp.take_along_axis(actions, path_index[..., None], axis=1)
+    path_states = jnp.take_along_axis(states, path_index[..., None], axis=1)
     path_actions = jnp.swapaxes(path_actions, 0, 1)  # [N, H, nu]
     path_states = jnp.concatenate(
         [states0[:, None], jnp.swapaxes(path_states, 0, 1)], axis=1
