@@ -244,16 +244,12 @@ def _gaussian_mixture_sample(
     uppers = [(CONTROL_HIGH - m) / sd for m, sd in zip(means, stds, strict=True)]
     erf_low = _select_rows(pick, [jax.lax.erf(lo / sqrt2) for lo in lowers])
     erf_high = _select_rows(pick, [jax.lax.erf(hi / sqrt2) for hi in uppers])
-    lower = _select_rows(pick, lowers)
-    upper = _select_rows(pick, uppers)
+    # Rounding must not push z out of the open interval (as jax.random ensures).
+    inf = jnp.asarray(jnp.inf, dtype)
+    lower = _select_rows(pick, [jnp.nextafter(lo, inf) for lo in lowers])
+    upper = _select_rows(pick, [jnp.nextafter(hi, -inf) for hi in uppers])
     u = jax.random.uniform(key_draw, (num, nu), dtype, minval=erf_low, maxval=erf_high)
-    z = sqrt2 * jax.lax.erf_inv(u)
-    # Rounding must not push z out of the open interval (as jax.random does).
-    z = jnp.clip(
-        z,
-        jnp.nextafter(lower, jnp.asarray(jnp.inf, dtype)),
-        jnp.nextafter(upper, jnp.asarray(-jnp.inf, dtype)),
-    )
+    z = jnp.clip(sqrt2 * jax.lax.erf_inv(u), lower, upper)
     return jnp.clip(mean + std * z, CONTROL_LOW, CONTROL_HIGH)
 
 
