@@ -24,11 +24,21 @@ from vimpc.tasks.base import Planar
 from vimpc.types import Array, Key
 
 
+def _sq_norm(vector: Array) -> Array:
+    """``sum(vector**2)`` of a plane vector ``[2]``, as one add.
+
+    ``jnp.sum`` to within one rounding (XLA may contract a multiply-add); under
+    ``vmap`` its reduction over the short axis of ``[N, 2]`` runs several times
+    slower on XLA CPU than the add (docs/speed.md).
+    """
+    return vector[0] ** 2 + vector[1] ** 2
+
+
 def _displacement(action: Array, max_step: float) -> Array:
     # Normalised controls in [-1, 1]^2 map to the disc of radius max_step: the square
     # is scaled, then projected radially onto the disc.
     delta = max_step * action
-    norm = jnp.sqrt(jnp.sum(delta**2) + 1e-12)
+    norm = jnp.sqrt(_sq_norm(delta) + 1e-12)
     return delta * jnp.minimum(1.0, max_step / norm)
 
 
@@ -86,7 +96,7 @@ class PointmassObstacles(Planar):
         """Squared distance to the goal plus a penalty after a collision."""
         del state, action
         goal = jnp.asarray(self.goal, next_state.dtype)
-        dist2 = jnp.sum((next_state[:2] - goal) ** 2)
+        dist2 = _sq_norm(next_state[:2] - goal)
         return dist2 + self.collision_cost * next_state[2]
 
     def success(self, states: Array) -> Array:
@@ -152,7 +162,7 @@ class PointmassWall(Planar):
         position = jnp.where(hits, old, new)
         if self.goal_tolerance > 0:
             goal = jnp.asarray(self.goal, state.dtype)
-            arrived = jnp.sum((position - goal) ** 2) <= self.goal_tolerance**2
+            arrived = _sq_norm(position - goal) <= self.goal_tolerance**2
             at_goal = jnp.all(old == goal)
             position = jnp.where(arrived | at_goal, goal, position)
         collided = jnp.maximum(state[2], hits.astype(state.dtype))
@@ -166,8 +176,8 @@ class PointmassWall(Planar):
         """
         del action
         goal = jnp.asarray(self.goal, state.dtype)
-        before = jnp.sum((state[:2] - goal) ** 2)
-        after = jnp.sum((next_state[:2] - goal) ** 2)
+        before = _sq_norm(state[:2] - goal)
+        after = _sq_norm(next_state[:2] - goal)
         ratio = jnp.where(
             before > 0.0, after / jnp.maximum(before, 1e-4), jnp.ones_like(before)
         )
