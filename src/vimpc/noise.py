@@ -220,11 +220,7 @@ def _threefry_normal(key: Key, shape: tuple[int, ...], dtype) -> Array:
     floats = jax.lax.bitcast_convert_type(mantissa, jnp.float32) - one
     low_end = np.nextafter(np.float32(-1.0), np.float32(0.0))
     u = jax.lax.max(jnp.float32(low_end), floats * (one - low_end) + low_end)
-    normals = jnp.float32(math.sqrt(2.0)) * jax.lax.erf_inv(u)
-    # Computed once, as one fused loop: without the barrier XLA CPU fuses the rounds
-    # into each consumer of the noise (the rollout's input and the moment update),
-    # which computes them again for each.
-    return jax.lax.optimization_barrier(normals)
+    return jnp.float32(math.sqrt(2.0)) * jax.lax.erf_inv(u)
 
 
 def split(key: Key, num: int = 2) -> Key:
