@@ -208,3 +208,32 @@ def test_min_weight_keeps_a_starved_component_where_it_was(key):
     # The component that keeps its mass is updated exactly as without the option.
     np.testing.assert_allclose(kept[0], moved[0], rtol=1e-6)
     np.testing.assert_allclose(var1[0], var0[0], rtol=1e-6)
+
+
+def test_min_weight_renormalises_the_components_left(key):
+    # Three components with N_m near 0.5, 0.3, 0.2 (each sample drawn at one
+    # component's mean); min_weight 0.25 empties the third, and the two left share
+    # the whole mass in the ratio of their N_m (eq. 33 over the survivors).
+    means = jnp.stack([jnp.full((H, NU), c) for c in (-2.0, 0.0, 2.0)])
+    params = MixtureParams(
+        jnp.log(jnp.array([1 / 3, 1 / 3, 1 / 3])), means, jnp.full((3, H, NU), 0.1)
+    )
+    counts = (5, 3, 2)
+    a = jnp.concatenate(
+        [
+            means[m][None] + 0.01 * jax.random.normal(k, (n, H, NU))
+            for m, (n, k) in enumerate(zip(counts, jax.random.split(key, 3)))
+        ]
+    )
+    log_w = jnp.full((10,), -np.log(10.0))
+    pi_all, _, _ = em_step(params, a, log_w)
+    np.testing.assert_allclose(np.exp(pi_all), [0.5, 0.3, 0.2], atol=1e-5)
+    pi, _, _ = em_step(params, a, log_w, min_weight=0.25)
+    assert float(pi[2]) == -np.inf
+    np.testing.assert_allclose(np.exp(pi[:2]), [0.625, 0.375], atol=1e-5)
+
+
+def test_default_mixture_is_the_papers_five_components():
+    # PaETS is VIMPC('CEM', 'GMM(M=5)', True) (Okada & Taniguchi, sec. 5; fig. 6:
+    # M = 5 performed best).
+    assert mixture(horizon=H, action_dim=NU).num_components == 5
