@@ -222,7 +222,9 @@ def test_min_weight_renormalises_the_components_left(key):
     a = jnp.concatenate(
         [
             means[m][None] + 0.01 * jax.random.normal(k, (n, H, NU))
-            for m, (n, k) in enumerate(zip(counts, jax.random.split(key, 3)))
+            for m, (n, k) in enumerate(
+                zip(counts, jax.random.split(key, 3), strict=True)
+            )
         ]
     )
     log_w = jnp.full((10,), -np.log(10.0))
