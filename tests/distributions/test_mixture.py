@@ -239,3 +239,43 @@ def test_default_mixture_is_the_papers_five_components():
     # PaETS is VIMPC('CEM', 'GMM(M=5)', True) (Okada & Taniguchi, sec. 5; fig. 6:
     # M = 5 performed best).
     assert mixture(horizon=H, action_dim=NU).num_components == 5
+
+
+def test_default_update_is_one_plain_em_step(key):
+    # The defaults are the paper's rule (eq. 29-33): no smoothing (0.0), no weight
+    # floor (min_weight 0.0), the spread init_std 0.5 and a std floor of 1e-3.
+    m = mixture(horizon=H, action_dim=NU, num_components=3)
+    params = m.init(key)
+    np.testing.assert_array_equal(params.stds, np.full((3, H, NU), 0.5, np.float32))
+    a = jax.random.uniform(jax.random.split(key)[1], (40, H, NU), minval=-1, maxval=1)
+    log_w = jax.nn.log_softmax(-jnp.sum(a**2, axis=(1, 2)))
+    new = m.update(params, a, log_w)
+    log_pi, means, var = em_step(params, a, log_w)
+    np.testing.assert_allclose(new.log_pi, log_pi, rtol=1e-6)
+    np.testing.assert_allclose(new.means, means, rtol=1e-6)
+    np.testing.assert_allclose(new.stds, np.maximum(np.sqrt(var), 1e-3), rtol=1e-6)
+
+
+def test_update_passes_min_weight_to_the_em_step(key):
+    m = mixture(horizon=H, action_dim=NU, num_components=3, min_weight=0.25)
+    params = m.init(key)
+    a = jax.random.uniform(jax.random.split(key)[1], (40, H, NU), minval=-1, maxval=1)
+    log_w = jax.nn.log_softmax(-3.0 * jnp.sum(a**2, axis=(1, 2)))
+    want = em_step(params, a, log_w, min_weight=0.25)[0]
+    np.testing.assert_allclose(m.update(params, a, log_w).log_pi, want, rtol=1e-6)
+    assert not np.allclose(np.asarray(want), np.asarray(em_step(params, a, log_w)[0]))
+
+
+@pytest.mark.parametrize("num_components", [2, 3])
+def test_random_init_means_spread_by_init_std_inside_the_bounds(key, num_components):
+    # Two or more components start apart (white noise of std init_std around the
+    # constant control), clipped to [-1, 1].
+    small = mixture(
+        horizon=64, action_dim=2, num_components=num_components, init_std=0.2
+    ).init(key)
+    assert not np.allclose(small.means[0], small.means[1])
+    assert 0.17 < float(jnp.std(small.means)) < 0.23
+    wide = mixture(
+        horizon=64, action_dim=2, num_components=num_components, init_std=2.0
+    ).init(key)
+    assert float(jnp.min(wide.means)) == -1.0 and float(jnp.max(wide.means)) == 1.0
