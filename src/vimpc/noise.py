@@ -190,10 +190,8 @@ def threefry2x32(
     return x0, x1
 
 
-def _unrolled_threefry_applies(key: Key, size: int, dtype) -> bool:
-    """Whether :func:`_threefry_normal` gives jax.random.normal's numbers here."""
-    if jnp.dtype(dtype) != jnp.float32 or not 0 < size < 2**32:
-        return False
+def _unrolled_threefry_key(key: Key) -> bool:
+    """Whether ``key`` is one whose jax.random numbers the unrolled Threefry gives."""
     if not getattr(jax.config, "jax_threefry_partitionable", False):
         return False
     if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
@@ -201,17 +199,23 @@ def _unrolled_threefry_applies(key: Key, size: int, dtype) -> bool:
     return key.shape == (2,) and str(jax.config.jax_default_prng_impl) == _THREEFRY
 
 
+def _counter_words(key: Key, size: int) -> tuple[Array, Array]:
+    """The two output words of the 64-bit counters ``0..size-1`` (high word 0)."""
+    low = jax.lax.iota(jnp.uint32, size)
+    return threefry2x32(_key_words(key), (jnp.zeros((size,), jnp.uint32), low))
+
+
 @functools.partial(jax.jit, static_argnums=(1, 2))
 def _threefry_normal(key: Key, shape: tuple[int, ...], dtype) -> Array:
     """``jax.random.normal(key, shape, dtype)``, with the Threefry rounds unrolled."""
     size = math.prod(shape)
-    if not _unrolled_threefry_applies(key, size, dtype):
+    if jnp.dtype(dtype) != jnp.float32 or not 0 < size < 2**32:
+        return jax.random.normal(key, shape, dtype)
+    if not _unrolled_threefry_key(key):
         return jax.random.normal(key, shape, dtype)
     # The partitionable layout of jax.random.bits: element i has the 64-bit counter
-    # i as (high word, low word), and its 32 bits are the XOR of the two outputs.
-    low = jax.lax.iota(jnp.uint32, size)
-    high = jnp.zeros((size,), jnp.uint32)
-    out0, out1 = threefry2x32(_key_words(key), (high, low))
+    # i, and its 32 bits are the XOR of the two outputs.
+    out0, out1 = _counter_words(key, size)
     words = (out0 ^ out1).reshape(shape)
     # jax.random.uniform on [nextafter(-1, 0), 1): 23 mantissa bits, then the
     # inverse error function (jax.random.normal).
@@ -234,13 +238,11 @@ def split(key: Key, num: int = 2) -> Key:
 
 @functools.partial(jax.jit, static_argnums=(1,))
 def _split(key: Key, num: int) -> Key:
-    if not _unrolled_threefry_applies(key, max(num, 1), jnp.float32):
+    if num >= 2**32 or not _unrolled_threefry_key(key):
         return jax.random.split(key, num)
     # jax.random.split of a Threefry key in the partitionable layout: new key i is
     # the two output words of the 64-bit counter i.
-    low = jax.lax.iota(jnp.uint32, num)
-    high = jnp.zeros((num,), jnp.uint32)
-    data = jnp.stack(threefry2x32(_key_words(key), (high, low)), axis=-1)
+    data = jnp.stack(_counter_words(key, num), axis=-1)
     if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
         return jax.random.wrap_key_data(data, impl=jax.random.key_impl(key))
     return data
