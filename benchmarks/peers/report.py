@@ -43,6 +43,10 @@ CASES: dict[str, tuple[str | None, int, int, int, int]] = {
     "pets_cem_k100_p5_h30": ("mbrl", 20, 5, 3, 1),
     "pets_cem_k500_p20_h30": ("mbrl", 5, 3, 2, 1),
     "paets_k500_p20_h30": (None, 5, 3, 2, 1),
+    # bfloat16 matmuls: no peer of their own; compared below with the float32 case
+    # and its mbrl-lib row.
+    "pets_cem_k100_p5_h30_bf16": (None, 20, 5, 3, 1),
+    "pets_cem_k500_p20_h30_bf16": (None, 5, 3, 2, 1),
     "svmpc_planar_nav": (None, 50, 20, 2, 1),
     "svmpc_planar_nav_peer_setting": (None, 50, 20, 2, 1),
     "smc_sir_pointmass_wall": (None, 50, 20, 2, 1),
@@ -245,6 +249,20 @@ def markdown(summaries: list[dict], meta: dict) -> str:
             - 1
         )
         lines += ["", f"PaETS over PETS at k500/p20: {100 * over:+.1f} %."]
+    for case in ("pets_cem_k100_p5_h30", "pets_cem_k500_p20_h30"):
+        if case in by_case and case + "_bf16" in by_case:
+            base = by_case[case]["contestants"]
+            bf16 = by_case[case + "_bf16"]["contestants"]["vimpc"]["median_ms"]
+            text = (
+                f"`{case}` with bfloat16 matmuls: {fmt_ms(bf16)}, "
+                f"{bf16 / base['vimpc']['median_ms']:.2f} of float32"
+            )
+            if "mbrl tuned malloc" in base:
+                text += (
+                    f", {bf16 / base['mbrl tuned malloc']['median_ms']:.2f} of "
+                    "mbrl-lib (tuned malloc, float32)"
+                )
+            lines += ["", text + "."]
     rounds_text = []
     for s in summaries:
         per_round = s["contestants"]["vimpc"].get("compile_s_rounds")

@@ -221,6 +221,51 @@ def test_step_matches_numpy_reference(key):
     )
 
 
+def _bf16(a):
+    """Round float32 values to bfloat16 (round to nearest even), back in float64."""
+    bits = np.asarray(a, np.float32).view(np.uint32).astype(np.uint64)
+    rounded = (bits + 0x7FFF + ((bits >> 16) & 1)) >> 16 << 16
+    return rounded.astype(np.uint32).view(np.float32).astype(np.float64)
+
+
+def test_bfloat16_matmuls_match_a_numpy_reference_and_change_only_the_matmuls(key):
+    model = ensemble(
+        key=key,
+        state_dim=3,
+        action_dim=2,
+        num_members=2,
+        hidden=(64, 64),
+        propagation="expectation",
+    )
+    half = model.with_matmul_dtype("bfloat16")
+    assert half.matmul_dtype == "bfloat16" and model.matmul_dtype == "float32"
+    assert half.propagation == "expectation" and half.num_members == 2
+    states = np.asarray(jax.random.normal(jax.random.fold_in(key, 1), (7, 3)))
+    actions = np.asarray(jax.random.uniform(jax.random.fold_in(key, 2), (7, 2)))
+    w = [np.asarray(x) for x in model.members.weights]
+    b = [np.asarray(x) for x in model.members.biases]
+    x = np.concatenate([states, actions], axis=1).astype(np.float32)
+    means = []
+    for e in range(2):
+        # Each layer's operands rounded to bfloat16, products summed in float64
+        # (the library accumulates in float32), bias and SiLU in float32.
+        h = x
+        for i in range(3):
+            h = (_bf16(h) @ _bf16(w[i][e])).astype(np.float32) + b[i][e]
+            if i < 2:
+                h = h / (1.0 + np.exp(-h))
+        means.append(h[:, :3])
+    ref = states + np.mean(means, axis=0)
+    got = np.asarray(jstep(half, key, None, jnp.asarray(states), jnp.asarray(actions)))
+    full = np.asarray(jstep(model, key, None, jnp.asarray(states), jnp.asarray(actions)))
+    np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-5)
+    # The float32 path is a different, closer computation: the rounding is there.
+    assert np.max(np.abs(got - full)) > 1e-6
+    assert np.max(np.abs(full - ref)) > np.max(np.abs(got - ref))
+    with pytest.raises(ValueError, match="matmul_dtype must be one of .*'float16'"):
+        model.with_matmul_dtype("float16")
+
+
 def test_deterministic_given_key_and_noise_differs_across_keys(key):
     model = ensemble(key=key, state_dim=3, action_dim=1, num_members=5, hidden=(16,))
     s, a = jnp.ones((10, 3)), jnp.zeros((10, 1))

@@ -101,3 +101,18 @@ def test_old_num_particles_key_still_loads_and_matches():
     assert ckpt.config_differences(upgrade_keys(old), config.to_dict()) == []
     # Without the upgrade the two names would count as a difference.
     assert ckpt.config_differences(old, config.to_dict())
+
+
+def test_runs_written_before_matmul_dtype_load_as_float32_and_a_bad_value_is_named():
+    config = LoopConfig()
+    old = config.to_dict()
+    del old["matmul_dtype"]
+    assert LoopConfig.from_dict(old) == config and config.matmul_dtype == "float32"
+    assert ckpt.config_differences(upgrade_keys(old), config.to_dict()) == []
+    # A run planned with bfloat16 matmuls is a different configuration.
+    half = LoopConfig(matmul_dtype="bfloat16").to_dict()
+    assert ckpt.config_differences(upgrade_keys(half), config.to_dict()) == [
+        "matmul_dtype ('bfloat16' in the checkpoint, 'float32' now)"
+    ]
+    with pytest.raises(ValueError, match="matmul_dtype must be one of .*'float64'"):
+        LoopConfig(matmul_dtype="float64")

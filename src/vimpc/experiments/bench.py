@@ -47,6 +47,8 @@ CASES: dict[str, str] = {
     "pets_cem_k500_p20_h30": "vimpc.experiments.bench_pets:pets_cem_k500_p20_h30",
     "pets_cem_k100_p5_h30": "vimpc.experiments.bench_pets:pets_cem_k100_p5_h30",
     "paets_k500_p20_h30": "vimpc.experiments.bench_pets:paets_k500_p20_h30",
+    "pets_cem_k100_p5_h30_bf16": "vimpc.experiments.bench_pets:pets_cem_k100_p5_h30_bf16",
+    "pets_cem_k500_p20_h30_bf16": "vimpc.experiments.bench_pets:pets_cem_k500_p20_h30_bf16",
     "mppi_pointmass_k1000_h30": "vimpc.experiments.bench_cases:mppi_pointmass_k1000_h30",
     "mppi_pointmass_k4096_h64": "vimpc.experiments.bench_cases:mppi_pointmass_k4096_h64",
     "svmpc_planar_nav": "vimpc.experiments.bench_svmpc:svmpc_planar_nav",

@@ -7,7 +7,9 @@ table 3), TS1 propagation, CEM with 5 iterations and 10 % elites, horizon 30:
 
 * ``pets_cem_k500_p20_h30``: 500 samples x 20 particles (the PETS/PaETS setting);
 * ``pets_cem_k100_p5_h30``: 100 samples x 5 particles;
-* ``paets_k500_p20_h30``: PaETS (M = 5, κ = 0.5) at the PETS setting.
+* ``paets_k500_p20_h30``: PaETS (M = 5, κ = 0.5) at the PETS setting;
+* ``pets_cem_k100_p5_h30_bf16``, ``pets_cem_k500_p20_h30_bf16``: the PETS cases with
+  the ensemble's matmuls in bfloat16 (float32 accumulation, ``matmul_dtype``).
 
 One timed unit is one MPC step (plan + shift). ``flop_bound_ms`` is the ideal time
 of the ensemble's matmuls alone, ``264 kFLOP x rows x H x iterations / peak``, with
@@ -64,7 +66,12 @@ def bench_cost(state, action, next_state):
 
 
 def _case(
-    num_samples: int, rollouts_per_sample: int, *, planner: str, horizon: int = HORIZON
+    num_samples: int,
+    rollouts_per_sample: int,
+    *,
+    planner: str,
+    horizon: int = HORIZON,
+    matmul_dtype: str = "float32",
 ) -> Case:
     key_model, key_state = jax.random.split(jax.random.key(42))
     model = ensemble(
@@ -74,6 +81,7 @@ def _case(
         num_members=NUM_MEMBERS,
         hidden=HIDDEN,
         propagation="ts1",
+        matmul_dtype=matmul_dtype,
     )
     factory = paets if planner == "paets" else pets
     plan = factory(
@@ -108,6 +116,7 @@ def _case(
         "E": NUM_MEMBERS,
         "iterations": ITERATIONS,
         "propagation": "ts1",
+        "matmul_dtype": matmul_dtype,
         "flop_per_step": flops,
         "peak_gflops": peak / 1e9,
         "flop_bound_ms": flops / peak * 1e3,
@@ -138,3 +147,15 @@ def paets_k500_p20_h30(repeats: int = 20) -> Case:
     """PaETS (M = 5, κ = 0.5), 500 samples x 20 particles, H = 30, 5 iterations."""
     del repeats
     return _case(500, 20, planner="paets")
+
+
+def pets_cem_k100_p5_h30_bf16(repeats: int = 20) -> Case:
+    """``pets_cem_k100_p5_h30`` with bfloat16 matmuls (float32 accumulation)."""
+    del repeats
+    return _case(100, 5, planner="pets", matmul_dtype="bfloat16")
+
+
+def pets_cem_k500_p20_h30_bf16(repeats: int = 20) -> Case:
+    """``pets_cem_k500_p20_h30`` with bfloat16 matmuls (float32 accumulation)."""
+    del repeats
+    return _case(500, 20, planner="pets", matmul_dtype="bfloat16")

@@ -36,10 +36,16 @@ p``):
 For ``ts1`` and ``tsinf`` the next state is sampled from the member's Gaussian unless
 ``deterministic``. Rows that do not fill the last block are padded with duplicates
 and dropped afterwards, so any R works.
+
+``matmul_dtype="bfloat16"`` makes the predictions (the planner's rollouts) multiply
+in bfloat16 with float32 accumulation; weights, biases, activations and the
+training loss stay float32 (training calls the members directly). Its speed and its
+effect on planning cost are measured in docs/speed.md.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
@@ -52,6 +58,7 @@ from vimpc.models.normalizer import Normalizer
 from vimpc.types import Array, Key
 
 PROPAGATIONS = ("ts1", "tsinf", "expectation")
+MATMUL_DTYPES = ("float32", "bfloat16")
 #: PETS's initial log-variance bounds.
 INIT_MAX_LOGVAR = 0.5
 INIT_MIN_LOGVAR = -10.0
@@ -118,12 +125,25 @@ class Member(eqx.Module):
         self.max_logvar = jnp.full((out_dim,), INIT_MAX_LOGVAR, jnp.float32)
         self.min_logvar = jnp.full((out_dim,), INIT_MIN_LOGVAR, jnp.float32)
 
-    def __call__(self, x: Array) -> tuple[Array, Array]:
-        """Mean and bounded log-variance ``[B, nx]`` of the inputs ``[B, in]``."""
+    def __call__(
+        self, x: Array, matmul_dtype: str = "float32"
+    ) -> tuple[Array, Array]:
+        """Mean and bounded log-variance ``[B, nx]`` of the inputs ``[B, in]``.
+
+        ``matmul_dtype="bfloat16"`` multiplies in bfloat16, accumulating in float32.
+        """
         h = x
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            h = h @ w + b.reshape((1,) * (h.ndim - 1) + b.shape)
+            if matmul_dtype == "bfloat16":
+                h = jnp.matmul(
+                    h.astype(jnp.bfloat16),
+                    w.astype(jnp.bfloat16),
+                    preferred_element_type=h.dtype,
+                )
+            else:
+                h = h @ w
+            h = h + b.reshape((1,) * (h.ndim - 1) + b.shape)
             if i < last:
                 h = jax.nn.silu(h)
         mean, raw = jnp.split(h, 2, axis=-1)
@@ -148,6 +168,8 @@ class ProbabilisticEnsemble(eqx.Module):
         deterministic: static; if True, TS1/TS∞ use the member's mean (no noise).
         feature_fn: static ``state[nx] -> features[F]`` (e.g. sin/cos of angles), or
             None for the state itself.
+        matmul_dtype: static, ``"float32"`` or ``"bfloat16"`` for the matmuls of
+            the predictions (float32 accumulation).
     """
 
     members: Member
@@ -159,11 +181,16 @@ class ProbabilisticEnsemble(eqx.Module):
     propagation: str = eqx.field(static=True, default="ts1")
     deterministic: bool = eqx.field(static=True, default=False)
     feature_fn: FeatureFn | None = eqx.field(static=True, default=None)
+    matmul_dtype: str = eqx.field(static=True, default="float32")
 
     def __check_init__(self):
         if self.propagation not in PROPAGATIONS:
             raise ValueError(
                 f"propagation must be one of {PROPAGATIONS}, got {self.propagation!r}"
+            )
+        if self.matmul_dtype not in MATMUL_DTYPES:
+            raise ValueError(
+                f"matmul_dtype must be one of {MATMUL_DTYPES}, got {self.matmul_dtype!r}"
             )
 
     # -- inputs -----------------------------------------------------------------
@@ -205,7 +232,9 @@ class ProbabilisticEnsemble(eqx.Module):
         In state units: the members' standardised outputs are mapped back through
         :attr:`output_normalizer` (``mean * std + mu``, ``logvar + 2 log std``).
         """
-        mean, logvar = eqx.filter_vmap(lambda m, xi: m(xi))(self.members, x)
+        mean, logvar = eqx.filter_vmap(lambda m, xi: m(xi, self.matmul_dtype))(
+            self.members, x
+        )
         out = self.output_normalizer
         log_scale = 2.0 * jnp.log(out.std).reshape((1,) * (logvar.ndim - 1) + (-1,))
         return out.denormalize(mean), logvar + log_scale
@@ -324,19 +353,17 @@ class ProbabilisticEnsemble(eqx.Module):
         self, propagation: str, deterministic: bool | None = None
     ) -> ProbabilisticEnsemble:
         """The same networks with another propagation (and noise setting)."""
-        return ProbabilisticEnsemble(
-            members=self.members,
-            normalizer=self.normalizer,
-            output_normalizer=self.output_normalizer,
-            state_dim=self.state_dim,
-            action_dim=self.action_dim,
-            num_members=self.num_members,
+        return dataclasses.replace(
+            self,
             propagation=propagation,
             deterministic=self.deterministic
             if deterministic is None
             else deterministic,
-            feature_fn=self.feature_fn,
         )
+
+    def with_matmul_dtype(self, matmul_dtype: str) -> ProbabilisticEnsemble:
+        """The same networks predicting with ``"float32"`` or ``"bfloat16"`` matmuls."""
+        return dataclasses.replace(self, matmul_dtype=matmul_dtype)
 
 
 def ensemble(
@@ -349,6 +376,7 @@ def ensemble(
     propagation: str = "ts1",
     deterministic: bool = False,
     feature_fn: FeatureFn | None = None,
+    matmul_dtype: str = "float32",
 ) -> ProbabilisticEnsemble:
     """A freshly initialised probabilistic ensemble (members built with filter_vmap).
 
@@ -361,6 +389,8 @@ def ensemble(
         propagation: ``"ts1"``, ``"tsinf"`` or ``"expectation"``.
         deterministic: TS1/TS∞ without aleatoric noise.
         feature_fn: per-state feature map (default identity).
+        matmul_dtype: ``"float32"`` (default) or ``"bfloat16"`` for the predictions'
+            matmuls (float32 accumulation; training stays float32).
 
     Returns:
         The ensemble, with identity normalisers until it is fitted.
@@ -394,4 +424,5 @@ def ensemble(
         propagation=propagation,
         deterministic=deterministic,
         feature_fn=feature_fn,
+        matmul_dtype=matmul_dtype,
     )

@@ -14,18 +14,24 @@ from typing import Any
 
 from vimpc.describe import dataclass_settings
 from vimpc.io import as_tuples, parse_value
+from vimpc.models.ensemble import MATMUL_DTYPES
 from vimpc.models.train import TrainConfig
 from vimpc.settings import SettingError, check_item, item_error, split_item
 
 #: Keys renamed since run directories were first written: old name -> new name.
 RENAMED_KEYS = {"num_particles": "rollouts_per_sample"}
 
+#: Keys added since run directories were first written, with the value every run
+#: had before them.
+ADDED_KEYS = {"matmul_dtype": "float32"}
+
 
 def upgrade_keys(data: Mapping[str, Any]) -> dict[str, Any]:
     """A stored LoopConfig dict with its renamed keys under their current names.
 
     Old run directories (``config.json``, ``result.json``, checkpoints) keep the
-    names they were written with, so that they still resume and match.
+    names they were written with, so that they still resume and match; a key added
+    since (:data:`ADDED_KEYS`) gets the value those runs had.
 
     Args:
         data: a dict from :meth:`LoopConfig.to_dict`, old or new.
@@ -39,6 +45,8 @@ def upgrade_keys(data: Mapping[str, Any]) -> dict[str, Any]:
         if old in out:
             value = out.pop(old)
             out.setdefault(new, value)
+    for key, value in ADDED_KEYS.items():
+        out.setdefault(key, value)
     return out
 
 
@@ -55,6 +63,8 @@ class LoopConfig:
         num_members: E, ensemble members.
         hidden: hidden widths of every member.
         propagation: ``"ts1"``, ``"tsinf"`` or ``"expectation"``.
+        matmul_dtype: ``"float32"`` or ``"bfloat16"`` for the ensemble's matmuls
+            while planning (training stays float32; docs/speed.md).
         train: model training settings.
         planner_overrides: ``((name, value), ...)`` planner factory settings.
         task_overrides: ``((name, value), ...)`` task dataclass fields.
@@ -68,6 +78,7 @@ class LoopConfig:
     num_members: int = 5
     hidden: tuple[int, ...] = (200, 200, 200, 200)
     propagation: str = "ts1"
+    matmul_dtype: str = "float32"
     train: TrainConfig = TrainConfig()
     planner_overrides: tuple[tuple[str, Any], ...] = ()
     task_overrides: tuple[tuple[str, Any], ...] = ()
@@ -82,6 +93,10 @@ class LoopConfig:
         if self.rollouts_per_sample < 1:
             raise ValueError(
                 f"rollouts_per_sample must be >= 1, got {self.rollouts_per_sample}"
+            )
+        if self.matmul_dtype not in MATMUL_DTYPES:
+            raise ValueError(
+                f"matmul_dtype must be one of {MATMUL_DTYPES}, got {self.matmul_dtype!r}"
             )
 
     def to_dict(self) -> dict[str, Any]:

@@ -112,6 +112,7 @@ def setup(config: LoopConfig, *, key: Key | None = None) -> Setup:
         hidden=config.hidden,
         propagation=config.propagation,
         feature_fn=getattr(task, "model_features", None),
+        matmul_dtype=config.matmul_dtype,
     )
     opt_state = init_optimizer(config.train, model)
     return Setup(task, planner, controller, model, opt_state, task.episode_length)
