@@ -279,3 +279,31 @@ def test_random_init_means_spread_by_init_std_inside_the_bounds(key, num_compone
         horizon=64, action_dim=2, num_components=num_components, init_std=2.0
     ).init(key)
     assert float(jnp.min(wide.means)) == -1.0 and float(jnp.max(wide.means)) == 1.0
+
+
+def test_sample_selection_draws_the_executed_component_by_weight():
+    # selection="sample" executes the mean of a component drawn from pi with the
+    # key it is given; "heaviest" always the argmax. pi = (0.4, 0.3, 0.2, 0.1) over
+    # four distinct means, so the two differ on most keys.
+    num, horizon, nu = 4, 3, 2
+    log_pi = jnp.log(jnp.asarray([0.4, 0.3, 0.2, 0.1], jnp.float32))
+    means = jnp.arange(num * horizon * nu, dtype=jnp.float32).reshape(num, horizon, nu)
+    params = MixtureParams(log_pi, 0.01 * means, jnp.full((num, horizon, nu), 0.1))
+    sample = mixture(
+        horizon=horizon, action_dim=nu, num_components=num, selection="sample"
+    )
+    heaviest = mixture(
+        horizon=horizon, action_dim=nu, num_components=num, selection="heaviest"
+    )
+    chosen = []
+    for seed in range(40):
+        key = jax.random.key(seed)
+        got = np.asarray(sample.mean(key, params))
+        index = int(jax.random.categorical(key, log_pi))
+        np.testing.assert_array_equal(got, np.asarray(params.means[index]))
+        np.testing.assert_array_equal(
+            np.asarray(heaviest.mean(key, params)), np.asarray(params.means[0])
+        )
+        chosen.append(index)
+    counts = np.bincount(chosen, minlength=num)
+    assert np.all(counts > 0) and counts[0] < 40
