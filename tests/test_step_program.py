@@ -59,3 +59,23 @@ def test_host_ops_are_detected():
 
     text = jax.jit(noisy).lower(1.0).as_text()
     assert "callback" in host_ops(text)
+
+
+def test_step_memory_grows_with_the_horizon_only_by_control_sized_arrays():
+    # XLA's own accounting of the compiled MPC step (MPPI, K = 1000, nx = 4, nu = 2):
+    # each horizon step may add the control-shaped arrays ([K, nu]: noise, controls,
+    # the scan's actions) and one [K] row of step costs, but no [K, nx] state per
+    # step: the rollout's states stay in the scan carry. Temp memory is linear in H.
+    from vimpc.experiments.bench_cases import _mppi_case
+
+    num, nu, f32 = 1000, 2, 4
+    temp = {}
+    for horizon in (50, 100, 200):
+        case = _mppi_case(num, horizon, quality_check=False)
+        compiled = jax.jit(case.step_fn).lower(jax.random.key(0), case.carry).compile()
+        temp[horizon] = compiled.memory_analysis().temp_size_in_bytes
+    per_step = (temp[200] - temp[100]) / 100
+    assert per_step == pytest.approx((temp[100] - temp[50]) / 50, rel=0.01)
+    control_slice, cost_row = num * nu * f32, num * f32
+    # 36 000 bytes per step with jaxlib 0.10.2; a kept state would add 16 000.
+    assert per_step <= 4 * control_slice + cost_row

@@ -257,7 +257,9 @@ def test_bfloat16_matmuls_match_a_numpy_reference_and_change_only_the_matmuls(ke
         means.append(h[:, :3])
     ref = states + np.mean(means, axis=0)
     got = np.asarray(jstep(half, key, None, jnp.asarray(states), jnp.asarray(actions)))
-    full = np.asarray(jstep(model, key, None, jnp.asarray(states), jnp.asarray(actions)))
+    full = np.asarray(
+        jstep(model, key, None, jnp.asarray(states), jnp.asarray(actions))
+    )
     np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-5)
     # The float32 path is a different, closer computation: the rounding is there.
     assert np.max(np.abs(got - full)) > 1e-6
@@ -355,3 +357,39 @@ def test_member_initialisation_is_the_pets_truncated_normal(key):
         np.testing.assert_allclose(w.std(), sigma * trunc_std, rtol=rtol)
         assert np.abs(w).max() <= 2.0 * sigma + 1e-7
         np.testing.assert_array_equal(b, 0.0)
+
+
+def test_bfloat16_planning_cost_is_within_two_percent_of_float32(key):
+    # PETS (CEM, 5 iterations) on a random 5-member ensemble (expectation, so that a
+    # plan's cost is deterministic), cost -10 v + 0.1 |a|^2 of the predicted state;
+    # each plan is scored under the float32 model. Tolerance: the bfloat16 plan's
+    # improvement over random sequences (their mean cost) is within 2 % of the
+    # float32 plan's.
+    from vimpc.planners.presets import pets
+
+    model = _ensemble(
+        key=key, state_dim=18, action_dim=6, hidden=(64, 64), propagation="expectation"
+    )
+    planner = pets(horizon=10, action_dim=6, num_samples=200, num_iterations=5)
+    start = 0.1 * jax.random.normal(jax.random.fold_in(key, 1), (18,))
+    randoms = jax.random.uniform(jax.random.fold_in(key, 2), (200, 10, 6), minval=-1.0)
+
+    def cost(state, action, next_state):
+        del state
+        return -10.0 * next_state[8] + 0.1 * jnp.sum(action**2)
+
+    def problem(m):
+        return ModelProblem(model=m, state=start, cost_fn=cost, action_dim=6)
+
+    @eqx.filter_jit
+    def plan_and_score(m):
+        controls, _, _ = planner.plan(key, planner.init(None), problem(m))
+        scores = problem(model).evaluate(
+            key, jnp.concatenate([controls[None], randoms])
+        )
+        return scores[0, 0], scores[1:, 0].mean()
+
+    full, baseline = (float(c) for c in plan_and_score(model))
+    half, _ = (float(c) for c in plan_and_score(model.with_matmul_dtype("bfloat16")))
+    assert full < baseline
+    assert abs((baseline - half) - (baseline - full)) <= 0.02 * (baseline - full)
