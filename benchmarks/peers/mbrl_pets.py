@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 
 import gymnasium as gym
 import mbrl.models
@@ -56,6 +57,19 @@ CASES = {
     "pets_cem_k500_p20_h30": (500, 20, 3),
     "pets_cem_k100_p5_h30": (100, 5, 20),
 }
+# Any other ``pets_cem_k{K}_p{P}_h{H}`` is run too (benchmarks/peers/scaling.py).
+CASE_PATTERN = re.compile(r"pets_cem_k(\d+)_p(\d+)_h(\d+)")
+
+
+def parse_case(name: str) -> tuple[int, int, int, int]:
+    """``(K, P, H, default timed steps)`` of a case name."""
+    match = CASE_PATTERN.fullmatch(name)
+    if match is None:
+        raise argparse.ArgumentTypeError(
+            f"case {name!r} is not of the form pets_cem_k<K>_p<P>_h<H>"
+        )
+    k, p, h = (int(g) for g in match.groups())
+    return k, p, h, CASES.get(name, (k, p, 5))[2]
 
 
 class _SpacesOnly:
@@ -84,7 +98,7 @@ def model_flop_per_row_step(model: mbrl.models.GaussianMLP) -> float:
     return 2.0 * macs
 
 
-def make_agent(k: int, p: int, propagation: str, seed: int):
+def make_agent(k: int, p: int, propagation: str, seed: int, horizon: int = HORIZON):
     torch.manual_seed(seed)
     ensemble = mbrl.models.GaussianMLP(
         in_size=OBS_DIM + ACT_DIM,
@@ -113,7 +127,7 @@ def make_agent(k: int, p: int, propagation: str, seed: int):
             "_recursive_": False,
             "action_lb": "???",
             "action_ub": "???",
-            "planning_horizon": HORIZON,
+            "planning_horizon": horizon,
             "replan_freq": 1,
             "verbose": False,
             "optimizer_cfg": {
@@ -145,8 +159,8 @@ def run_case(
     max_quiet_wait: float,
     propagation: str,
 ) -> dict:
-    k, p, _ = CASES[name]
-    agent, ensemble = make_agent(k, p, propagation, seed)
+    k, p, horizon, _ = parse_case(name)
+    agent, ensemble = make_agent(k, p, propagation, seed, horizon)
     flop_row = model_flop_per_row_step(ensemble)
     assert flop_row == FLOP_PER_ROW_STEP, flop_row
     rng = np.random.default_rng(seed)
@@ -172,7 +186,7 @@ def run_case(
     vals = last_values[0]
     elite = vals.topk(int(math.ceil(k * ELITE_RATIO))).values
     med = quantile(times, 0.5)
-    flop = FLOP_PER_ROW_STEP * k * p * HORIZON * ITERS
+    flop = FLOP_PER_ROW_STEP * k * p * horizon * ITERS
     rec = base_record(name, "mbrl", "mbrl", threads)
     rec.update(
         {
@@ -181,7 +195,7 @@ def run_case(
             "mbrl_propagation_method": propagation,
             "K": k,
             "P": p,
-            "H": HORIZON,
+            "H": horizon,
             "iterations": ITERS,
             "elite_ratio": ELITE_RATIO,
             "ensemble": ENSEMBLE,
@@ -198,7 +212,7 @@ def run_case(
             "n_timed": n_timed,
             # samples = sampled action sequences evaluated per second (K per CEM iteration)
             "samples_per_s": k * ITERS / med,
-            "row_steps_per_s": k * p * HORIZON * ITERS / med,
+            "row_steps_per_s": k * p * horizon * ITERS / med,
             "flop_per_row_step": FLOP_PER_ROW_STEP,
             "flop_per_step": flop,
             "achieved_gflops": flop / med / 1e9,
@@ -219,7 +233,13 @@ def run_case(
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", nargs="*", default=list(CASES), choices=list(CASES))
+    ap.add_argument(
+        "--cases",
+        nargs="*",
+        default=list(CASES),
+        type=lambda name: parse_case(name) and name,
+        help="pets_cem_k<K>_p<P>_h<H> names (default: the two DESIGN.md cases)",
+    )
     ap.add_argument("--warmup", type=int, default=1)
     ap.add_argument(
         "--timed",
@@ -250,7 +270,7 @@ def main() -> None:
     args = ap.parse_args()
     setup_torch(args.threads)
     for name in args.cases:
-        n_timed = args.timed if args.timed is not None else CASES[name][2]
+        n_timed = args.timed if args.timed is not None else parse_case(name)[3]
         if n_timed < 3:
             ap.error("--timed must be >= 3")
     # The machine may be shared: measure the GEMM peak before and after the cases and keep
@@ -259,7 +279,7 @@ def main() -> None:
     peak_start = peak_gflops(args.threads, reps=args.peak_reps)
     recs = []
     for name in args.cases:
-        n_timed = args.timed if args.timed is not None else CASES[name][2]
+        n_timed = args.timed if args.timed is not None else parse_case(name)[3]
         recs.append(
             run_case(
                 name,

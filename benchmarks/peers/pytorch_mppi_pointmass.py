@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import time
 
 import torch
@@ -33,6 +34,20 @@ CASES = {
     "mppi_pointmass_k1000_h30": (1000, 30),
     "mppi_pointmass_k4096_h64": (4096, 64),
 }
+# Any other ``mppi_pointmass_k{K}_h{H}`` is run too (benchmarks/peers/scaling.py).
+CASE_PATTERN = re.compile(r"mppi_pointmass_k(\d+)_h(\d+)")
+
+
+def parse_case(name: str) -> tuple[int, int]:
+    """``(K, H)`` of a case name."""
+    match = CASE_PATTERN.fullmatch(name)
+    if match is None:
+        raise argparse.ArgumentTypeError(
+            f"case {name!r} is not of the form mppi_pointmass_k<K>_h<H>"
+        )
+    return int(match.group(1)), int(match.group(2))
+
+
 DTYPE = torch.float32
 
 
@@ -103,7 +118,7 @@ def run_case(
     mode: str = "eager",
     quality_steps: int = 100,
 ) -> dict:
-    k, h = CASES[name]
+    k, h = parse_case(name)
     torch.manual_seed(seed)
     mppi = make_mppi(k, h, mode)
     x0 = torch.zeros(4, dtype=DTYPE)
@@ -159,7 +174,13 @@ def run_case(
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", nargs="*", default=list(CASES), choices=list(CASES))
+    ap.add_argument(
+        "--cases",
+        nargs="*",
+        default=list(CASES),
+        type=lambda name: parse_case(name) and name,
+        help="mppi_pointmass_k<K>_h<H> names (default: the two DESIGN.md cases)",
+    )
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--timed", type=int, default=50)
     ap.add_argument("--threads", type=int, default=2)

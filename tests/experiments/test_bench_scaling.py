@@ -1,6 +1,7 @@
 """``vimpc bench --scaling``: its sweeps and its figure (timing is not tested)."""
 
 from vimpc.experiments import bench_scaling
+from vimpc.plotting import scaling as scaling_module
 from vimpc.plotting.scaling import scaling_figure
 
 
@@ -30,6 +31,26 @@ def test_figure_from_records(tmp_path):
     ]
     path = scaling_figure(records, tmp_path / "scaling.png")
     assert path.exists() and path.stat().st_size > 1000
+    # With peer points (benchmarks/peers/scaling.py): one dashed line per peer and
+    # planner in each panel, beside vimpc's solid ones.
+    import matplotlib.pyplot as plt
+
+    peers = [
+        dict(r, label=f"peer of {r['planner']}", median_ms=2 * r["median_ms"])
+        for r in records
+    ]
+    drawn = []
+    real_save = scaling_module.save
+    scaling_module.save = lambda fig, where: drawn.append(fig) or real_save(fig, where)
+    try:
+        path = scaling_figure(records, tmp_path / "with_peers.png", peers=peers)
+    finally:
+        scaling_module.save = real_save
+    assert path.exists()
+    for ax in drawn[0].axes:
+        styles = sorted(line.get_linestyle() for line in ax.get_lines())
+        assert styles == ["-", "-", "--", "--"]
+    plt.close("all")
 
 
 def test_cli_scaling_writes_json_and_figure(tmp_path, monkeypatch, capsys):

@@ -9,12 +9,17 @@ from pathlib import Path
 from vimpc.plotting import plt, save
 
 
-def scaling_figure(records: Sequence[dict], path: str | os.PathLike) -> Path:
+def scaling_figure(
+    records: Sequence[dict], path: str | os.PathLike, peers: Sequence[dict] = ()
+) -> Path:
     """Log-log time per step against N (left) and H (right), one line per planner.
 
     Args:
         records: :func:`vimpc.experiments.bench_scaling.run` records.
         path: the figure file (its suffix picks the format).
+        peers: peer points on the same sweeps (``benchmarks/peers/scaling.py``), each
+            with ``label``, ``planner``, ``swept``, ``N``, ``H`` and ``median_ms``;
+            drawn dashed, one line per label and planner.
 
     Returns:
         The path written.
@@ -35,6 +40,22 @@ def scaling_figure(records: Sequence[dict], path: str | os.PathLike) -> Path:
                 marker="o",
                 label=f"vimpc {planner} ({fixed})",
             )
+        for label, planner in sorted(
+            {(r["label"], r["planner"]) for r in peers if r["swept"] == swept}
+        ):
+            points = sorted(
+                (r[swept], r["median_ms"])
+                for r in peers
+                if r["swept"] == swept
+                and (r["label"], r["planner"]) == (label, planner)
+            )
+            ax.plot(
+                [p[0] for p in points],
+                [p[1] for p in points],
+                marker="s",
+                linestyle="--",
+                label=f"{label} ({planner})",
+            )
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("samples N" if swept == "N" else "horizon H")
@@ -42,5 +63,6 @@ def scaling_figure(records: Sequence[dict], path: str | os.PathLike) -> Path:
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
     device = records[0].get("device", "?") if records else "?"
-    fig.suptitle(f"vimpc bench --scaling ({device}, jax {records[0]['jax_version']})")
+    title = "vimpc bench --scaling" + (" and peers" if peers else "")
+    fig.suptitle(f"{title} ({device}, jax {records[0]['jax_version']})")
     return save(fig, path)
