@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
+import re
 import subprocess
 import sys
 import time
@@ -176,3 +178,30 @@ def base_record(name: str, peer: str, peer_dist: str, num_threads: int) -> dict:
         "autogroup": _autogroup(),
         "git_commit": git_commit(),
     }
+
+
+def case_parser(pattern: str, form: str):
+    """A parser of case names matching ``pattern``: the name -> its groups as ints.
+
+    Raises ``argparse.ArgumentTypeError`` naming ``form`` for any other name.
+    """
+    regex = re.compile(pattern)
+
+    def parse(name: str) -> tuple[int, ...]:
+        match = regex.fullmatch(name)
+        if match is None:
+            raise argparse.ArgumentTypeError(f"case {name!r} is not of the form {form}")
+        return tuple(int(g) for g in match.groups())
+
+    return parse
+
+
+def add_cases_argument(ap: argparse.ArgumentParser, defaults, parse, form: str) -> None:
+    """``--cases``: names that ``parse`` accepts (default: the DESIGN.md cases)."""
+    ap.add_argument(
+        "--cases",
+        nargs="*",
+        default=list(defaults),
+        type=lambda name: parse(name) and name,
+        help=f"{form} names (default: the DESIGN.md cases {', '.join(defaults)})",
+    )

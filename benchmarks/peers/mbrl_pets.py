@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import re
 
 import gymnasium as gym
 import mbrl.models
@@ -34,7 +33,9 @@ import numpy as np
 import omegaconf
 import torch
 from common import (
+    add_cases_argument,
     base_record,
+    case_parser,
     emit,
     peak_gflops,
     quantile,
@@ -58,17 +59,12 @@ CASES = {
     "pets_cem_k100_p5_h30": (100, 5, 20),
 }
 # Any other ``pets_cem_k{K}_p{P}_h{H}`` is run too (benchmarks/peers/scaling.py).
-CASE_PATTERN = re.compile(r"pets_cem_k(\d+)_p(\d+)_h(\d+)")
+_parse = case_parser(r"pets_cem_k(\d+)_p(\d+)_h(\d+)", "pets_cem_k<K>_p<P>_h<H>")
 
 
 def parse_case(name: str) -> tuple[int, int, int, int]:
     """``(K, P, H, default timed steps)`` of a case name."""
-    match = CASE_PATTERN.fullmatch(name)
-    if match is None:
-        raise argparse.ArgumentTypeError(
-            f"case {name!r} is not of the form pets_cem_k<K>_p<P>_h<H>"
-        )
-    k, p, h = (int(g) for g in match.groups())
+    k, p, h = _parse(name)
     return k, p, h, CASES.get(name, (k, p, 5))[2]
 
 
@@ -233,13 +229,7 @@ def run_case(
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument(
-        "--cases",
-        nargs="*",
-        default=list(CASES),
-        type=lambda name: parse_case(name) and name,
-        help="pets_cem_k<K>_p<P>_h<H> names (default: the two DESIGN.md cases)",
-    )
+    add_cases_argument(ap, CASES, parse_case, "pets_cem_k<K>_p<P>_h<H>")
     ap.add_argument("--warmup", type=int, default=1)
     ap.add_argument(
         "--timed",

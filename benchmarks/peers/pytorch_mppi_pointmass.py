@@ -20,11 +20,19 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import re
 import time
 
 import torch
-from common import base_record, emit, quantile, setup_torch, time_calls, wait_for_quiet
+from common import (
+    add_cases_argument,
+    base_record,
+    case_parser,
+    emit,
+    quantile,
+    setup_torch,
+    time_calls,
+    wait_for_quiet,
+)
 from pytorch_mppi import MPPI
 
 DT = 0.05
@@ -35,17 +43,7 @@ CASES = {
     "mppi_pointmass_k4096_h64": (4096, 64),
 }
 # Any other ``mppi_pointmass_k{K}_h{H}`` is run too (benchmarks/peers/scaling.py).
-CASE_PATTERN = re.compile(r"mppi_pointmass_k(\d+)_h(\d+)")
-
-
-def parse_case(name: str) -> tuple[int, int]:
-    """``(K, H)`` of a case name."""
-    match = CASE_PATTERN.fullmatch(name)
-    if match is None:
-        raise argparse.ArgumentTypeError(
-            f"case {name!r} is not of the form mppi_pointmass_k<K>_h<H>"
-        )
-    return int(match.group(1)), int(match.group(2))
+parse_case = case_parser(r"mppi_pointmass_k(\d+)_h(\d+)", "mppi_pointmass_k<K>_h<H>")
 
 
 DTYPE = torch.float32
@@ -174,13 +172,7 @@ def run_case(
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument(
-        "--cases",
-        nargs="*",
-        default=list(CASES),
-        type=lambda name: parse_case(name) and name,
-        help="mppi_pointmass_k<K>_h<H> names (default: the two DESIGN.md cases)",
-    )
+    add_cases_argument(ap, CASES, parse_case, "mppi_pointmass_k<K>_h<H>")
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--timed", type=int, default=50)
     ap.add_argument("--threads", type=int, default=2)

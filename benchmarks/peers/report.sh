@@ -11,14 +11,4 @@
 # VIMPC_PYTHON (default: the clone's .venv/bin/python, made by `make .venv/.installed`).
 # Run it on an idle machine: the table notes the load average of every row.
 set -euo pipefail
-HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
-ROOT="$(cd "$HERE/../.." && pwd)"
-VIMPC_PY="${VIMPC_PYTHON:-$ROOT/.venv/bin/python}"
-if [ ! -x "$VIMPC_PY" ]; then
-  echo "report.sh: no vimpc Python at $VIMPC_PY; run 'make .venv/.installed' in $ROOT or set VIMPC_PYTHON" >&2
-  exit 2
-fi
-"$HERE/setup.sh" >&2
-export PYTHONPATH="$ROOT/src${PYTHONPATH:+:$PYTHONPATH}"
-exec "$HERE/.venv/bin/python" "$HERE/report.py" \
-  --vimpc-python "$VIMPC_PY" --peers-python "$HERE/.venv/bin/python" "$@"
+exec "$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)/_run.sh" report.py "$@"
