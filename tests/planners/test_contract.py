@@ -73,9 +73,9 @@ def test_shapes_dtypes_finite_bounds(setup):
 
 
 # Eager runs of these planners take 6-21 s each on 2 cores; the default suite keeps the
-# jit-versus-eager check for a cheaper planner of each family (mppi, pets, svmpc_plc,
-# smc_sis, ...) and the slow suite runs it for these.
-EAGER_SLOW = ("svtrajopt", "svmpc", "cem", "smc_sir", "paets")
+# jit-versus-eager check for a cheaper planner of each family (mppi, prop_cem, pets,
+# svmpc_plc, smc_sis, ...) and the slow suite runs it for these.
+EAGER_SLOW = ("svtrajopt", "svmpc", "cem", "cmaes", "smc_sir", "paets")
 
 
 @pytest.mark.parametrize(
