@@ -42,20 +42,26 @@ def _np_clique_bandwidths(points, kernel):
 
 
 @pytest.mark.parametrize("kernel", ["time_factorised", "per_step"])
-def test_clique_bandwidths_match_numpy(kernel):
-    points = jax.random.normal(jax.random.key(1), (6, 4, 2))
+# (m, H, nu): H = 2 is the shortest chain with an edge; nu = 1 a scalar control.
+@pytest.mark.parametrize("shape", [(6, 4, 2), (6, 2, 1), (5, 2, 3), (5, 3, 1)])
+def test_clique_bandwidths_match_numpy(kernel, shape):
+    points = jax.random.normal(jax.random.key(1), shape)
+    horizon = shape[1]
     got = kernels.bandwidth(points, kernel)
-    assert got.shape == ((7,) if kernel == "time_factorised" else (4,))
+    assert got.shape == (
+        (2 * horizon - 1,) if kernel == "time_factorised" else (horizon,)
+    )
     np.testing.assert_allclose(got, _np_clique_bandwidths(points, kernel), rtol=1e-5)
 
 
-def test_eq21_against_a_direct_sum_over_vertices_and_edges():
+@pytest.mark.parametrize("horizon, nu", [(5, 2), (2, 1), (2, 3)])
+def test_eq21_against_a_direct_sum_over_vertices_and_edges(horizon, nu):
     # k(x, y) = [sum_{d in V} k(x_d, y_d) + sum_{(d,t) in E} k(x_(d,t), y_(d,t))] / |V + E|
     # with one RBF per clique, written with explicit loops over V and E.
-    horizon, nu = 5, 2
     x, y = np.asarray(
         jax.random.normal(jax.random.key(5), (2, horizon, nu)), np.float64
     )
+    y = x + 0.4 * (y - x)  # near enough that every clique's term counts
     h_v = 0.3 + np.arange(horizon) / 10.0
     h_e = 1.1 + np.arange(horizon - 1) / 7.0
     total = 0.0

@@ -63,6 +63,31 @@ def test_elites_count_and_ties():
     assert sorted(chosen.tolist()) == [1, 2, 5]
 
 
+@pytest.mark.parametrize("size, num_parents", [(7, None), (5, 1), (9, 9)])
+def test_cmaes_weights_for_odd_sizes_one_parent_and_all_parents(size, num_parents):
+    # mu = floor(lambda / 2) by default; mu = 1 puts all weight on the best; with
+    # mu = lambda the raw weights past (lambda + 1) / 2 are clamped to a tiny positive.
+    mu = size // 2 if num_parents is None else num_parents
+    raw = np.array(
+        [max(math.log((size + 1) / 2) - math.log(i), 1e-12) for i in range(1, mu + 1)]
+    )
+    expected = np.concatenate([raw / raw.sum(), np.zeros(size - mu)])
+    got = np.asarray(opt.cmaes_weights(size, num_parents))
+    np.testing.assert_allclose(got, expected, rtol=1e-6, atol=1e-12)
+    assert np.count_nonzero(got) == mu
+
+
+def test_exponential_default_temperature_is_one():
+    costs = jnp.array([0.0, 1.0, 3.0, 0.5])
+    for normalize in (True, False):
+        np.testing.assert_array_equal(
+            opt.exponential(normalize=normalize)(costs),
+            opt.exponential(temperature=1.0, normalize=normalize)(costs),
+        )
+    # And it is not some other temperature: with normalize=False, log f = -r / 1.
+    np.testing.assert_allclose(opt.exponential(normalize=False)(costs), -costs)
+
+
 def test_cmaes_weights_hand_computed():
     # Hansen's tutorial eq. (49)-(53) for lambda = 8: mu = 4, w'_i = ln(4.5) - ln(i).
     raw = np.array([math.log(4.5) - math.log(i) for i in range(1, 5)])
@@ -242,6 +267,10 @@ def test_minmax_and_entropy_bonus_closed_form():
         opt.minmax(values), (np.array([3.0, -1.0, 0.0, 7.0]) + 1) / 8, rtol=1e-6
     )
     np.testing.assert_array_equal(opt.minmax(jnp.full((3,), 2.0)), np.zeros(3))
+    # A span below 1 is scaled the same way (the -log q values of a sharp q can be
+    # that close).
+    small = jnp.array([0.2, 0.05, 0.3])
+    np.testing.assert_allclose(opt.minmax(small), [0.6, 0.0, 1.0], rtol=1e-5)
     np.testing.assert_allclose(
         opt.entropy_bonus(values, 2.0),
         2.0 * (np.array([3.0, -1.0, 0.0, 7.0]) + 1) / 8,
