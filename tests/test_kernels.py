@@ -88,6 +88,8 @@ def test_time_factorised_with_one_step_is_the_rbf_kernel():
     np.testing.assert_allclose(bw, [kernels.bandwidth(points, "rbf")], rtol=1e-6)
     K_tf, rep_tf = kernels.gram(points, bw, "time_factorised")
     K_rbf, rep_rbf = kernels.gram(points, bw[0], "rbf")
+    # The default kernel is the RBF.
+    np.testing.assert_array_equal(kernels.gram(points, bw[0])[0], K_rbf)
     np.testing.assert_allclose(K_tf, K_rbf, rtol=1e-6)
     np.testing.assert_allclose(rep_tf, rep_rbf, rtol=1e-5, atol=1e-7)
 
