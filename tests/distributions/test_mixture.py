@@ -307,3 +307,20 @@ def test_sample_selection_draws_the_executed_component_by_weight():
         chosen.append(index)
     counts = np.bincount(chosen, minlength=num)
     assert np.all(counts > 0) and counts[0] < 40
+
+
+def test_gaussian_log_prob_is_the_normalised_density_and_default_std_is_half():
+    # log N(a; mu, diag(std^2)) summed over the H x nu entries, with its 2 pi
+    # constant, written with NumPy's own operations per entry.
+    horizon, nu = 3, 2
+    dist = gaussian(horizon=horizon, action_dim=nu)
+    params = dist.init(jax.random.key(0), None)
+    np.testing.assert_array_equal(np.asarray(params.std), np.full((horizon, nu), 0.5))
+    mean = np.asarray(jax.random.normal(jax.random.key(1), (horizon, nu)))
+    std = np.asarray(jax.random.uniform(jax.random.key(2), (horizon, nu), minval=0.2))
+    controls = np.asarray(jax.random.normal(jax.random.key(3), (4, horizon, nu)))
+    params = GaussianParams(jnp.asarray(mean), jnp.asarray(std))
+    got = np.asarray(dist.log_prob(params, jnp.asarray(controls)))
+    x, m, s = (np.asarray(a, np.float64) for a in (controls, mean, std))
+    entries = -0.5 * ((x - m) / s) ** 2 - np.log(s) - 0.5 * np.log(2 * np.pi)
+    np.testing.assert_allclose(got, entries.sum(axis=(1, 2)), rtol=1e-5)
