@@ -324,3 +324,17 @@ def test_gaussian_log_prob_is_the_normalised_density_and_default_std_is_half():
     x, m, s = (np.asarray(a, np.float64) for a in (controls, mean, std))
     entries = -0.5 * ((x - m) / s) ** 2 - np.log(s) - 0.5 * np.log(2 * np.pi)
     np.testing.assert_allclose(got, entries.sum(axis=(1, 2)), rtol=1e-5)
+
+
+@pytest.mark.parametrize("factory", [gaussian, mixture])
+def test_argument_bounds_are_inclusive_where_documented(factory):
+    # check_common's bounds, at their edges: H = nu = 1 and std_min = init_std and
+    # smoothing = 1 are valid; init_std = 0 and smoothing above 1 are not.
+    dist = factory(horizon=1, action_dim=1, init_std=0.3, std_min=0.3, smoothing=1.0)
+    params = dist.init(jax.random.key(0), None)
+    controls = dist.sample(jax.random.key(1), params, jnp.zeros((4, 1, 1)))
+    assert controls.shape == (4, 1, 1)
+    with pytest.raises(ValueError, match="init_std must be > 0, got 0"):
+        factory(horizon=3, action_dim=2, init_std=0.0, std_min=0.0)
+    with pytest.raises(ValueError, match=r"smoothing must be in \[0, 1\], got 1.5"):
+        factory(horizon=3, action_dim=2, smoothing=1.5)
