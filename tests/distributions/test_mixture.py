@@ -338,3 +338,21 @@ def test_argument_bounds_are_inclusive_where_documented(factory):
         factory(horizon=3, action_dim=2, init_std=0.0, std_min=0.0)
     with pytest.raises(ValueError, match=r"smoothing must be in \[0, 1\], got 1.5"):
         factory(horizon=3, action_dim=2, smoothing=1.5)
+
+
+def test_gaussian_shift_fills_with_init_mean_and_keeps_the_spread_without_reset():
+    horizon, nu = 4, 2
+    mean = jnp.arange(horizon * nu, dtype=jnp.float32).reshape(horizon, nu) / 10
+    std = jnp.full((horizon, nu), 0.05).at[0].set(0.07)
+    params = GaussianParams(mean, std)
+    filled = gaussian(horizon=horizon, action_dim=nu, fill="init", init_mean=0.3)
+    shifted = filled.shift(params, 1)
+    np.testing.assert_allclose(shifted.mean[:-1], mean[1:])
+    np.testing.assert_allclose(shifted.mean[-1], [0.3, 0.3])
+    np.testing.assert_allclose(shifted.std, 0.5)  # reset to init_std (alg. 2, l. 12)
+    keep = gaussian(horizon=horizon, action_dim=nu, init_std=0.4, reset_std=False)
+    kept = keep.shift(params, 1)
+    np.testing.assert_allclose(kept.mean[:-1], mean[1:])
+    np.testing.assert_allclose(kept.mean[-1], mean[-1])  # fill="last"
+    np.testing.assert_allclose(kept.std[:-1], std[1:])
+    np.testing.assert_allclose(kept.std[-1], [0.4, 0.4])  # the filled step: init_std
