@@ -77,6 +77,12 @@ def test_cmaes_weights_for_odd_sizes_one_parent_and_all_parents(size, num_parent
     assert np.count_nonzero(got) == mu
 
 
+def test_elites_default_is_the_top_ten_percent():
+    costs = jnp.arange(50, dtype=jnp.float32)[::-1]  # the best five are the last five
+    chosen = np.flatnonzero(np.isfinite(np.asarray(opt.elites()(costs))))
+    assert chosen.tolist() == [45, 46, 47, 48, 49]
+
+
 def test_exponential_default_temperature_is_one():
     costs = jnp.array([0.0, 1.0, 3.0, 0.5])
     for normalize in (True, False):
@@ -163,6 +169,8 @@ def test_bad_arguments():
         opt.exponential(temperature=0.0)
     with pytest.raises(ValueError, match="elite_fraction"):
         opt.elites(elite_fraction=1.5)
+    with pytest.raises(ValueError, match="elite_fraction must be in"):
+        opt.elites(elite_fraction=0.0)
     with pytest.raises(ValueError, match="aggregation"):
         opt.log_likelihood(jnp.zeros((2, 2)), opt.proportional(), aggregation="bogus")
 
