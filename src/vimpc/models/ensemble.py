@@ -232,9 +232,13 @@ class ProbabilisticEnsemble(eqx.Module):
         In state units: the members' standardised outputs are mapped back through
         :attr:`output_normalizer` (``mean * std + mu``, ``logvar + 2 log std``).
         """
-        mean, logvar = eqx.filter_vmap(lambda m, xi: m(xi, self.matmul_dtype))(
-            self.members, x
-        )
+        if self.matmul_dtype == "float32":
+            # Called with the input alone, so that any member module works here.
+            mean, logvar = eqx.filter_vmap(lambda m, xi: m(xi))(self.members, x)
+        else:
+            mean, logvar = eqx.filter_vmap(lambda m, xi: m(xi, self.matmul_dtype))(
+                self.members, x
+            )
         out = self.output_normalizer
         log_scale = 2.0 * jnp.log(out.std).reshape((1,) * (logvar.ndim - 1) + (-1,))
         return out.denormalize(mean), logvar + log_scale
