@@ -13,6 +13,7 @@ Only the random numbers come from JAX, along the key path that ``plan`` document
 """
 
 import math
+import re
 
 import equinox as eqx
 import jax
@@ -513,3 +514,24 @@ def test_include_nominal_clips_an_out_of_box_mean():
         )
     clipped = np.clip(np.asarray(nominal, np.float64), -1.0, 1.0)
     np.testing.assert_allclose(info.costs[0], np_cost(clipped[None])[0], rtol=1e-5)
+
+
+class FlatCosts(eqx.Module):
+    """A problem that returns costs ``[N]`` (no P axis), or ``[N - 1, 1]``."""
+
+    short: bool = False
+
+    def evaluate(self, key, controls):
+        costs = Quad().evaluate(key, controls)
+        return costs[1:] if self.short else costs[:, 0]
+
+
+@pytest.mark.parametrize("short", [False, True])
+def test_costs_of_the_wrong_shape_are_refused_with_their_shape(short):
+    planner = presets.cem(horizon=H, action_dim=NU, num_samples=N, num_iterations=1)
+    shape = (N - 1, 1) if short else (N,)
+    with pytest.raises(
+        ValueError,
+        match=rf"costs of shape \[N={N}, P\], got shape {re.escape(str(shape))}",
+    ):
+        planner.plan(jax.random.key(0), planner.init(None), FlatCosts(short))
