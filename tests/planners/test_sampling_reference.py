@@ -168,7 +168,8 @@ def _mixture_state(log_pi, means, stds):
     return SamplingState(dist=params, step=jnp.zeros((), jnp.int32))
 
 
-@pytest.mark.parametrize("kappa", [0.0, 2.0])
+# kappa = 1 too: a planner that skipped the bonus at any one value would pass 0 and 2.
+@pytest.mark.parametrize("kappa", [0.0, 1.0, 2.0])
 def test_paets_iteration_with_entropy_bonus_matches_numpy(kappa):
     log_pi, means, stds = _mixture_params()
     key = jax.random.key(13)
@@ -189,9 +190,10 @@ def test_paets_iteration_with_entropy_bonus_matches_numpy(kappa):
         std_min=1e-3,
     )
     if kappa > 0:
-        # The bonus spreads the elites' weights: not one of them keeps 1/12.
+        # The bonus spreads the elites' weights: not one of them keeps 1/12 (the
+        # spread grows with kappa: 0.04-0.07 at 1 and 2 here).
         elite_w = np.exp(ref["log_w"][np.isfinite(ref["log_w"])])
-        assert np.ptp(elite_w) > 0.05
+        assert np.ptp(elite_w) > 0.02 * kappa
     # float32 against float64: log-weights of 12 elites to 1e-4 (the bonus is up to
     # e^2), EM moments of 60 samples to 1e-5.
     np.testing.assert_allclose(
@@ -535,3 +537,65 @@ def test_costs_of_the_wrong_shape_are_refused_with_their_shape(short):
         match=rf"costs of shape \[N={N}, P\], got shape {re.escape(str(shape))}",
     ):
         planner.plan(jax.random.key(0), planner.init(None), FlatCosts(short))
+
+
+def test_sampling_planner_defaults_bounds_and_noise_generator():
+    from vimpc import optimality as opt
+    from vimpc.distributions import gaussian
+    from vimpc.planners.sampling import sampling_planner
+
+    dist = gaussian(horizon=H, action_dim=NU)
+
+    def build(**kw):
+        return sampling_planner(
+            distribution=dist, transform=opt.elites(num_elites=5), num_samples=N, **kw
+        )
+
+    key = jax.random.key(3)
+    default, one = build(), build(num_iterations=1)
+    controls, state, info = jax.jit(default.plan)(key, default.init(None), Quad())
+    again = jax.jit(one.plan)(key, one.init(None), Quad())
+    # One iteration by default, and the plan counter is an int32.
+    np.testing.assert_array_equal(np.asarray(controls), np.asarray(again[0]))
+    assert state.step.dtype == jnp.int32 and int(state.step) == 1
+    # The noise generator is passed on (philox draws other numbers) and checked.
+    philox = build(noise_generator="philox")
+    _, _, info_philox = jax.jit(philox.plan)(key, philox.init(None), Quad())
+    assert not np.allclose(np.asarray(info.costs), np.asarray(info_philox.costs))
+    with pytest.raises(ValueError, match="unknown noise generator 'bogus'"):
+        build(noise_generator="bogus")
+    # select_best_component: as many samples as components is enough.
+    mix = mixture(horizon=H, action_dim=NU, num_components=4)
+    sampling_planner(
+        distribution=mix,
+        transform=opt.elites(num_elites=1),
+        num_samples=4,
+        select_best_component=True,
+    )
+    with pytest.raises(
+        ValueError, match="select_best_component needs num_samples >= 4"
+    ):
+        sampling_planner(
+            distribution=mix,
+            transform=opt.elites(num_elites=1),
+            num_samples=3,
+            select_best_component=True,
+        )
+
+
+def test_include_nominal_with_a_sampled_selection_draws_the_nominal_with_its_key():
+    # include_nominal evaluates q's executed sequence; with selection="sample" that
+    # needs the key the planner sets aside for it.
+    planner = presets.paets(
+        horizon=H,
+        action_dim=NU,
+        num_samples=N,
+        num_iterations=1,
+        include_nominal=True,
+        selection="sample",
+    )
+    log_pi, means, stds = _mixture_params()
+    _, _, info = jax.jit(planner.plan)(
+        jax.random.key(6), _mixture_state(log_pi, means, stds), Quad()
+    )
+    assert np.all(np.isfinite(np.asarray(info.costs)))
