@@ -558,6 +558,11 @@ def test_sampling_planner_defaults_bounds_and_noise_generator():
     # One iteration by default, and the plan counter is an int32.
     np.testing.assert_array_equal(np.asarray(controls), np.asarray(again[0]))
     assert state.step.dtype == jnp.int32 and int(state.step) == 1
+    # The info of a sampling planner: q's component weights (one for a Gaussian),
+    # one ESS "depth" (the weights' ESS: 5 equal elites), the count of finite costs.
+    np.testing.assert_array_equal(np.asarray(info.component_weights), [1.0])
+    np.testing.assert_allclose(np.asarray(info.ess_per_depth), [5.0], rtol=1e-6)
+    assert int(info.num_finite) == N and info.num_finite.dtype == jnp.int32
     # The noise generator is passed on (philox draws other numbers) and checked.
     philox = build(noise_generator="philox")
     _, _, info_philox = jax.jit(philox.plan)(key, philox.init(None), Quad())
