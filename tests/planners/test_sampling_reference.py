@@ -604,3 +604,41 @@ def test_include_nominal_with_a_sampled_selection_draws_the_nominal_with_its_key
         jax.random.key(6), _mixture_state(log_pi, means, stds), Quad()
     )
     assert np.all(np.isfinite(np.asarray(info.costs)))
+
+
+def test_posterior_shift_last_iteration_info_and_clipped_plan():
+    # posterior: q's own draws with uniform weights, from the planner's key path
+    # (split into the base-noise key and the component key); shift keeps the plan
+    # counter; info is the last of three iterations; the executed plan is clipped to
+    # the box even when smoothing keeps part of an out-of-box nominal.
+    from vimpc.noise import normal
+
+    planner = presets.paets(horizon=H, action_dim=NU, num_samples=N, num_iterations=3)
+    log_pi, means, stds = _mixture_params()
+    state = _mixture_state(log_pi, means, stds)
+    key = jax.random.key(21)
+    draws, log_w = planner.posterior(key, state, 7)
+    key_sample, key_assign = jax.random.split(key)
+    dist = mixture(horizon=H, action_dim=NU, num_components=M)
+    want = dist.sample(key_assign, state.dist, normal(key_sample, (7, H, NU)))
+    np.testing.assert_allclose(np.asarray(draws), np.asarray(want), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(log_w), np.full(7, -np.log(7)), rtol=1e-6)
+    controls, new_state, info = jax.jit(planner.plan)(key, state, Quad())
+    assert int(planner.shift(new_state, 1).step) == 1
+    # Three iterations: info is the third's, which plans from the second's q.
+    one = presets.paets(horizon=H, action_dim=NU, num_samples=N, num_iterations=1)
+    two = presets.paets(horizon=H, action_dim=NU, num_samples=N, num_iterations=2)
+    _, mid, _ = jax.jit(two.plan)(key, state, Quad())
+    key_third = jax.random.split(jax.random.split(key)[0])[0]
+    _, _, info_third = jax.jit(one.plan)(
+        key_third, mid._replace(step=state.step), Quad()
+    )
+    np.testing.assert_allclose(info.costs, info_third.costs, rtol=1e-5)
+    # Smoothing 0.9 keeps 90 % of a nominal at +-3 (out of the box): the plan is
+    # clipped at both bounds.
+    smooth = presets.cem(
+        horizon=H, action_dim=NU, num_samples=N, num_iterations=1, smoothing=0.9
+    )
+    nominal = jnp.where(jnp.arange(NU)[None] % 2 == 0, 3.0, -3.0) * jnp.ones((H, 1))
+    plan, _, _ = jax.jit(smooth.plan)(key, smooth.init(None, nominal), Quad())
+    np.testing.assert_array_equal(np.asarray(plan), np.clip(np.asarray(nominal), -1, 1))
