@@ -623,6 +623,15 @@ def test_posterior_shift_last_iteration_info_and_clipped_plan():
     want = dist.sample(key_assign, state.dist, normal(key_sample, (7, H, NU)))
     np.testing.assert_allclose(np.asarray(draws), np.asarray(want), rtol=1e-6)
     np.testing.assert_allclose(np.asarray(log_w), np.full(7, -np.log(7)), rtol=1e-6)
+    # components: q's means, clipped to the box, and its weights; the static sizes.
+    wide = _mixture_state(log_pi, 3.0 * means, stds)  # means out of the box too
+    comp_means, comp_weights = planner.components(wide)
+    assert np.abs(3.0 * means).max() > 1.0
+    np.testing.assert_allclose(
+        np.asarray(comp_means), np.clip(3.0 * means, -1, 1), rtol=1e-6
+    )
+    np.testing.assert_allclose(np.asarray(comp_weights), np.exp(log_pi), rtol=1e-6)
+    assert (planner.horizon, planner.action_dim) == (H, NU)
     controls, new_state, info = jax.jit(planner.plan)(key, state, Quad())
     assert int(planner.shift(new_state, 1).step) == 1
     # Three iterations: info is the third's, which plans from the second's q.
