@@ -567,6 +567,10 @@ def test_sampling_planner_defaults_bounds_and_noise_generator():
     philox = build(noise_generator="philox")
     _, _, info_philox = jax.jit(philox.plan)(key, philox.init(None), Quad())
     assert not np.allclose(np.asarray(info.costs), np.asarray(info_philox.costs))
+    draws = default.posterior(key, state, 5)[0]
+    assert not np.allclose(
+        np.asarray(draws), np.asarray(philox.posterior(key, state, 5)[0])
+    )
     with pytest.raises(ValueError, match="unknown noise generator 'bogus'"):
         build(noise_generator="bogus")
     # select_best_component: as many samples as components is enough.
