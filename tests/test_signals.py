@@ -109,3 +109,39 @@ def test_a_deferred_block_finishes_before_the_signal_ends_the_command(exits, cap
     with _signals.deferred():
         done.append("library use")
     assert done[-1] == "library use"
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_a_signal_swallowed_by_a_gc_callback_ends_the_command_at_the_next_unit(
+    exits, capsys
+):
+    # The handler's exception, raised while Python runs a garbage-collection callback
+    # (JAX registers one), is printed as "Exception ignored" and dropped; the
+    # command must still end at its next progress update, not run to its end.
+    import gc
+
+    from vimpc import progress
+
+    units = []
+
+    def callback(phase, info):
+        if phase == "start" and len(units) == 1:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)  # the handler runs in here; its exception is lost
+
+    def command():
+        with progress.Bar("work", total=5) as bar:
+            for unit in range(5):
+                units.append(unit)
+                gc.callbacks.append(callback)
+                try:
+                    gc.collect()
+                finally:
+                    gc.callbacks.remove(callback)
+                bar.update()
+        return 0
+
+    with pytest.raises(SystemExit) as stop:
+        _signals.run(command)
+    assert stop.value.code == 143 and units == [0]
+    assert capsys.readouterr().err.endswith("vimpc: interrupted by SIGTERM\n")

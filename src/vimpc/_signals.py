@@ -98,6 +98,19 @@ def deferred() -> Iterator[None]:
         yield
     finally:
         _State.deferring -= 1
+    check()
+
+
+def check() -> None:
+    """Raise :class:`Interrupted` if a handled signal arrived and nothing raised it.
+
+    A handler that runs while Python is inside a garbage-collection callback (JAX
+    registers one) or a ``__del__`` has its exception printed as "Exception ignored"
+    and dropped, so the command would go on. Loops call this between units of work
+    (:meth:`vimpc.progress.Bar.update` does), so that such a signal still ends the
+    command at the next unit. A no-op outside :func:`handled` and inside
+    :func:`deferred`.
+    """
     if _State.installed and not _State.deferring and _State.received is not None:
         raise Interrupted(_State.received)
 

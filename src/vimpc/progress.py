@@ -14,6 +14,8 @@ import sys
 import time
 from typing import IO, Any
 
+from vimpc import _signals
+
 _STATE: dict[str, Any] = {"quiet": False, "stream": None, "live": None, "bar": None}
 
 
@@ -185,6 +187,8 @@ class Bar:
             description: a new description (shown on the bar; plain lines show it
                 at the next report).
         """
+        # A signal whose exception a GC callback swallowed ends the command here.
+        _signals.check()
         self.completed = self.completed + 1 if completed is None else int(completed)
         if description is not None:
             self.description = description

@@ -9,7 +9,7 @@ import pytest
 from vimpc.io import atomic_write_text
 from vimpc.rl import LoopConfig, ReplayBuffer, apply_overrides
 from vimpc.rl import checkpoint as ckpt
-from vimpc.rl.config import upgrade_keys
+from vimpc.rl.config import upgrade_keys, with_added_keys
 
 
 def test_buffer_add_and_errors():
@@ -108,11 +108,14 @@ def test_runs_written_before_matmul_dtype_load_as_float32_and_a_bad_value_is_nam
     old = config.to_dict()
     del old["matmul_dtype"]
     assert LoopConfig.from_dict(old) == config and config.matmul_dtype == "float32"
-    assert ckpt.config_differences(upgrade_keys(old), config.to_dict()) == []
+    now = config.to_dict()
+    assert ckpt.config_differences(with_added_keys(old, now), now) == []
     # A run planned with bfloat16 matmuls is a different configuration.
     half = LoopConfig(matmul_dtype="bfloat16").to_dict()
-    assert ckpt.config_differences(upgrade_keys(half), config.to_dict()) == [
+    assert ckpt.config_differences(with_added_keys(half, now), now) == [
         "matmul_dtype ('bfloat16' in the checkpoint, 'float32' now)"
     ]
+    # A config without the key (a SAC run's) gets nothing added.
+    assert with_added_keys({"total_steps": 5}, {"total_steps": 5}) == {"total_steps": 5}
     with pytest.raises(ValueError, match="matmul_dtype must be one of .*'float64'"):
         LoopConfig(matmul_dtype="float64")

@@ -37,7 +37,7 @@ import jax
 import numpy as np
 
 from vimpc.io import atomic_write_bytes, json_safe, write_json
-from vimpc.rl.config import upgrade_keys
+from vimpc.rl.config import upgrade_keys, with_added_keys
 
 #: The manifest, the file that makes a directory hold a checkpoint.
 CHECKPOINT = "checkpoint.json"
@@ -362,7 +362,9 @@ def load(
     manifest_file, manifest = _read_manifest(path)
     file, record = _read_data(path, manifest_file, manifest)
     where = repr(str(file))
-    diffs = config_differences(upgrade_keys(record["config"]), config)
+    diffs = config_differences(
+        with_added_keys(upgrade_keys(record["config"]), config), config
+    )
     if diffs:
         raise ValueError(
             f"checkpoint in {str(path)!r} is from a different configuration: "

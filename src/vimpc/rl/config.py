@@ -30,8 +30,8 @@ def upgrade_keys(data: Mapping[str, Any]) -> dict[str, Any]:
     """A stored LoopConfig dict with its renamed keys under their current names.
 
     Old run directories (``config.json``, ``result.json``, checkpoints) keep the
-    names they were written with, so that they still resume and match; a key added
-    since (:data:`ADDED_KEYS`) gets the value those runs had.
+    names they were written with, so that they still resume and match. Keys added
+    since are :func:`with_added_keys`'s.
 
     Args:
         data: a dict from :meth:`LoopConfig.to_dict`, old or new.
@@ -45,8 +45,19 @@ def upgrade_keys(data: Mapping[str, Any]) -> dict[str, Any]:
         if old in out:
             value = out.pop(old)
             out.setdefault(new, value)
+    return out
+
+
+def with_added_keys(stored: Mapping[str, Any], current: Mapping[str, Any]) -> dict:
+    """``stored`` with each key of :data:`ADDED_KEYS` that ``current`` has and it lacks.
+
+    A run written before such a key existed had its value of :data:`ADDED_KEYS`;
+    configs without the key (a SAC or SMCP run's) are left as they are.
+    """
+    out = dict(stored)
     for key, value in ADDED_KEYS.items():
-        out.setdefault(key, value)
+        if key in current and key not in out:
+            out[key] = value
     return out
 
 
@@ -109,7 +120,7 @@ class LoopConfig:
     @staticmethod
     def from_dict(data: Mapping[str, Any]) -> LoopConfig:
         """Inverse of :meth:`to_dict`; old key names are read too (:func:`upgrade_keys`)."""
-        data = upgrade_keys(data)
+        data = with_added_keys(upgrade_keys(data), ADDED_KEYS)
         train = TrainConfig(
             **{
                 k: tuple(v) if isinstance(v, list) else v
