@@ -321,11 +321,14 @@ def trial_processes(out_dir):
 
 @needs_ray
 def test_smoke_sweep_end_to_end(ray_session, tmp_path, capsys, monkeypatch):
-    # sweeps/smoke.yaml as shipped, with 2 of its 3 seeds: 8 trials instead of 12
-    # (each is a `vimpc run` process that compiles its planner, ~6 s on 2 cores).
+    # sweeps/smoke.yaml as shipped, on one of its two tasks and 2 of its 3 seeds: 4
+    # trials instead of 12 (each is a `vimpc run` process that compiles its planner,
+    # ~6 s on 2 cores).
     text = SMOKE.read_text()
-    assert "seed: [0, 1, 2]" in text
-    smoke = write(tmp_path, text.replace("seed: [0, 1, 2]", "seed: [0, 1]"), "smoke.yaml")
+    tasks = "task: [pointmass_wall, pointmass_obstacles]"
+    assert "seed: [0, 1, 2]" in text and tasks in text
+    text = text.replace("seed: [0, 1, 2]", "seed: [0, 1]")
+    smoke = write(tmp_path, text.replace(tasks, "task: [pointmass_wall]"), "smoke.yaml")
     monkeypatch.chdir(ROOT)
     out_dir = tmp_path / "smoke"
     code, out, err = run_cli(
@@ -333,11 +336,11 @@ def test_smoke_sweep_end_to_end(ray_session, tmp_path, capsys, monkeypatch):
     )
     assert code == 0, err
     payload = json.loads(out)
-    assert payload["trials"] == payload["ok"] == payload["ran"] == 8
+    assert payload["trials"] == payload["ok"] == payload["ran"] == 4
     assert payload["failed"] == payload["skipped"] == 0
     with ResultsTable(out_dir / "results.sqlite") as table:
         rows = table.rows()
-    assert len(rows) == 8 and {r["status"] for r in rows} == {"ok"}
+    assert len(rows) == 4 and {r["status"] for r in rows} == {"ok"}
     for row in rows:
         assert row["seed"] == row["params"]["seed"]
         assert row["config"]["argv"][0] == "run" and row["config"]["command"] == "run"
@@ -347,20 +350,20 @@ def test_smoke_sweep_end_to_end(ray_session, tmp_path, capsys, monkeypatch):
         assert Path(row["out"], "summary.json").is_file()
     summary = (out_dir / "summary.md").read_text()
     assert "## mean_cost" in summary and "Welch's t-test" in summary
-    # 4 cells of 2 seeds, and 2 tests (one per task) per metric.
+    # 2 cells of 2 seeds, and 1 test (the one task) per metric.
     data = json.loads((out_dir / "summary.json").read_text())
-    assert sorted(c["n"] for c in data["cells"]) == [2, 2, 2, 2]
-    assert len(data["tests"]) == 4
+    assert sorted(c["n"] for c in data["cells"]) == [2, 2]
+    assert len(data["tests"]) == 2
     assert all(Path(f).is_file() for f in payload["figures"])
     assert any(Path(f).name == "bars_mean_cost.png" for f in payload["figures"])
     # Run again without --resume: refused; with it: nothing is redone.
     code, _, err = run_cli(["sweep", str(smoke), "--out", str(out_dir)], capsys)
-    assert code == 2 and "holds a sweep already (8 of 8 trials finished)" in err
+    assert code == 2 and "holds a sweep already (4 of 4 trials finished)" in err
     code, out, _ = run_cli(
         ["sweep", str(smoke), "--out", str(out_dir), "--resume", "--json", "--quiet"],
         capsys,
     )
-    assert code == 0 and json.loads(out)["skipped"] == 8 and json.loads(out)["ran"] == 0
+    assert code == 0 and json.loads(out)["skipped"] == 4 and json.loads(out)["ran"] == 0
 
 
 @needs_ray

@@ -526,13 +526,8 @@ def test_contract(name):
     np.testing.assert_array_equal(np.asarray(controls), np.asarray(again[0]))
     other = plan(jax.random.key(2), state, problem)
     assert not np.array_equal(np.asarray(info.costs), np.asarray(other[2].costs))
-    if name == "smc_sis":  # smc_sir's eager run (~30 s) is in the slow suite's
-        # test_contract.py::test_jit_equals_no_jit_slow_planners.
-        with jax.disable_jit():
-            nojit = planner.plan(jax.random.key(1), state, problem)
-        np.testing.assert_allclose(
-            np.asarray(controls), np.asarray(nojit[0]), atol=1e-5
-        )
+    # jit against eager: tests/planners/test_contract.py (smc_sis in the default
+    # suite, smc_sir's 30 s eager run in the slow one).
     # shift: 0 is the identity; by H only fill ("last") is left.
     for a, b in zip(
         jax.tree.leaves(planner.shift(new_state, 0)),

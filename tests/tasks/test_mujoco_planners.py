@@ -4,9 +4,11 @@ One jitted ``act`` per (planner, task) at tiny settings from the start state,
 planning with the simulator (``mujoco.rollout`` through ``jax.pure_callback``):
 a finite action in [-1, 1] of the task's shape. SV-TrajOpt differentiates the model,
 which a host simulator cannot: it gets the one-line error instead. The default suite
-runs every planner on ``arm7_reach`` and the four planners of ``svmpc-halfcheetah``
-on ``stochastic_halfcheetah``; its other planners are in the slow suite (26 compiles
-take about two minutes on two shared cores).
+runs the rows of ``svmpc-arm`` and one planner of each other family on
+``arm7_reach`` (and SV-TrajOpt's refusal), and the four planners of
+``svmpc-halfcheetah`` on ``stochastic_halfcheetah``; the other pairs are in the slow
+suite (each compile takes 6-9 s on two cores; every planner runs in the default suite
+on the other tasks, tests/planners/test_contract.py).
 """
 
 import equinox as eqx
@@ -35,13 +37,12 @@ TINY = {
 NEEDS_GRADIENTS = {"svtrajopt"}
 #: The rows of svmpc-halfcheetah: in the default suite on stochastic_halfcheetah.
 CHEETAH_DEFAULT = {"svmpc", "svmpc_plc", "mppi_fixed_cov", "cem"}
+#: The rows of svmpc-arm, one planner of each other family, and the refusal.
+ARM_DEFAULT = {"svmpc", "mppi_fixed_cov", "cem", "paets", "smc_sir", "svtrajopt"}
+DEFAULT = {"arm7_reach": ARM_DEFAULT, "stochastic_halfcheetah": CHEETAH_DEFAULT}
 CASES = [
     pytest.param(
-        task,
-        name,
-        marks=()
-        if task == "arm7_reach" or name in CHEETAH_DEFAULT
-        else pytest.mark.slow,
+        task, name, marks=() if name in DEFAULT[task] else pytest.mark.slow
     )
     for task in ("arm7_reach", "stochastic_halfcheetah")
     for name in sorted(PLANNERS)
