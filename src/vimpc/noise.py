@@ -209,9 +209,11 @@ def _counter_words(key: Key, size: int) -> tuple[Array, Array]:
 def _threefry_normal(key: Key, shape: tuple[int, ...], dtype) -> Array:
     """``jax.random.normal(key, shape, dtype)``, with the Threefry rounds unrolled."""
     size = math.prod(shape)
-    if jnp.dtype(dtype) != jnp.float32 or not 0 < size < 2**32:
-        return jax.random.normal(key, shape, dtype)
-    if not _unrolled_threefry_key(key):
+    if (
+        jnp.dtype(dtype) != jnp.float32
+        or not 0 < size < 2**32
+        or not _unrolled_threefry_key(key)
+    ):
         return jax.random.normal(key, shape, dtype)
     # The partitionable layout of jax.random.bits: element i has the 64-bit counter
     # i, and its 32 bits are the XOR of the two outputs.

@@ -134,15 +134,11 @@ class Member(eqx.Module):
         """
         h = x
         last = len(self.weights) - 1
+        operand = jnp.dtype(matmul_dtype)
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            if matmul_dtype == "bfloat16":
-                h = jnp.matmul(
-                    h.astype(jnp.bfloat16),
-                    w.astype(jnp.bfloat16),
-                    preferred_element_type=h.dtype,
-                )
-            else:
-                h = h @ w
+            h = jnp.matmul(
+                h.astype(operand), w.astype(operand), preferred_element_type=h.dtype
+            )
             h = h + b.reshape((1,) * (h.ndim - 1) + b.shape)
             if i < last:
                 h = jax.nn.silu(h)
@@ -232,13 +228,9 @@ class ProbabilisticEnsemble(eqx.Module):
         In state units: the members' standardised outputs are mapped back through
         :attr:`output_normalizer` (``mean * std + mu``, ``logvar + 2 log std``).
         """
-        if self.matmul_dtype == "float32":
-            # Called with the input alone, so that any member module works here.
-            mean, logvar = eqx.filter_vmap(lambda m, xi: m(xi))(self.members, x)
-        else:
-            mean, logvar = eqx.filter_vmap(lambda m, xi: m(xi, self.matmul_dtype))(
-                self.members, x
-            )
+        # float32 calls each member with its input alone, so any member module works.
+        extra = () if self.matmul_dtype == "float32" else (self.matmul_dtype,)
+        mean, logvar = eqx.filter_vmap(lambda m, xi: m(xi, *extra))(self.members, x)
         out = self.output_normalizer
         log_scale = 2.0 * jnp.log(out.std).reshape((1,) * (logvar.ndim - 1) + (-1,))
         return out.denormalize(mean), logvar + log_scale

@@ -120,7 +120,7 @@ class LoopConfig:
     @staticmethod
     def from_dict(data: Mapping[str, Any]) -> LoopConfig:
         """Inverse of :meth:`to_dict`; old key names are read too (:func:`upgrade_keys`)."""
-        data = with_added_keys(upgrade_keys(data), ADDED_KEYS)
+        data = upgrade_keys(data)  # an added key missing here takes its default
         train = TrainConfig(
             **{
                 k: tuple(v) if isinstance(v, list) else v
