@@ -24,8 +24,10 @@ def test_cache_dir_from_environment(monkeypatch, tmp_path):
 
 
 def _bench(cache: Path) -> subprocess.CompletedProcess:
+    # Without the suite's shared cache (tests/conftest.py): this one is the test's.
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     env = {
-        **os.environ,
+        **env,
         compilation_cache.ENV_VAR: str(cache),
         "PYTHONPATH": str(ROOT / "src"),
         "JAX_PLATFORMS": "cpu",
@@ -58,11 +60,14 @@ def test_second_invocation_compiles_nothing(tmp_path):
 def test_off_writes_nothing(tmp_path, monkeypatch):
     monkeypatch.setenv(compilation_cache.ENV_VAR, "0")
     assert compilation_cache.cache_dir() is None
-    # enable() with the cache off leaves JAX's setting alone and returns None
-    # (unless JAX's own cache folder was set before, which the suite does not do).
+    # enable() with the cache off leaves JAX's setting alone and returns None.
+    # The suite's own shared cache (tests/conftest.py) is set aside meanwhile.
     import jax
 
-    if jax.config.jax_compilation_cache_dir:
-        pytest.skip("a JAX cache folder is set in this process")
-    assert compilation_cache.enable() is None
-    assert not jax.config.jax_compilation_cache_dir
+    suite_cache = jax.config.jax_compilation_cache_dir
+    jax.config.update("jax_compilation_cache_dir", None)
+    try:
+        assert compilation_cache.enable() is None
+        assert not jax.config.jax_compilation_cache_dir
+    finally:
+        jax.config.update("jax_compilation_cache_dir", suite_cache)
