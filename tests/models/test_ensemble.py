@@ -393,3 +393,102 @@ def test_bfloat16_planning_cost_is_within_two_percent_of_float32(key):
     half, _ = (float(c) for c in plan_and_score(model.with_matmul_dtype("bfloat16")))
     assert full < baseline
     assert abs((baseline - half) - (baseline - full)) <= 0.02 * (baseline - full)
+
+
+# -- gaps found by the full mutation run of models/ensemble.py (docs/testing.md) -------
+
+
+def test_constructor_defaults_and_options_reach_the_ensemble(key):
+    # Table 4's five members and a stochastic TS1 ensemble by default; every option
+    # given to ensemble() is the model's.
+    import inspect
+
+    params = inspect.signature(_ensemble).parameters
+    assert params["num_members"].default == 5
+    assert params["deterministic"].default is False
+    model = _ensemble(key=key, state_dim=2, action_dim=1, hidden=(4,))
+    assert model.num_members == 5 and model.deterministic is False
+    assert model.propagation == "ts1" and model.matmul_dtype == "float32"
+    given = _ensemble(
+        key=key,
+        state_dim=2,
+        action_dim=1,
+        hidden=(4,),
+        deterministic=True,
+        matmul_dtype="bfloat16",
+    )
+    assert given.deterministic is True and given.matmul_dtype == "bfloat16"
+    # with_propagation keeps the noise setting unless it is given.
+    assert given.with_propagation("tsinf").deterministic is True
+    assert given.with_propagation("tsinf", deterministic=False).deterministic is False
+
+
+def test_dimension_and_width_bounds_at_their_edges(key):
+    # 1 is the smallest valid state dim, action dim and hidden width; 0 of any of
+    # them alone is refused.
+    model = _ensemble(key=key, state_dim=1, action_dim=1, num_members=1, hidden=(1,))
+    assert model.state_dim == 1 and model.members.weights[0].shape == (1, 2, 1)
+    for bad in ({"state_dim": 0}, {"action_dim": 0}):
+        with pytest.raises(ValueError, match="state_dim and action_dim"):
+            _ensemble(key=key, **{"state_dim": 2, "action_dim": 1, **bad})
+    with pytest.raises(ValueError, match="hidden widths"):
+        _ensemble(key=key, state_dim=2, action_dim=1, hidden=(4, 0))
+
+
+def test_tsinf_step_without_its_permutation_is_refused(key):
+    model = mock_ensemble(key, "tsinf")
+    states, actions = jnp.zeros((8, 2)), jnp.zeros((8, 1))
+    with pytest.raises(ValueError, match="tsinf needs the permutation"):
+        model.step(key, None, states, actions)
+
+
+def test_ts1_step_with_biases_output_scale_and_noise_matches_numpy(key):
+    # A member with non-zero biases and a non-identity output normaliser, and the
+    # aleatoric noise: one TS1 step against NumPy, with the step's own permutation
+    # and noise keys (split(key) -> permutation, noise).
+    from vimpc import noise as base_noise
+    from vimpc.models.normalizer import Normalizer
+
+    model = _ensemble(
+        key=key, state_dim=2, action_dim=1, num_members=2, hidden=(6,)
+    )
+    k1, k2, k3 = jax.random.split(jax.random.key(7), 3)
+    biases = tuple(
+        0.3 * jax.random.normal(k, b.shape)
+        for k, b in zip(jax.random.split(k1, 2), model.members.biases, strict=True)
+    )
+    out_norm = Normalizer(
+        mean=jnp.asarray([0.2, -0.1], jnp.float32), std=jnp.asarray([0.5, 2.0])
+    )
+    model = eqx.tree_at(
+        lambda m: (m.members.biases, m.output_normalizer), model, (biases, out_norm)
+    )
+    rows = 6
+    states = jax.random.normal(k2, (rows, 2))
+    actions = jax.random.uniform(k3, (rows, 1), minval=-1.0, maxval=1.0)
+    step_key = jax.random.key(11)
+    got = np.asarray(jstep(model, step_key, None, states, actions))
+
+    key_perm, key_noise = jax.random.split(step_key)
+    perm = np.asarray(jax.random.permutation(key_perm, rows))
+    block = rows // 2
+    z = np.asarray(base_noise.normal(key_noise, (2, block, 2), jnp.float32))
+    w = [np.asarray(x, np.float64) for x in model.members.weights]
+    b = [np.asarray(x, np.float64) for x in model.members.biases]
+    hi = np.asarray(model.members.max_logvar, np.float64)
+    lo = np.asarray(model.members.min_logvar, np.float64)
+    softplus = lambda v: np.log1p(np.exp(v))  # noqa: E731
+    x = np.concatenate([np.asarray(states), np.asarray(actions)], 1).astype(np.float64)
+    ref = np.empty((rows, 2))
+    for pos, row in enumerate(perm):
+        e, j = divmod(pos, block)
+        h = x[row] @ w[0][e] + b[0][e]
+        h = h / (1.0 + np.exp(-h))
+        out = h @ w[1][e] + b[1][e]
+        mean, raw = out[:2], out[2:]
+        logvar = hi[e] - softplus(hi[e] - raw)
+        logvar = lo[e] + softplus(logvar - lo[e])
+        mean = mean * np.asarray(out_norm.std) + np.asarray(out_norm.mean)
+        logvar = logvar + 2.0 * np.log(np.asarray(out_norm.std))
+        ref[row] = x[row, :2] + mean + np.exp(0.5 * logvar) * z[e, j]
+    np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-5)
