@@ -449,9 +449,7 @@ def test_ts1_step_with_biases_output_scale_and_noise_matches_numpy(key):
     from vimpc import noise as base_noise
     from vimpc.models.normalizer import Normalizer
 
-    model = _ensemble(
-        key=key, state_dim=2, action_dim=1, num_members=2, hidden=(6,)
-    )
+    model = _ensemble(key=key, state_dim=2, action_dim=1, num_members=2, hidden=(6,))
     k1, k2, k3 = jax.random.split(jax.random.key(7), 3)
     biases = tuple(
         0.3 * jax.random.normal(k, b.shape)
