@@ -43,6 +43,9 @@ def test_stochastic_halfcheetah_column_of_table3():
         np.testing.assert_allclose(sv["noise_std"] ** 2, 1.0)
         np.testing.assert_allclose(sv["step_size"], 1.0)
         assert sv["elite_fraction"] == 0.1
+        # The uniform prior of app. F (docs/mujoco.md: the shifted mixture at
+        # prior_std = sigma undoes the 5 iterations per step).
+        assert sv["prior"] == "uniform"
     # PLC has no temperature; EU's alpha is 1.
     assert "temperature" not in tuned_settings("stochastic_halfcheetah", "svmpc_plc")
     assert tuned_settings("stochastic_halfcheetah", "svmpc")["temperature"] == 1.0

@@ -162,7 +162,11 @@ _ARM7 = _lambert_k(
 )
 # Table 3, "Stoch. HalfCheetah": H = 30, 20 warm-start iterations, 5 per step,
 # sigma^2 = 1, SV-MPC m = 5 x 32 samples, epsilon = 1, EU or PLC; MPPI and CEM 160
-# samples, alpha = 1, elites 10 %.
+# samples, alpha = 1, elites 10 %. The one setting table 3 does not give is the
+# spread of the shifted-mixture prior (app. C): at prior_std = sigma and epsilon =
+# sigma^2 its gradient pulls a particle back onto its prior mean at every iteration,
+# so 5 iterations per step move it no further than 1 would; SV-MPC uses the uniform
+# prior of app. F here (prior_std -> infinity; docs/mujoco.md measures both).
 _STOCHASTIC_CHEETAH = _lambert_k(
     particles=5,
     per_particle=32,
@@ -173,6 +177,7 @@ _STOCHASTIC_CHEETAH = _lambert_k(
     kernel_normalisation="kernel_sum",
     num_iterations=5,
     warmstart_iterations=20,
+    prior="uniform",
 )
 
 TUNING: dict[str, dict[str, Mapping[str, Any]]] = {

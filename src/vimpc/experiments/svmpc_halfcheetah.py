@@ -55,10 +55,9 @@ BASELINES = ("mppi", "cem")
 WARMSTART_ITERATIONS = 20
 #: Table 2: 16 trials of 300 steps.
 FULL_TRIALS, FULL_LENGTH = 16, 300
-#: ``--quick`` (this 2-core CPU): 6 trials of 100 steps, 2 iterations per step and 8
-#: at the first; the sample counts stay those of table 3.
+#: ``--quick`` (this 2-core CPU): 6 trials of 100 steps; the sample counts and
+#: iterations stay those of table 3.
 QUICK_TRIALS, QUICK_LENGTH = 6, 100
-QUICK_ITERATIONS, QUICK_WARMSTART = 2, 8
 PAPER_NOTE = (
     "fig. 4: SV-MPC (EU and PLC) reaches higher returns than MPPI and CEM with the "
     "same total samples; the returns are given in the figure only"
@@ -109,8 +108,8 @@ def run_halfcheetah(
     """``vimpc reproduce svmpc-halfcheetah``: fig. 4 of Lambert et al. (16 trials).
 
     Args:
-        quick: the reduced run of ``QUICK_*`` (6 trials of 100 steps, fewer
-            iterations); the sample counts are table 3's either way.
+        quick: the reduced run of ``QUICK_*`` (6 trials of 100 steps); the
+            sample counts and iterations are table 3's either way.
         out_dir: where ``results.json`` and the figure are written.
         seed: PRNG seed.
         num_trials: override the trial count.
@@ -132,16 +131,10 @@ def run_halfcheetah(
     # The command's bar counts trials (rows x trials in all).
     progress.set_total(len(selected) * trials)
     for label, name in selected:
-        extra: dict[str, Any] = {}
-        if quick:
-            extra["num_iterations"] = QUICK_ITERATIONS
-            if name.startswith("svmpc"):
-                extra["warmstart_iterations"] = QUICK_WARMSTART
-        planner = tuned_planner(task, name, extra)
+        planner = tuned_planner(task, name, {})
         warm = planner
         if not name.startswith("svmpc"):
-            first = QUICK_WARMSTART if quick else WARMSTART_ITERATIONS
-            warm = tuned_planner(task, name, {**extra, "num_iterations": first})
+            warm = tuned_planner(task, name, {"num_iterations": WARMSTART_ITERATIONS})
         start = time.perf_counter()
         step_fn = trial_progress(label, trials, length)
         episodes = run_trials(key, task, planner, warm, trials, length, step_fn)
@@ -153,7 +146,7 @@ def run_halfcheetah(
             "planner": name,
             **return_stats(values),
             **trial_fields(episodes, trials, length, wall),
-            "settings": scalar_settings({**tuned_settings(task, name), **extra}),
+            "settings": scalar_settings(tuned_settings(task, name)),
             "paper": {},
         }
         rows.append(row)
