@@ -15,18 +15,19 @@ import tempfile
 import jax
 import pytest
 
+from vimpc import compilation_cache
+
 # A cache folder set before the run (``make mutate`` sets its own) is used as it is.
 _OWNS_CACHE = "JAX_COMPILATION_CACHE_DIR" not in os.environ
 if _OWNS_CACHE:
     os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(
         prefix="vimpc-test-jax-cache-"
     )
-# JAX reads these at import in every subprocess; here it is imported already.
+# The subprocesses' JAX reads these at import; this process's JAX is imported already,
+# so the folder is set the way the vimpc command sets its own (every program cached).
 os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
 os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "-1"
-jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+compilation_cache.enable(os.environ["JAX_COMPILATION_CACHE_DIR"])
 # In-process CLI calls must not write to the user's compilation cache
 # (tests/test_compilation_cache.py checks the cache in subprocesses of its own).
 os.environ["VIMPC_COMPILATION_CACHE"] = "0"

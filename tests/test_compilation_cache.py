@@ -26,12 +26,13 @@ def test_cache_dir_from_environment(monkeypatch, tmp_path):
 def _bench(cache: Path) -> subprocess.CompletedProcess:
     # Without the suite's shared cache (tests/conftest.py): this one is the test's.
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
-    env = {
-        **env,
-        compilation_cache.ENV_VAR: str(cache),
-        "PYTHONPATH": str(ROOT / "src"),
-        "JAX_PLATFORMS": "cpu",
-    }
+    env.update(
+        {
+            compilation_cache.ENV_VAR: str(cache),
+            "PYTHONPATH": str(ROOT / "src"),
+            "JAX_PLATFORMS": "cpu",
+        }
+    )
     argv = [sys.executable, "-m", "vimpc", "bench", "--only"]
     argv += ["svmpc_planar_nav_peer_setting", "--repeats", "5", "--json"]
     return subprocess.run(

@@ -1,5 +1,6 @@
 """Probabilistic ensemble: bounds, propagation (TS1, TS-inf, expectation), bad input."""
 
+import inspect
 import math
 
 import equinox as eqx
@@ -8,8 +9,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from vimpc import noise as base_noise
 from vimpc.models.ensemble import Member, MemberAssignment, bound_logvar
 from vimpc.models.ensemble import ensemble as _ensemble
+from vimpc.models.normalizer import Normalizer
 from vimpc.particles import take_rows
 from vimpc.rollout import ModelProblem
 
@@ -401,8 +404,6 @@ def test_bfloat16_planning_cost_is_within_two_percent_of_float32(key):
 def test_constructor_defaults_and_options_reach_the_ensemble(key):
     # Table 4's five members and a stochastic TS1 ensemble by default; every option
     # given to ensemble() is the model's.
-    import inspect
-
     params = inspect.signature(_ensemble).parameters
     assert params["num_members"].default == 5
     assert params["deterministic"].default is False
@@ -446,9 +447,6 @@ def test_ts1_step_with_biases_output_scale_and_noise_matches_numpy(key):
     # A member with non-zero biases and a non-identity output normaliser, and the
     # aleatoric noise: one TS1 step against NumPy, with the step's own permutation
     # and noise keys (split(key) -> permutation, noise).
-    from vimpc import noise as base_noise
-    from vimpc.models.normalizer import Normalizer
-
     model = _ensemble(key=key, state_dim=2, action_dim=1, num_members=2, hidden=(6,))
     k1, k2, k3 = jax.random.split(jax.random.key(7), 3)
     biases = tuple(
@@ -475,7 +473,6 @@ def test_ts1_step_with_biases_output_scale_and_noise_matches_numpy(key):
     b = [np.asarray(x, np.float64) for x in model.members.biases]
     hi = np.asarray(model.members.max_logvar, np.float64)
     lo = np.asarray(model.members.min_logvar, np.float64)
-    softplus = lambda v: np.log1p(np.exp(v))  # noqa: E731
     x = np.concatenate([np.asarray(states), np.asarray(actions)], 1).astype(np.float64)
     ref = np.empty((rows, 2))
     for pos, row in enumerate(perm):
@@ -484,8 +481,8 @@ def test_ts1_step_with_biases_output_scale_and_noise_matches_numpy(key):
         h = h / (1.0 + np.exp(-h))
         out = h @ w[1][e] + b[1][e]
         mean, raw = out[:2], out[2:]
-        logvar = hi[e] - softplus(hi[e] - raw)
-        logvar = lo[e] + softplus(logvar - lo[e])
+        logvar = hi[e] - np.logaddexp(0.0, hi[e] - raw)  # softplus
+        logvar = lo[e] + np.logaddexp(0.0, logvar - lo[e])
         mean = mean * np.asarray(out_norm.std) + np.asarray(out_norm.mean)
         logvar = logvar + 2.0 * np.log(np.asarray(out_norm.std))
         ref[row] = x[row, :2] + mean + np.exp(0.5 * logvar) * z[e, j]
