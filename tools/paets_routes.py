@@ -8,7 +8,8 @@ The first form builds ``sampling_planner(mixture(...))`` from the settings below
 ``kappa``, ``M`` components, ``init`` noise or heading, ``minw`` the mixture's
 ``min_weight``, ``warm`` warm-start plans, ``reset=1`` for alg. 2, l. 12 between
 them, ``temp`` MPPI's λ, ``std`` the initial spread, ``verbose=1`` for one line per
-seed), runs the same chain of plans as ``vimpc plan`` and prints ``routes_to_goal``
+seed, ``cs`` the mixture's ``component_sampling``: ``stratified`` also weights each
+component among its own samples), runs the same chain of plans as ``vimpc plan`` and prints ``routes_to_goal``
 per seed. The second form calls ``vimpc plan``'s engine for each named planner with
 its tuned settings and the default warm start. The figures are in docs/rules.md.
 """
@@ -45,6 +46,7 @@ DEFAULTS = {
     "temp": 0.1,
     "std": 0.5,
     "verbose": 0,
+    "cs": "systematic",
 }
 
 
@@ -84,6 +86,7 @@ def variant(args: list[str]) -> None:
         init_std=cfg["std"],
         random_init={"noise": True, "heading": "heading"}[cfg["init"]],
         min_weight=cfg["minw"],
+        component_sampling=cfg["cs"],
     )
     planner = sampling_planner(
         distribution=dist,
@@ -93,6 +96,7 @@ def variant(args: list[str]) -> None:
         num_samples=cfg["K"],
         num_iterations=cfg["U"],
         kappa=cfg["kappa"],
+        per_component=cfg["cs"] == "stratified",
     )
     plan = eqx.filter_jit(planner.plan)
     components = eqx.filter_jit(planner.components)

@@ -194,7 +194,10 @@ TUNING: dict[str, dict[str, Mapping[str, Any]]] = {
         "mppi_fixed_cov": {**_OBSTACLES, "temperature": 0.01},
         # Table 4's budget (500 samples x 5 iterations, 10 % elites) at std 0.5;
         # executing the best-scoring component keeps the closed loop on one route.
-        "paets": {**_OBSTACLES, "selection": "best"},
+        # The stratified allotment (K / M samples and own elites per component)
+        # keeps the losing route alive so that a plan holds both routes of fig. 1;
+        # the paper's update ends on one (docs/rules.md measures both).
+        "paets": {**_OBSTACLES, "selection": "best", "component_sampling": "stratified"},
         # The same sample budget, drawn uniformly.
         "random_shooting": {"num_samples": 500, "num_iterations": 5},
         # 1000 particles, proposal std 0.5, temperature 0.05.

@@ -6,7 +6,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from vimpc.experiments.planning import cost_summary, open_loop, routes_to_goal
+from vimpc.experiments.planning import (
+    cost_summary,
+    open_loop,
+    restart_in_place,
+    routes_to_goal,
+)
 from vimpc.types import PlanInfo, Planner
 
 
@@ -144,17 +149,45 @@ def test_warm_start_is_that_many_plans_at_the_start_state_before_the_read():
     out = open_loop(
         "pointmass_obstacles", "cem", seed=3, overrides=settings, warm_start=2
     )
-    # The same chain by hand: three plans on the start state, no shift between.
+    # The same chain by hand: three plans on the start state, no shift between,
+    # the spread back at its initial value after each (alg. 2, l. 12).
     task, planner = make("pointmass_obstacles", "cem", settings)
     key_init, key_reset, key_plan, _, _ = jax.random.split(jax.random.key(3), 5)
     problem = task.problem(task.initial_state(key_reset))
     state = planner.init(key_init)
+    init_std = state.dist.std
     plan = eqx.filter_jit(planner.plan)
-    for key in [*jax.random.split(key_plan, 3)[:-1], key_plan]:
-        controls, state, _ = plan(key, state, problem)
+    for key in jax.random.split(key_plan, 3)[:-1]:
+        _, state, _ = plan(key, state, problem)
+        assert not np.allclose(state.dist.std, init_std)
+        state = state._replace(dist=state.dist._replace(std=init_std))
+    controls, state, _ = plan(key_plan, state, problem)
     np.testing.assert_array_equal(out["controls"], np.asarray(controls))
     cold = open_loop("pointmass_obstacles", "cem", seed=3, overrides=settings)
     assert not np.array_equal(cold["controls"], out["controls"])
     assert (out["warm_start"], cold["warm_start"]) == (2, 0)
     with pytest.raises(ValueError, match="warm_start must be >= 0, got -1"):
         open_loop("pointmass_obstacles", "cem", overrides=settings, warm_start=-1)
+
+
+def test_restart_in_place_resets_sigma_and_pi_and_keeps_the_means():
+    import jax
+
+    from vimpc.experiments.planning import make
+
+    task, planner = make(
+        "pointmass_obstacles", "paets", {"num_samples": 50, "num_iterations": 2}
+    )
+    problem = task.problem(task.initial_state(jax.random.key(0)))
+    fresh = planner.init(jax.random.key(1))
+    _, state, _ = planner.plan(jax.random.key(2), fresh, problem)
+    restarted = restart_in_place(planner, state)
+    np.testing.assert_array_equal(restarted.dist.means, state.dist.means)
+    np.testing.assert_array_equal(restarted.dist.stds, fresh.dist.stds)
+    np.testing.assert_allclose(np.exp(restarted.dist.log_pi), 0.2, rtol=1e-6)
+    assert not np.allclose(state.dist.stds, fresh.dist.stds)
+    assert int(restarted.step) == int(state.step)
+    # SV-MPC's particles have no Sigma to reset: the state comes back as it was.
+    _, svmpc = make("pointmass_obstacles", "svmpc", {"num_particles": 2})
+    sv_state = svmpc.init(jax.random.key(1))
+    assert restart_in_place(svmpc, sv_state) is sv_state

@@ -91,17 +91,28 @@ def _mixture_params():
 
 
 def np_paets_iteration(
-    key, log_pi, means, stds, *, kappa, num_elites, smoothing, std_min
+    key, log_pi, means, stds, *, kappa, num_elites, smoothing, std_min,
+    stratified=False,
 ):
     key_sample, key_assign, _, _ = iteration_keys(key)
     noise = np.asarray(base_normal(key_sample, (N, H, NU)), np.float64)
-    offset = float(jax.random.uniform(key_assign, ()))
-    comps = np_systematic_components(offset, log_pi, N)
+    if stratified:
+        # N / M samples per component in blocks, whatever pi.
+        comps = np.repeat(np.arange(M), N // M)
+    else:
+        offset = float(jax.random.uniform(key_assign, ()))
+        comps = np_systematic_components(offset, log_pi, N)
     controls = np.clip(means[comps] + stds[comps] * noise, -1.0, 1.0)
     costs = np_cost(controls)
-    # CEM elites: the num_elites lowest costs get log f = 0.
+    # CEM elites: the num_elites lowest costs get log f = 0 (per component's block
+    # when stratified).
     elite = np.zeros(N, bool)
-    elite[np.argsort(costs)[:num_elites]] = True
+    if stratified:
+        for m in range(M):
+            block = np.flatnonzero(comps == m)
+            elite[block[np.argsort(costs[block])[:num_elites]]] = True
+    else:
+        elite[np.argsort(costs)[:num_elites]] = True
     log_f = np.where(elite, 0.0, -np.inf)
     # Eq. (35)-(36): kappa times -log q min-max normalised over the samples.
     joint = np.array(
@@ -207,6 +218,83 @@ def test_paets_iteration_with_entropy_bonus_matches_numpy(kappa):
         controls, np.clip(ref["means"][heaviest], -1, 1), atol=1e-5
     )
     np.testing.assert_allclose(info.costs, np_cost(ref["controls"]), rtol=1e-5)
+
+
+@pytest.mark.parametrize("kappa", [0.0, 1.0])
+def test_paets_stratified_iteration_matches_numpy(kappa):
+    """``component_sampling="stratified"``: N / M samples per component whatever
+    pi, each component's own elites, then eq. (29)-(33) as before."""
+    log_pi, means, stds = _mixture_params()
+    key = jax.random.key(13)
+    planner = presets.paets(
+        horizon=H,
+        action_dim=NU,
+        num_samples=N,
+        num_iterations=1,
+        num_components=M,
+        kappa=kappa,
+        elite_fraction=0.2,
+        std_min=1e-3,
+        component_sampling="stratified",
+    )
+    r1, r2 = _standard()
+    with r1, r2:
+        _, state, info = jax.jit(planner.plan)(
+            key, _mixture_state(log_pi, means, stds), Quad()
+        )
+    # 20 samples per component and 20 % elites: 4 in every block.
+    ref = np_paets_iteration(
+        key, log_pi, means, stds, kappa=kappa, num_elites=4, smoothing=0.0,
+        std_min=1e-3, stratified=True,
+    )
+    np.testing.assert_allclose(info.costs, np_cost(ref["controls"]), rtol=1e-5)
+    elite = np.isfinite(np.asarray(info.log_weights)).reshape(M, N // M)
+    np.testing.assert_array_equal(elite.sum(axis=1), [4, 4, 4])
+    np.testing.assert_allclose(
+        np.exp(info.log_weights), np.exp(ref["log_w"]), atol=1e-5
+    )
+    np.testing.assert_allclose(state.dist.log_pi, ref["log_pi"], atol=1e-4)
+    np.testing.assert_allclose(state.dist.means, ref["means"], atol=1e-5)
+    np.testing.assert_allclose(state.dist.stds, ref["stds"], atol=1e-5)
+
+
+def test_stratified_best_component_evaluates_each_mean_in_its_block():
+    """With ``selection="best"`` the means take the first sample of each block,
+    and the executed sequence is the updated mean of the cheapest of them."""
+    log_pi, means, stds = _mixture_params()
+    planner = presets.paets(
+        horizon=H,
+        action_dim=NU,
+        num_samples=N,
+        num_iterations=1,
+        num_components=M,
+        elite_fraction=0.2,
+        component_sampling="stratified",
+        selection="best",
+    )
+    r1, r2 = _standard()
+    with r1, r2:
+        controls, state, info = jax.jit(planner.plan)(
+            jax.random.key(3), _mixture_state(log_pi, means, stds), Quad()
+        )
+    slots = np.arange(M) * (N // M)
+    mean_costs = np_cost(np.clip(means, -1, 1))
+    np.testing.assert_allclose(np.asarray(info.costs)[slots], mean_costs, rtol=1e-5)
+    best = int(np.argmin(mean_costs))
+    np.testing.assert_allclose(
+        controls, np.clip(state.dist.means[best], -1, 1), atol=1e-6
+    )
+
+
+def test_stratified_needs_a_multiple_of_the_components():
+    with pytest.raises(ValueError, match="multiple of the 3 components, got 61"):
+        presets.paets(
+            horizon=H,
+            action_dim=NU,
+            num_samples=61,
+            num_components=M,
+            component_sampling="stratified",
+        )
 
 
 def test_entropy_bonus_favours_improbable_elites():

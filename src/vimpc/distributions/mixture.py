@@ -27,6 +27,17 @@ from vimpc.particles import resample, shift_sequences, uniform_log_weights
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
 
 SELECTIONS = ("heaviest", "weighted", "sample", "best")
+COMPONENT_SAMPLINGS = ("systematic", "categorical", "stratified")
+
+
+def stratified_components(num_samples: int, num_components: int) -> Array:
+    """Component of each sample under the ``"stratified"`` allotment: equal blocks.
+
+    Sample ``k`` belongs to component ``k * M // N`` whatever the weights, so every
+    component draws ``N / M`` samples (the sampling planner's ``per_component``
+    weighting reads the same blocks).
+    """
+    return (jnp.arange(num_samples) * num_components) // num_samples
 
 
 class MixtureParams(NamedTuple):
@@ -128,8 +139,11 @@ def mixture(
             (the component whose mean had the lowest cost) and falls back to
             ``"heaviest"`` here.
         component_sampling: how samples are allotted to components:
-            ``"systematic"`` (counts proportional to pi, one random offset; default)
-            or ``"categorical"`` (independent draws from pi, as in the paper's text).
+            ``"systematic"`` (counts proportional to pi, one random offset; default),
+            ``"categorical"`` (independent draws from pi, as in the paper's text) or
+            ``"stratified"`` (``N / M`` samples per component whatever pi, in equal
+            blocks: :func:`stratified_components`; not the paper's rule, used with
+            the sampling planner's ``per_component`` weighting).
         min_weight: an updated component weight below this empties the component
             (:func:`em_step`): its weight becomes 0 and it keeps its mean and
             spread until the reset of pi at the next MPC step.
@@ -140,9 +154,10 @@ def mixture(
     check_common(horizon, action_dim, init_std, std_min, smoothing, fill)
     if num_components < 1:
         raise ValueError(f"num_components must be >= 1, got {num_components}")
-    if component_sampling not in ("systematic", "categorical"):
+    if component_sampling not in COMPONENT_SAMPLINGS:
         raise ValueError(
-            f"component_sampling must be 'systematic' or 'categorical', got {component_sampling!r}"
+            f"component_sampling must be one of {COMPONENT_SAMPLINGS}, "
+            f"got {component_sampling!r}"
         )
     if selection not in SELECTIONS:
         raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
@@ -172,6 +187,8 @@ def mixture(
             # marginal as drawing components from pi, with far less variance in the
             # number of samples a component gets (so no component dies of bad luck).
             comp = resample(key, params.log_pi, "systematic", num_samples)
+        elif component_sampling == "stratified":
+            comp = stratified_components(num_samples, num)
         else:
             comp = jax.random.categorical(key, params.log_pi, shape=(num_samples,))
         controls = params.means[comp] + params.stds[comp] * noise

@@ -8,6 +8,7 @@ Python/NumPy results for the CLI.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 import warnings
@@ -123,6 +124,30 @@ def _check_planner_value(planner: Planner, task: Task) -> None:
     check_value(value, jax.ShapeDtypeStruct((2,) + state.shape, state.dtype))
 
 
+#: The fields of a distribution's parameters that hold its means (not shifted by
+#: :func:`restart_in_place`).
+_MEAN_FIELDS = ("mean", "means")
+
+
+def restart_in_place(planner: Planner, state: Any) -> Any:
+    """The planner's state as the next MPC step would start it, at the same time.
+
+    A sampling planner's ``shift(state, 1)`` resets what alg. 2, l. 12 resets (a
+    mixture's Sigma and pi, a Gaussian's Sigma where the planner resets it) and
+    shifts the means by one step; this keeps the reset and undoes the shift, so
+    that repeated plans at one state run as the closed loop does (a Sigma the
+    planner carries instead, ``reset_std=False``, comes back shifted). Other
+    planners' states (SV-MPC's particles, SMC's) are returned as they are.
+    """
+    dist = getattr(state, "dist", None)
+    fields = getattr(dist, "_fields", ())
+    if not any(name in fields for name in _MEAN_FIELDS):
+        return state
+    shifted = planner.shift(state, 1).dist
+    kept = {name: getattr(dist, name) for name in _MEAN_FIELDS if name in fields}
+    return state._replace(dist=shifted._replace(**kept))
+
+
 def open_loop(
     task_name: str,
     planner_name: str,
@@ -141,8 +166,11 @@ def open_loop(
         overrides: planner settings (task fields as ``task.<field>``).
         num_posterior: samples drawn from the posterior to measure route mass.
         warm_start: calls of ``plan`` at the start state before the one that is
-            read (each runs the planner's own iterations), without a shift between
-            them, so that the posterior has converged when it is drawn.
+            read (each runs the planner's own iterations), so that the posterior
+            has converged when it is drawn. Between them the planner's state is
+            restarted as at an MPC step without moving in time
+            (:func:`restart_in_place`: alg. 2, l. 12's reset of Sigma and pi, the
+            means not shifted).
 
     Returns:
         A dict with ``task``, ``planner_name``, ``controls[H, nu]``,
@@ -171,8 +199,10 @@ def open_loop(
         eqx.filter_jit(planner.plan).lower(key_plan, planner_state, problem).compile()
     )
     compile_s = time.perf_counter() - start
+    restart = eqx.filter_jit(functools.partial(restart_in_place, planner))
     for key_warm in jax.random.split(key_plan, warm_start + 1)[:-1]:
         _, planner_state, _ = plan(key_warm, planner_state, problem)
+        planner_state = restart(planner_state)
     controls, planner_state, info = plan(key_plan, planner_state, problem)
     samples, log_w = eqx.filter_jit(planner.posterior)(
         key_post, planner_state, num_posterior

@@ -545,7 +545,11 @@ def paets(
             ``init_std`` (default, ``True`` when M > 1) or ``"heading"`` (one random
             constant control per component); see :func:`vimpc.distributions.mixture`.
         component_sampling: ``"systematic"`` or ``"categorical"`` allotment of the
-            samples to the components.
+            samples to the components, or ``"stratified"``: ``K / M`` samples per
+            component, each component weighted among its own samples (the
+            planner's ``per_component``), so that a losing route keeps its samples
+            and elites; not the paper's rule (docs/rules.md measures it); best with
+            ``selection="best"``, since pi then no longer ranks the routes.
         min_weight: an updated component weight below this empties the component
             until the next reset of pi (:func:`vimpc.distributions.mixture.em_step`).
 
@@ -579,6 +583,7 @@ def paets(
         aggregation=aggregation,
         include_nominal=include_nominal,
         select_best_component=selection == "best",
+        per_component=component_sampling == "stratified",
     )
 
 

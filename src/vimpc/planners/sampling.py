@@ -18,6 +18,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from vimpc import noise as base_noise
 from vimpc import optimality as opt
@@ -58,6 +59,7 @@ def sampling_planner(
     aggregation: str = "mean_cost",
     include_nominal: bool = False,
     select_best_component: bool = False,
+    per_component: bool = False,
     noise_generator: str | None = None,
     sample_sharding: jax.sharding.Sharding | None = None,
 ) -> Planner:
@@ -76,6 +78,12 @@ def sampling_planner(
             had the lowest cost in the last iteration. With near-tied routes this
             keeps a mixture from switching between them from one MPC step to the
             next, which selecting by weight does after each reset of pi.
+        per_component: apply the transform within each component's block of
+            samples (sample ``k`` of component ``k * M // N``, the mixture's
+            ``component_sampling="stratified"``), so that each component is moved
+            by its own elites and none is starved by a better route elsewhere; not
+            the paper's rule (table 1 weights all K samples together). Needs N a
+            multiple of M.
         noise_generator: the base-noise generator, ``"threefry"`` or ``"philox"``
             (:mod:`vimpc.noise`); None: the process default when ``plan`` is traced.
         sample_sharding: a sharding of the ``[N, H, nu]`` samples (e.g.
@@ -96,6 +104,16 @@ def sampling_planner(
             f"select_best_component needs num_samples >= {distribution.num_components}, "
             f"got {num_samples}"
         )
+    num_components = distribution.num_components
+    if per_component and num_samples % num_components:
+        raise ValueError(
+            f"per_component needs num_samples a multiple of the {num_components} "
+            f"components, got {num_samples}"
+        )
+    # Where the component means go among the samples: one per block when the
+    # samples come in per-component blocks, else the first M.
+    block = num_samples // num_components if per_component else 1
+    mean_slots = np.arange(num_components) * block
     if aggregation not in opt.AGGREGATIONS:
         raise ValueError(
             f"aggregation must be one of {opt.AGGREGATIONS}, got {aggregation!r}"
@@ -128,13 +146,19 @@ def sampling_planner(
             means = jnp.clip(
                 dist_fns.component_means(params), CONTROL_LOW, CONTROL_HIGH
             )
-            controls = controls.at[: means.shape[0]].set(means)
+            controls = controls.at[mean_slots].set(means)
         if sample_sharding is not None:
             controls = jax.lax.with_sharding_constraint(controls, sample_sharding)
         costs = problem.evaluate(key_eval, controls)
         check_costs(costs, num_samples)
         costs = opt.sanitize(costs)
-        log_lik = opt.log_likelihood(costs, transform, aggregation=aggregation)
+        if per_component:
+            blocks = costs.reshape(num_components, block, costs.shape[-1])
+            log_lik = jax.vmap(
+                lambda c: opt.log_likelihood(c, transform, aggregation=aggregation)
+            )(blocks).reshape(num_samples)
+        else:
+            log_lik = opt.log_likelihood(costs, transform, aggregation=aggregation)
         if not (isinstance(kappa, int | float) and kappa == 0):
             log_lik = log_lik + opt.entropy_bonus(
                 -dist_fns.log_prob(params, controls), kappa
@@ -172,7 +196,7 @@ def sampling_planner(
         info = jax.tree.map(lambda x: x[-1], infos)
         info = info._replace(ess_per_depth=infos.ess)
         if select_best_component:
-            best = jnp.argmin(info.costs[: dist_fns.num_components])
+            best = jnp.argmin(info.costs[mean_slots])
             controls = dist_fns.component_means(params)[best]
         else:
             controls = dist_fns.mean(key_last, params)
