@@ -155,7 +155,7 @@ def np_paets_iteration(
     )
 
 
-def _paets(kappa, smoothing=0.1, **kw):
+def _paets(kappa, smoothing=0.1, num_elites=12, **kw):
     return presets.paets(
         horizon=H,
         action_dim=NU,
@@ -164,7 +164,7 @@ def _paets(kappa, smoothing=0.1, **kw):
         num_components=M,
         kappa=kappa,
         smoothing=smoothing,
-        num_elites=12,
+        num_elites=num_elites,
         std_min=1e-3,
         **kw,
     )
@@ -226,23 +226,15 @@ def test_paets_stratified_iteration_matches_numpy(kappa):
     pi, each component's own elites, then eq. (29)-(33) as before."""
     log_pi, means, stds = _mixture_params()
     key = jax.random.key(13)
-    planner = presets.paets(
-        horizon=H,
-        action_dim=NU,
-        num_samples=N,
-        num_iterations=1,
-        num_components=M,
-        kappa=kappa,
-        elite_fraction=0.2,
-        std_min=1e-3,
-        component_sampling="stratified",
+    # 20 samples per component, 4 elites in each block.
+    planner = _paets(
+        kappa, smoothing=0.0, num_elites=4, component_sampling="stratified"
     )
     r1, r2 = _standard()
     with r1, r2:
         _, state, info = jax.jit(planner.plan)(
             key, _mixture_state(log_pi, means, stds), Quad()
         )
-    # 20 samples per component and 20 % elites: 4 in every block.
     ref = np_paets_iteration(
         key, log_pi, means, stds, kappa=kappa, num_elites=4, smoothing=0.0,
         std_min=1e-3, stratified=True,
@@ -262,15 +254,8 @@ def test_stratified_best_component_evaluates_each_mean_in_its_block():
     """With ``selection="best"`` the means take the first sample of each block,
     and the executed sequence is the updated mean of the cheapest of them."""
     log_pi, means, stds = _mixture_params()
-    planner = presets.paets(
-        horizon=H,
-        action_dim=NU,
-        num_samples=N,
-        num_iterations=1,
-        num_components=M,
-        elite_fraction=0.2,
-        component_sampling="stratified",
-        selection="best",
+    planner = _paets(
+        0.0, num_elites=4, component_sampling="stratified", selection="best"
     )
     r1, r2 = _standard()
     with r1, r2:
