@@ -149,6 +149,10 @@ def _lambert_k(
 # (temperature 10 on raw costs), elites 10 %. The one deviation, as on
 # planar_nav: epsilon = sigma^2 (the MPPI limit of app. F) with the kernel-sum
 # normalisation, where table 3 has epsilon = 0.1 (row svmpc-eps0.1 of svmpc-arm).
+# The prior is app. F's uniform one, as on the stochastic HalfCheetah below: the
+# shifted-mixture prior at prior_std = sigma pulls the particles back at each of
+# the 25 warm-start iterations (docs/mujoco.md: 16/24 trials get past the trap
+# with it against 11/24 with the mixture prior).
 _ARM7 = _lambert_k(
     particles=4,
     per_particle=32,
@@ -159,6 +163,7 @@ _ARM7 = _lambert_k(
     kernel_normalisation="kernel_sum",
     num_iterations=1,
     warmstart_iterations=25,
+    prior="uniform",
 )
 # Table 3, "Stoch. HalfCheetah": H = 30, 20 warm-start iterations, 5 per step,
 # sigma^2 = 1, SV-MPC m = 5 x 32 samples, epsilon = 1, EU or PLC; MPPI and CEM 160

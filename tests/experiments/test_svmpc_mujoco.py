@@ -46,13 +46,35 @@ def test_row_stats_of_trials_that_stay_at_the_start():
     np.testing.assert_allclose(row["terminal_cost"], 0.0, atol=1e-6)
 
 
+def test_past_obstacles_is_the_goal_side_of_the_wall_plane():
+    task = make_task("arm7_reach")
+    start = np.asarray(task.initial_state(None))
+    states = np.repeat(start[None, None], 3, axis=1).repeat(2, axis=0)  # [2, 3, 14]
+    rewards = -np.ones((2, 2))
+    # The start's end effector is at y = +0.3, the goal at y = -0.3, the wall at 0.
+    e_y = float(task.end_effector(jnp.asarray(start))[0][1])
+    assert e_y > task.wall_y > task.goal[1]
+    row = svmpc_arm.row_stats(task, states, rewards)
+    assert (row["escapes"], row["escape_rate"]) == (0, 0.0)
+    assert row["escape_ci95"] == list(stats.wilson_interval(0, 2))
+    # The plane moved past the start: the start is on the goal's side of it.
+    moved = dataclasses.replace(task, wall_y=e_y + 0.1)
+    assert svmpc_arm.row_stats(moved, states, rewards)["escapes"] == 2
+    assert not bool(task.past_obstacles(jnp.asarray(states[0])))
+
+
 def test_rate_and_cost_tests_are_those_of_stats():
     rows = [
-        {"label": "svmpc", "successes": 9, "trials": 10, "terminal_costs": [1, 2, 3]},
-        {"label": "mppi", "successes": 2, "trials": 10, "terminal_costs": [5, 7, 9]},
+        {"label": "svmpc", "successes": 9, "trials": 10, "terminal_costs": [1, 2, 3],
+         "escapes": 10},
+        {"label": "mppi", "successes": 2, "trials": 10, "terminal_costs": [5, 7, 9],
+         "escapes": 4},
     ]
     svmpc_arm.add_tests(rows, ("mppi", "cem"))
     assert rows[0]["p_value_vs"] == {"mppi": stats.two_proportion_test(9, 10, 2, 10)}
+    assert rows[0]["escape_p_value_vs"] == {
+        "mppi": stats.two_proportion_test(10, 10, 4, 10)
+    }
     assert rows[0]["terminal_cost_p_value_vs"]["mppi"] == pytest.approx(
         stats.welch_test([1, 2, 3], [5, 7, 9])["p_value"]
     )

@@ -98,13 +98,17 @@ def row_stats(
         ``success_rate``, ``successes``, ``success_ci95`` (Wilson),
         ``terminal_cost`` (mean of eq. 95 at the final state), ``terminal_cost_ci95``,
         ``terminal_costs`` (per trial), ``final_distance_median`` (m),
-        ``final_distances`` and ``mean_cost`` (mean episode cost, eq. 94 summed).
+        ``final_distances``, ``mean_cost`` (mean episode cost, eq. 94 summed) and
+        ``escapes``, ``escape_rate``, ``escape_ci95`` (Wilson): the trials whose
+        final end effector got past the obstacles (``task.past_obstacles``), out of
+        the trap whether or not within ``goal_radius``.
     """
     states = jnp.asarray(states, jnp.float32)
     final = states[:, -1]
     terminal = np.asarray(jax.vmap(task.terminal_cost)(final), np.float64)
     distance = np.asarray(task.goal_distance(final), np.float64)
     success = np.asarray(jax.vmap(task.success)(states), bool)
+    escaped = np.asarray(jax.vmap(task.past_obstacles)(states), bool)
     return {
         "success_rate": float(success.mean()),
         "successes": int(success.sum()),
@@ -115,6 +119,9 @@ def row_stats(
         "final_distance_median": float(np.median(distance)),
         "final_distances": distance.tolist(),
         "mean_cost": float(-np.asarray(rewards, np.float64).sum(axis=1).mean()),
+        "escapes": int(escaped.sum()),
+        "escape_rate": float(escaped.mean()),
+        "escape_ci95": list(stats.wilson_interval(int(escaped.sum()), escaped.size)),
     }
 
 
@@ -122,6 +129,7 @@ def add_tests(rows: list[dict[str, Any]], baselines: tuple[str, ...]) -> None:
     """Give the SV-MPC rows p-values against each baseline row present, in place.
 
     ``p_value_vs``: the pooled two-proportion z-test on the successes;
+    ``escape_p_value_vs``: the same test on the escapes (rows that have them);
     ``terminal_cost_p_value_vs``: Welch's t-test on the terminal costs (None when a
     row has fewer than 2 trials).
     """
@@ -130,6 +138,8 @@ def add_tests(rows: list[dict[str, Any]], baselines: tuple[str, ...]) -> None:
         if not row["label"].startswith("svmpc"):
             continue
         row["p_value_vs"], row["terminal_cost_p_value_vs"] = {}, {}
+        if "escapes" in row:
+            row["escape_p_value_vs"] = {}
         for base in baselines:
             other = by_label.get(base)
             if other is None:
@@ -137,6 +147,10 @@ def add_tests(rows: list[dict[str, Any]], baselines: tuple[str, ...]) -> None:
             row["p_value_vs"][base] = stats.two_proportion_test(
                 row["successes"], row["trials"], other["successes"], other["trials"]
             )
+            if "escapes" in row and "escapes" in other:
+                row["escape_p_value_vs"][base] = stats.two_proportion_test(
+                    row["escapes"], row["trials"], other["escapes"], other["trials"]
+                )
             welch = None
             if row["trials"] > 1 and other["trials"] > 1:
                 welch = stats.welch_test(
@@ -303,7 +317,7 @@ def _figures(task, trajectories: dict[str, np.ndarray], out_dir: pathlib.Path):
 def _console(rows: list[dict[str, Any]]) -> str:
     lines = [
         f"{'row':<8} {'success':>8} {'95% CI':>12} {'C_T(x_T)':>10} "
-        f"{'95% CI':>17} {'final d (m)':>11}"
+        f"{'95% CI':>17} {'final d (m)':>11} {'past':>7}"
     ]
     for row in rows:
         low, high = row["terminal_cost_ci95"]
@@ -311,6 +325,7 @@ def _console(rows: list[dict[str, Any]]) -> str:
             f"{row['label']:<8} {row['successes']:>4}/{row['trials']:<3} "
             f"{'{:.2f}-{:.2f}'.format(*row['success_ci95']):>12} "
             f"{row['terminal_cost']:>10.1f} {f'{low:.1f}-{high:.1f}':>17} "
-            f"{row['final_distance_median']:>11.3f}"
+            f"{row['final_distance_median']:>11.3f} "
+            f"{row['escapes']:>3}/{row['trials']:<3}"
         )
     return "\n".join(lines)

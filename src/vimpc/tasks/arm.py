@@ -209,6 +209,10 @@ class Arm7Reach(Task):
         goal_radius: success: the final end-effector distance to the goal (m) is
             at most this (the paper reports terminal costs only; the trap holds
             the hand at least 0.33 m away).
+        wall_y: the plane ``y = wall_y`` through the obstacles, between the start
+            (y = +0.3) and the goal (y = -0.3) of the shipped model: a final end
+            effector on the goal's side of it has got past the trap
+            (:meth:`past_obstacles`).
         w_pos: weight of ``||e - g||^2`` in eq. (94).
         w_vel: weight of ``||de/dt||^2`` in eq. (94).
         w_ctrl: weight of ``||u||^2`` in eq. (94), ``u`` in rad/s.
@@ -240,6 +244,7 @@ class Arm7Reach(Task):
         0.8279,
     )
     goal_radius: float = 0.1
+    wall_y: float = 0.0
     w_pos: float = 1.0
     w_vel: float = 0.25
     w_ctrl: float = 0.1
@@ -327,6 +332,17 @@ class Arm7Reach(Task):
     def success(self, states: Array) -> Array:
         """The final end effector within ``goal_radius`` of the goal."""
         return self.goal_distance(states[-1]) <= self.goal_radius
+
+    def past_obstacles(self, states: Array) -> Array:
+        """The final end effector on the goal's side of the plane ``y = wall_y``.
+
+        On the shipped model the trapped trials end in the opening at y = +0.02 to
+        +0.07 and the ones that went round at y < -0.15, so this tells them apart
+        whatever their distance to the goal.
+        """
+        e, _ = self.end_effector(states[-1])
+        goal_side = jnp.sign(jnp.asarray(self.goal[1], e.dtype) - self.wall_y)
+        return jnp.sign(e[1] - self.wall_y) == goal_side
 
     def initial_state(self, key: Key) -> Array:
         """``(start_qpos, 0)``, float32 (deterministic)."""
