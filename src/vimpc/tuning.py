@@ -151,8 +151,7 @@ def _lambert_k(
 # normalisation, where table 3 has epsilon = 0.1 (row svmpc-eps0.1 of svmpc-arm).
 # The prior is app. F's uniform one, as on the stochastic HalfCheetah below: the
 # shifted-mixture prior at prior_std = sigma pulls the particles back at each of
-# the 25 warm-start iterations (docs/mujoco.md: 16/24 trials get past the trap
-# with it against 11/24 with the mixture prior).
+# the 25 warm-start iterations (docs/mujoco.md measures both priors).
 _ARM7 = _lambert_k(
     particles=4,
     per_particle=32,

@@ -129,7 +129,7 @@ def add_tests(rows: list[dict[str, Any]], baselines: tuple[str, ...]) -> None:
     """Give the SV-MPC rows p-values against each baseline row present, in place.
 
     ``p_value_vs``: the pooled two-proportion z-test on the successes;
-    ``escape_p_value_vs``: the same test on the escapes (rows that have them);
+    ``escape_p_value_vs``: the same test on the escapes;
     ``terminal_cost_p_value_vs``: Welch's t-test on the terminal costs (None when a
     row has fewer than 2 trials).
     """
@@ -138,8 +138,7 @@ def add_tests(rows: list[dict[str, Any]], baselines: tuple[str, ...]) -> None:
         if not row["label"].startswith("svmpc"):
             continue
         row["p_value_vs"], row["terminal_cost_p_value_vs"] = {}, {}
-        if "escapes" in row:
-            row["escape_p_value_vs"] = {}
+        row["escape_p_value_vs"] = {}
         for base in baselines:
             other = by_label.get(base)
             if other is None:
@@ -147,10 +146,9 @@ def add_tests(rows: list[dict[str, Any]], baselines: tuple[str, ...]) -> None:
             row["p_value_vs"][base] = stats.two_proportion_test(
                 row["successes"], row["trials"], other["successes"], other["trials"]
             )
-            if "escapes" in row and "escapes" in other:
-                row["escape_p_value_vs"][base] = stats.two_proportion_test(
-                    row["escapes"], row["trials"], other["escapes"], other["trials"]
-                )
+            row["escape_p_value_vs"][base] = stats.two_proportion_test(
+                row["escapes"], row["trials"], other["escapes"], other["trials"]
+            )
             welch = None
             if row["trials"] > 1 and other["trials"] > 1:
                 welch = stats.welch_test(

@@ -336,11 +336,11 @@ class Arm7Reach(Task):
     def past_obstacles(self, states: Array) -> Array:
         """The final end effector on the goal's side of the plane ``y = wall_y``.
 
-        On the shipped model the trapped trials end in the opening at y = +0.02 to
-        +0.07 and the ones that went round at y < -0.15, so this tells them apart
-        whatever their distance to the goal.
+        Out of the trap whatever its distance to the goal (docs/mujoco.md shows
+        where the trapped and the escaped trials end).
         """
-        e, _ = self.end_effector(states[-1])
+        nq = self.action_dim
+        e = forward_kinematics(self.chain, states[-1, :nq])
         goal_side = jnp.sign(jnp.asarray(self.goal[1], e.dtype) - self.wall_y)
         return jnp.sign(e[1] - self.wall_y) == goal_side
 
