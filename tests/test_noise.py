@@ -198,6 +198,48 @@ def test_threefry_is_jax_random_normal(seed, shape):
         np.testing.assert_array_equal(np.asarray(jitted(key)), want)
 
 
+@pytest.mark.parametrize("shape", [(1,), (7, 3), (50, 1500, 2)])
+def test_uniform_is_jax_random_uniform(shape):
+    # Bit for bit, eager, jitted and under vmap, with scalar and per-element ranges;
+    # another key implementation falls back to jax.random itself.
+    low = jnp.linspace(-1.0, 0.5, shape[-1])
+    high = low + 0.7
+    for key in (jax.random.key(4), jax.random.PRNGKey(2**40 + 3)):
+        for lo, hi in ((0.0, 1.0), (-1.0, 1.0), (low, high)):
+            want = np.asarray(jax.random.uniform(key, shape, jnp.float32, lo, hi))
+            got = noise.uniform(key, shape, jnp.float32, lo, hi)
+            np.testing.assert_array_equal(np.asarray(got), want)
+            jitted = jax.jit(
+                lambda k, lo=lo, hi=hi: noise.uniform(k, shape, minval=lo, maxval=hi)
+            )
+            np.testing.assert_array_equal(np.asarray(jitted(key)), want)
+    keys = jax.random.split(jax.random.key(5), 3)
+    np.testing.assert_array_equal(
+        np.asarray(jax.jit(jax.vmap(lambda k: noise.uniform(k, shape)))(keys)),
+        np.asarray(jax.vmap(lambda k: jax.random.uniform(k, shape))(keys)),
+    )
+    rbg = jax.random.key(3, impl="rbg")
+    np.testing.assert_array_equal(
+        np.asarray(noise.uniform(rbg, shape)),
+        np.asarray(jax.random.uniform(rbg, shape)),
+    )
+
+
+def test_truncated_normal_is_jax_random_truncated_normal():
+    # The same inverse-CDF draw: bit for bit eagerly; under jit XLA may evaluate
+    # erf / erfinv in another fusion, so to within a few ulp there.
+    shape = (64, 2)
+    lower = jnp.broadcast_to(jnp.asarray([-2.0, -0.3]), shape)
+    upper = jnp.broadcast_to(jnp.asarray([0.5, 3.0]), shape)
+    key = jax.random.key(8)
+    want = np.asarray(jax.random.truncated_normal(key, lower, upper, shape))
+    got = np.asarray(noise.truncated_normal(key, lower, upper, shape))
+    np.testing.assert_array_equal(got, want)
+    jitted = jax.jit(lambda k: noise.truncated_normal(k, lower, upper, shape))(key)
+    np.testing.assert_allclose(np.asarray(jitted), want, rtol=1e-6, atol=1e-7)
+    assert np.all(got > np.asarray(lower)) and np.all(got < np.asarray(upper))
+
+
 @pytest.mark.parametrize("num", [1, 2, 3, 500])
 def test_split_is_jax_random_split(num):
     for key in (jax.random.key(9), jax.random.PRNGKey(9), jax.random.key(2**50 + 1)):

@@ -16,6 +16,7 @@ from vimpc.particles import (
     init_opt_state,
     particle_components,
     particle_posterior,
+    prefix_sum,
     resample,
     roll,
     shift_sequences,
@@ -188,10 +189,10 @@ def test_resample_ignores_minus_inf_and_survives_all_minus_inf():
 def test_systematic_linear_pass_equals_the_binary_search(num):
     # Systematic resampling counts positions in one linear pass; it must give the
     # indices of searchsorted at the positions (i + u) / N, bit for bit, including
-    # -inf weights, all -inf (uniform) and uniform weights.
+    # -inf weights, all -inf (uniform) and uniform weights, at the same CDF.
     search = jax.jit(
         lambda key, log_w: jnp.searchsorted(
-            jnp.cumsum(jnp.exp(opt.normalize(log_w))).at[-1].set(jnp.inf),
+            prefix_sum(jnp.exp(opt.normalize(log_w))).at[-1].set(jnp.inf),
             (jnp.arange(num, dtype=jnp.float32) + jax.random.uniform(key, ())) / num,
             side="right",
         ).astype(jnp.int32)
@@ -209,6 +210,21 @@ def test_systematic_linear_pass_equals_the_binary_search(num):
             np.asarray(jresample(key, log_w, "systematic", None)),
             np.asarray(search(key, log_w)),
         )
+
+
+@pytest.mark.parametrize("num", [1, 63, 64, 65, 1500, 4097])
+def test_prefix_sum_is_the_running_sum(num):
+    # Against NumPy's float64 running sum: within float32 rounding of the total for
+    # positive values, and exact for integer counts (the systematic pass's use).
+    x = jax.random.uniform(jax.random.key(num), (num,), jnp.float32)
+    got = np.asarray(jax.jit(prefix_sum)(x), np.float64)
+    want = np.cumsum(np.asarray(x, np.float64))
+    assert got.shape == (num,)
+    np.testing.assert_allclose(got, want, rtol=0, atol=4e-7 * want[-1] * 2)
+    counts = jax.random.randint(jax.random.key(1), (num,), 0, 5).astype(jnp.float32)
+    np.testing.assert_array_equal(
+        np.asarray(jax.jit(prefix_sum)(counts)), np.cumsum(np.asarray(counts))
+    )
 
 
 def test_take_rows_gathers_every_leaf():

@@ -205,28 +205,94 @@ def _counter_words(key: Key, size: int) -> tuple[Array, Array]:
     return threefry2x32(_key_words(key), (jnp.zeros((size,), jnp.uint32), low))
 
 
+def _unrolled(key: Key, shape: tuple[int, ...], dtype) -> bool:
+    """Whether the unrolled Threefry gives ``jax.random``'s numbers of this call."""
+    size = math.prod(shape)
+    return (
+        jnp.dtype(dtype) == jnp.float32
+        and 0 < size < 2**32
+        and _unrolled_threefry_key(key)
+    )
+
+
+def _threefry_unit(key: Key, shape: tuple[int, ...]) -> Array:
+    """``jax.random.uniform(key, shape)`` before its scaling: floats in [0, 1)."""
+    # The partitionable layout of jax.random.bits: element i has the 64-bit counter
+    # i, and its 32 bits are the XOR of the two outputs.
+    out0, out1 = _counter_words(key, math.prod(shape))
+    words = (out0 ^ out1).reshape(shape)
+    # 23 mantissa bits under the exponent of 1.0, minus 1.
+    mantissa = (words >> jnp.uint32(9)) | jnp.uint32(0x3F800000)
+    return jax.lax.bitcast_convert_type(mantissa, jnp.float32) - jnp.float32(1.0)
+
+
 @functools.partial(jax.jit, static_argnums=(1, 2))
 def _threefry_normal(key: Key, shape: tuple[int, ...], dtype) -> Array:
     """``jax.random.normal(key, shape, dtype)``, with the Threefry rounds unrolled."""
-    size = math.prod(shape)
-    if (
-        jnp.dtype(dtype) != jnp.float32
-        or not 0 < size < 2**32
-        or not _unrolled_threefry_key(key)
-    ):
+    if not _unrolled(key, shape, dtype):
         return jax.random.normal(key, shape, dtype)
-    # The partitionable layout of jax.random.bits: element i has the 64-bit counter
-    # i, and its 32 bits are the XOR of the two outputs.
-    out0, out1 = _counter_words(key, size)
-    words = (out0 ^ out1).reshape(shape)
-    # jax.random.uniform on [nextafter(-1, 0), 1): 23 mantissa bits, then the
-    # inverse error function (jax.random.normal).
+    # jax.random.uniform on [nextafter(-1, 0), 1), then the inverse error function
+    # (jax.random.normal).
     one = jnp.float32(1.0)
-    mantissa = (words >> jnp.uint32(9)) | jnp.uint32(0x3F800000)
-    floats = jax.lax.bitcast_convert_type(mantissa, jnp.float32) - one
     low_end = np.nextafter(np.float32(-1.0), np.float32(0.0))
+    floats = _threefry_unit(key, shape)
     u = jax.lax.max(jnp.float32(low_end), floats * (one - low_end) + low_end)
     return jnp.float32(math.sqrt(2.0)) * jax.lax.erf_inv(u)
+
+
+def uniform(
+    key: Key, shape: Sequence[int], dtype=jnp.float32, minval=0.0, maxval=1.0
+) -> Array:
+    """``jax.random.uniform(key, shape, dtype, minval, maxval)``, bit for bit.
+
+    For the keys :func:`normal` unrolls the Threefry rounds are written out, so
+    that XLA fuses them into the consumer of the numbers (on XLA CPU about twice
+    as fast as ``jax.random.uniform``'s loop); any other key, dtype or size goes
+    to :func:`jax.random.uniform` itself. ``minval`` and ``maxval`` broadcast
+    against ``shape`` as there.
+    """
+    shape = tuple(int(s) for s in shape)
+    return _uniform(key, shape, jnp.dtype(dtype), minval, maxval)
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _uniform(key: Key, shape: tuple[int, ...], dtype, minval, maxval) -> Array:
+    if not _unrolled(key, shape, dtype):
+        return jax.random.uniform(key, shape, dtype, minval, maxval)
+    minval = jax.lax.broadcast_to_rank(jnp.asarray(minval, dtype), len(shape))
+    maxval = jax.lax.broadcast_to_rank(jnp.asarray(maxval, dtype), len(shape))
+
+    def draw():
+        floats = _threefry_unit(key, shape)
+        return jax.lax.max(minval, floats * (maxval - minval) + minval)
+
+    # Computed once and stored: fused into each of several consumers (an inverse
+    # error function that XLA splits into its two branches, a comparison and a
+    # select), the 20 rounds would be recomputed by every one of them.
+    return _once(draw, _key_words(key)[0], jax.ShapeDtypeStruct(shape, dtype))
+
+
+def truncated_normal(
+    key: Key, lower: Array, upper: Array, shape: Sequence[int], dtype=jnp.float32
+) -> Array:
+    """``jax.random.truncated_normal(key, lower, upper, shape, dtype)``, bit for bit.
+
+    The inverse-CDF draw ``sqrt(2) erfinv(u)``, ``u`` uniform between
+    ``erf(lower / sqrt 2)`` and ``erf(upper / sqrt 2)`` (:func:`uniform`), clipped
+    to the open interval as there.
+    """
+    shape = tuple(int(s) for s in shape)
+    sqrt2 = np.array(np.sqrt(2), jnp.dtype(dtype))
+    lower = jnp.broadcast_to(jnp.asarray(lower, dtype), shape)
+    upper = jnp.broadcast_to(jnp.asarray(upper, dtype), shape)
+    u = uniform(
+        key, shape, dtype, jax.lax.erf(lower / sqrt2), jax.lax.erf(upper / sqrt2)
+    )
+    return jnp.clip(
+        sqrt2 * jax.lax.erf_inv(u),
+        jax.lax.nextafter(lower, jnp.asarray(np.inf, dtype)),
+        jax.lax.nextafter(upper, jnp.asarray(-np.inf, dtype)),
+    )
 
 
 def split(key: Key, num: int = 2) -> Key:
@@ -273,6 +339,24 @@ def _word_normals(word: Array, dtype) -> Array:
     top = (word >> jnp.uint32(8)).astype(jnp.int32).astype(dtype)
     u = (top + 0.5) * jnp.asarray(2.0**-23, dtype) - 1
     return jnp.asarray(math.sqrt(2.0), dtype) * jax.lax.erf_inv(u)
+
+
+def _once(fn, word: Array, like: jax.ShapeDtypeStruct) -> Array:
+    """``fn()`` computed in one trip of a loop whose trip count XLA cannot fold.
+
+    The loop makes XLA store the result: the fused, vectorised computation of
+    ``fn`` runs once in the loop body, and every consumer reads the stored array
+    (an optimization barrier does not do this on XLA CPU, which removes it before
+    fusion). ``word`` is any traced uint32 scalar (a key word).
+    """
+    trips = jnp.minimum(word, jnp.uint32(1)) | jnp.uint32(1)
+    init = (jnp.uint32(0), jnp.zeros(like.shape, like.dtype))
+    _, out = jax.lax.while_loop(
+        lambda carry: carry[0] < trips,
+        lambda carry: (carry[0] + jnp.uint32(1), fn()),
+        init,
+    )
+    return out
 
 
 # Jitted as jax.random's samplers are: called outside a jit (a planner's init), the

@@ -235,6 +235,42 @@ def _systematic_positions(index: Array, offset: Array, num: int) -> Array:
     return (index.astype(offset.dtype) + offset) / num
 
 
+#: Lengths from which :func:`prefix_sum` uses blocked matrix products.
+_BLOCKED_PREFIX_MIN = 64
+_BLOCKED_PREFIX_MAX = 1 << 16
+
+
+def prefix_sum(values: Array) -> Array:
+    """``jnp.cumsum(values)`` of a float vector ``[N]``, to within rounding.
+
+    For ``64 <= N <= 65536`` the vector is cut into ``B`` blocks of ``b ~ sqrt(N)``
+    and summed by two small products with triangular matrices of ones (within each
+    block, then the blocks' totals), at full float32 precision: about ``2 N^1.5``
+    multiply-adds in two matrix products, where XLA CPU lowers ``jnp.cumsum`` as an
+    associative scan of ``2 log2 N`` rounds of small kernels (three times slower at
+    N = 1500, docs/speed.md). The sums of non-negative values are added in another
+    order than ``jnp.cumsum``'s, so they may differ from it in the last bits;
+    integer-valued sums below 2**24 are exact either way.
+    """
+    num = values.shape[0]
+    if values.ndim != 1 or not _BLOCKED_PREFIX_MIN <= num <= _BLOCKED_PREFIX_MAX:
+        return jnp.cumsum(values, axis=0)
+    block = math.isqrt(num - 1) + 1
+    blocks = -(-num // block)
+    rows = jnp.pad(values, (0, blocks * block - num)).reshape(blocks, block)
+    dtype = values.dtype
+    highest = jax.lax.Precision.HIGHEST
+    within = jnp.matmul(
+        rows, jnp.triu(jnp.ones((block, block), dtype)), precision=highest
+    )
+    before = jnp.matmul(
+        jnp.tril(jnp.ones((blocks, blocks), dtype), -1),
+        within[:, -1],
+        precision=highest,
+    )
+    return (within + before[:, None]).reshape(-1)[:num]
+
+
 def _systematic_counts(cdf: Array, offset: Array, num: int) -> Array:
     """``searchsorted(cdf, (arange(num) + offset) / num, side="right")`` in O(N).
 
@@ -253,8 +289,9 @@ def _systematic_counts(cdf: Array, offset: Array, num: int) -> Array:
     for _ in range(2):
         above = _systematic_positions(j, offset, num) < cdf
         j = jnp.where((j < last) & above, j + 1, j)
-    counts = jnp.zeros((num + 1,), jnp.int32).at[j].add(1)
-    return jnp.cumsum(counts[:num]).astype(jnp.int32)
+    counts = jnp.zeros((num + 1,), jnp.float32).at[j].add(1.0)
+    # Integers below 2**24: the float32 running sum is exact.
+    return jnp.round(prefix_sum(counts[:num])).astype(jnp.int32)
 
 
 def resample_with(
@@ -273,7 +310,7 @@ def resample_with(
         ``[num]`` int32 indices into ``log_weights`` (``num = N`` for systematic).
     """
     log_weights = opt.normalize(log_weights)
-    cdf = jnp.cumsum(jnp.exp(log_weights))
+    cdf = prefix_sum(jnp.exp(log_weights))
     # Rounding can leave cdf[-1] a little below 1; pin it so that no index falls off
     # the end.
     cdf = cdf.at[-1].set(jnp.inf)

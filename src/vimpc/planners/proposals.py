@@ -37,6 +37,7 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.special import ndtr
 
+from vimpc import noise as base_noise
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
 
 
@@ -176,10 +177,10 @@ def _gaussian_sample(
     if truncate:
         lower = jnp.broadcast_to((CONTROL_LOW - mean) / std, shape)
         upper = jnp.broadcast_to((CONTROL_HIGH - mean) / std, shape)
-        z = jax.random.truncated_normal(key, lower, upper, shape, dtype)
+        z = base_noise.truncated_normal(key, lower, upper, shape, dtype)
         actions = jnp.clip(rows + std * z, CONTROL_LOW, CONTROL_HIGH)
         return actions, _truncated_log_prob(actions, mean, std)
-    actions = rows + std * jax.random.normal(key, shape, dtype)
+    actions = rows + std * base_noise.normal(key, shape, dtype, generator="threefry")
     return actions, _normal_log_prob(actions, mean, std)
 
 
@@ -228,7 +229,7 @@ def _gaussian_mixture_sample(
     """
     num_components = len(params)
     nu = params[0][0].shape[-1]
-    u = jax.random.uniform(key_pick, (num,), dtype)
+    u = base_noise.uniform(key_pick, (num,), dtype)
     cdf = jnp.cumsum(jnp.exp(log_mix.astype(dtype)))
     pick = jnp.zeros((num,), jnp.int32)
     for k in range(num_components - 1):
@@ -238,7 +239,8 @@ def _gaussian_mixture_sample(
     mean = _select_rows(pick, means)
     std = _select_rows(pick, stds)
     if not truncate:
-        return mean + std * jax.random.normal(key_draw, (num, nu), dtype)
+        noise = base_noise.normal(key_draw, (num, nu), dtype, generator="threefry")
+        return mean + std * noise
     sqrt2 = math.sqrt(2.0)
     lowers = [(CONTROL_LOW - m) / sd for m, sd in zip(means, stds, strict=True)]
     uppers = [(CONTROL_HIGH - m) / sd for m, sd in zip(means, stds, strict=True)]
@@ -248,7 +250,7 @@ def _gaussian_mixture_sample(
     inf = jnp.asarray(jnp.inf, dtype)
     lower = _select_rows(pick, [jnp.nextafter(lo, inf) for lo in lowers])
     upper = _select_rows(pick, [jnp.nextafter(hi, -inf) for hi in uppers])
-    u = jax.random.uniform(key_draw, (num, nu), dtype, minval=erf_low, maxval=erf_high)
+    u = base_noise.uniform(key_draw, (num, nu), dtype, erf_low, erf_high)
     z = jnp.clip(sqrt2 * jax.lax.erf_inv(u), lower, upper)
     return jnp.clip(mean + std * z, CONTROL_LOW, CONTROL_HIGH)
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import jax
 import jax.numpy as jnp
 
 from vimpc import noise as base_noise
@@ -50,6 +51,10 @@ class PlanarNav(Planar):
         w_pos, w_vel, w_ctrl: weights of eq. (92).
         w_pos_terminal, w_vel_terminal: weights of eq. (93).
         collision_cost: cost per step spent in collision (0 in the paper).
+        random_start: draw each episode's start position uniformly over the
+            free part of ``bounds`` (at rest) instead of ``start``: exploring
+            starts for training a value on the whole map (SMCP's SAC); planners
+            are evaluated from ``start``.
         obstacles: ``(cx, cy, r)``: a square of half-side ``r`` (or a circle of
             radius ``r`` with ``obstacle_shape="circle"``).
         obstacle_shape: ``"square"`` (the reference map) or ``"circle"``.
@@ -80,6 +85,7 @@ class PlanarNav(Planar):
     w_pos_terminal: float = 1000.0
     w_vel_terminal: float = 0.1
     collision_cost: float = 0.0
+    random_start: bool = False
 
     def __post_init__(self):
         if self.obstacle_shape not in ("square", "circle"):
@@ -89,9 +95,17 @@ class PlanarNav(Planar):
             )
 
     def initial_state(self, key: Key) -> Array:
-        """At rest at ``start``."""
-        del key
-        return jnp.array([*self.start, 0.0, 0.0], jnp.float32)
+        """At rest at ``start`` (or, with ``random_start``, at a free position)."""
+        fixed = jnp.array([*self.start, 0.0, 0.0], jnp.float32)
+        if not self.random_start:
+            return fixed
+        lo, hi = self.bounds
+        # 32 candidates, the first outside every obstacle (obstacles and walls
+        # cover under 30 % of the box, so all 32 inside has chance < 1e-16).
+        candidates = jax.random.uniform(key, (32, 2), jnp.float32, lo, hi)
+        free = ~self.in_collision(candidates)
+        position = candidates[jnp.argmax(free)]
+        return jnp.where(jnp.any(free), fixed.at[:2].set(position), fixed)
 
     def in_collision(self, position: Array) -> Array:
         """Whether ``position[..., 2]`` lies inside an obstacle (bool ``[...]``)."""
