@@ -220,7 +220,7 @@ def _threefry_unit(key: Key, shape: tuple[int, ...]) -> Array:
     # The partitionable layout of jax.random.bits: element i has the 64-bit counter
     # i, and its 32 bits are the XOR of the two outputs.
     out0, out1 = _counter_words(key, math.prod(shape))
-    words = (out0 ^ out1).reshape(shape)
+    words = out0 ^ out1
     # 23 mantissa bits under the exponent of 1.0, minus 1.
     mantissa = (words >> jnp.uint32(9)) | jnp.uint32(0x3F800000)
     return jax.lax.bitcast_convert_type(mantissa, jnp.float32) - jnp.float32(1.0)
@@ -235,9 +235,16 @@ def _threefry_normal(key: Key, shape: tuple[int, ...], dtype) -> Array:
     # (jax.random.normal).
     one = jnp.float32(1.0)
     low_end = np.nextafter(np.float32(-1.0), np.float32(0.0))
-    floats = _threefry_unit(key, shape)
-    u = jax.lax.max(jnp.float32(low_end), floats * (one - low_end) + low_end)
-    return jnp.float32(math.sqrt(2.0)) * jax.lax.erf_inv(u)
+    # Element-wise on the flat vector, reshaped last: XLA CPU vectorises a fused
+    # loop along the minor axis, which for [N, H, 2] has 2 elements (up to 4x
+    # slower, docs/speed.md).
+    def draw():
+        floats = _threefry_unit(key, shape)
+        u = jax.lax.max(jnp.float32(low_end), floats * (one - low_end) + low_end)
+        return jnp.float32(math.sqrt(2.0)) * jax.lax.erf_inv(u)
+
+    flat = jax.ShapeDtypeStruct((math.prod(shape),), jnp.float32)
+    return _once(draw, _key_words(key)[0], flat).reshape(shape)
 
 
 def uniform(
@@ -259,12 +266,13 @@ def uniform(
 def _uniform(key: Key, shape: tuple[int, ...], dtype, minval, maxval) -> Array:
     if not _unrolled(key, shape, dtype):
         return jax.random.uniform(key, shape, dtype, minval, maxval)
-    minval = jax.lax.broadcast_to_rank(jnp.asarray(minval, dtype), len(shape))
-    maxval = jax.lax.broadcast_to_rank(jnp.asarray(maxval, dtype), len(shape))
+    # Flat, as in _threefry_normal; the range is broadcast to the shape, then flat.
+    minval = jnp.broadcast_to(jnp.asarray(minval, dtype), shape).reshape(-1)
+    maxval = jnp.broadcast_to(jnp.asarray(maxval, dtype), shape).reshape(-1)
 
     def draw():
         floats = _threefry_unit(key, shape)
-        return jax.lax.max(minval, floats * (maxval - minval) + minval)
+        return jax.lax.max(minval, floats * (maxval - minval) + minval).reshape(shape)
 
     # Computed once and stored: fused into each of several consumers (an inverse
     # error function that XLA splits into its two branches, a comparison and a
