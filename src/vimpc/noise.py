@@ -7,9 +7,12 @@ with one of two generators:
 * ``"threefry"`` (the default): the numbers of :func:`jax.random.normal`, bit for
   bit: JAX's Threefry-2x32 (20 rounds; Salmon et al., below) with the
   inverse-error-function transform. On the CPU JAX lowers Threefry as a loop of five
-  trips over the whole array, which XLA cannot fuse with what follows; here the 20
-  rounds are written out in ``jax.numpy`` (:func:`threefry2x32`), so the bits, the
-  transform and the planner's use of the noise fuse into one pass (docs/speed.md).
+  trips over the whole array; here the 20 rounds are written out in ``jax.numpy``
+  (:func:`threefry2x32`), so that the bits and the transform fuse into one
+  vectorised pass over the flat array, stored once and then reshaped (fused into
+  its consumers instead, XLA CPU recomputed it for each of them and vectorised it
+  along a 2-wide minor axis; docs/speed.md). :func:`uniform` and
+  :func:`truncated_normal` give :mod:`jax.random`'s numbers the same way.
   Where this path does not apply (a key of another PRNG implementation, a dtype
   other than float32, ``jax_threefry_partitionable`` off, 2**32 numbers or more)
   :func:`jax.random.normal` itself is called.
