@@ -208,6 +208,32 @@ def _counter_words(key: Key, size: int) -> tuple[Array, Array]:
     return threefry2x32(_key_words(key), (jnp.zeros((size,), jnp.uint32), low))
 
 
+def _once(fn, word: Array, like):
+    """``fn()`` computed in one trip of a loop whose trip count XLA cannot fold.
+
+    The loop makes XLA store the result: the fused, vectorised computation of
+    ``fn`` runs once in the loop body, and every consumer reads the stored arrays.
+    Fused into its consumers instead, XLA CPU recomputes it for each of them,
+    element by element (50-100x slower for Philox's four words, docs/speed.md); an
+    optimization barrier does not help there, the CPU pipeline removes it before
+    fusion.
+
+    Args:
+        fn: ``() -> pytree`` of arrays.
+        word: any traced uint32 scalar (a key word), so that the trip count is
+            not a constant.
+        like: the pytree of :class:`jax.ShapeDtypeStruct` that ``fn`` returns.
+    """
+    trips = jnp.minimum(word, jnp.uint32(1)) | jnp.uint32(1)
+    zeros = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), like)
+    _, out = jax.lax.while_loop(
+        lambda carry: carry[0] < trips,
+        lambda carry: (carry[0] + jnp.uint32(1), fn()),
+        (jnp.uint32(0), zeros),
+    )
+    return out
+
+
 def _unrolled(key: Key, shape: tuple[int, ...], dtype) -> bool:
     """Whether the unrolled Threefry gives ``jax.random``'s numbers of this call."""
     size = math.prod(shape)
@@ -238,6 +264,7 @@ def _threefry_normal(key: Key, shape: tuple[int, ...], dtype) -> Array:
     # (jax.random.normal).
     one = jnp.float32(1.0)
     low_end = np.nextafter(np.float32(-1.0), np.float32(0.0))
+
     # Element-wise on the flat vector, reshaped last: XLA CPU vectorises a fused
     # loop along the minor axis, which for [N, H, 2] has 2 elements (up to 4x
     # slower, docs/speed.md).
@@ -352,24 +379,6 @@ def _word_normals(word: Array, dtype) -> Array:
     return jnp.asarray(math.sqrt(2.0), dtype) * jax.lax.erf_inv(u)
 
 
-def _once(fn, word: Array, like: jax.ShapeDtypeStruct) -> Array:
-    """``fn()`` computed in one trip of a loop whose trip count XLA cannot fold.
-
-    The loop makes XLA store the result: the fused, vectorised computation of
-    ``fn`` runs once in the loop body, and every consumer reads the stored array
-    (an optimization barrier does not do this on XLA CPU, which removes it before
-    fusion). ``word`` is any traced uint32 scalar (a key word).
-    """
-    trips = jnp.minimum(word, jnp.uint32(1)) | jnp.uint32(1)
-    init = (jnp.uint32(0), jnp.zeros(like.shape, like.dtype))
-    _, out = jax.lax.while_loop(
-        lambda carry: carry[0] < trips,
-        lambda carry: (carry[0] + jnp.uint32(1), fn()),
-        init,
-    )
-    return out
-
-
 # Jitted as jax.random's samplers are: called outside a jit (a planner's init), the
 # hundreds of element-wise operations would otherwise each be dispatched on their own.
 @functools.partial(jax.jit, static_argnums=(1, 2))
@@ -383,22 +392,14 @@ def _philox_normal(key: Key, shape: tuple[int, ...], dtype) -> Array:
     compute = jnp.float32 if jnp.finfo(dtype).bits < 32 else dtype
     k0, k1 = _key_words(key)
 
-    def body(carry):
-        count, _ = carry
+    def draw():
         block = jnp.arange(num_blocks, dtype=jnp.uint32)
         zero = jnp.zeros((), jnp.uint32)
         words = philox4x32((block, zero, zero, zero), (k0, k1))
-        return count + jnp.uint32(1), tuple(_word_normals(w, compute) for w in words)
+        return tuple(_word_normals(w, compute) for w in words)
 
-    # One trip of a loop whose trip count XLA cannot fold: the four words and their
-    # normals are then computed once, vectorised, in the loop body. Unrolled into the
-    # concatenation below, XLA CPU recomputes the whole block for each word, element by
-    # element (measured 50-100x slower, docs/speed.md).
-    trips = jnp.minimum(k0, jnp.uint32(1)) | jnp.uint32(1)
-    init = tuple(jnp.zeros((num_blocks,), compute) for _ in range(4))
-    _, outs = jax.lax.while_loop(
-        lambda carry: carry[0] < trips, body, (jnp.uint32(0), init)
-    )
+    like = (jax.ShapeDtypeStruct((num_blocks,), compute),) * 4
+    outs = _once(draw, k0, like)
     return jnp.concatenate(outs)[:size].reshape(shape).astype(dtype)
 
 
