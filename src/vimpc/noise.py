@@ -282,11 +282,11 @@ def uniform(
 ) -> Array:
     """``jax.random.uniform(key, shape, dtype, minval, maxval)``, bit for bit.
 
-    For the keys :func:`normal` unrolls the Threefry rounds are written out, so
-    that XLA fuses them into the consumer of the numbers (on XLA CPU about twice
-    as fast as ``jax.random.uniform``'s loop); any other key, dtype or size goes
-    to :func:`jax.random.uniform` itself. ``minval`` and ``maxval`` broadcast
-    against ``shape`` as there.
+    For the keys :func:`normal` unrolls the Threefry rounds are written out and
+    computed in one vectorised pass, stored once (on XLA CPU about twice as fast
+    as ``jax.random.uniform``'s loop); any other key, dtype or size goes to
+    :func:`jax.random.uniform` itself. ``minval`` and ``maxval`` broadcast against
+    ``shape`` as there.
     """
     shape = tuple(int(s) for s in shape)
     return _uniform(key, shape, jnp.dtype(dtype), minval, maxval)
@@ -302,12 +302,13 @@ def _uniform(key: Key, shape: tuple[int, ...], dtype, minval, maxval) -> Array:
 
     def draw():
         floats = _threefry_unit(key, shape)
-        return jax.lax.max(minval, floats * (maxval - minval) + minval).reshape(shape)
+        return jax.lax.max(minval, floats * (maxval - minval) + minval)
 
     # Computed once and stored: fused into each of several consumers (an inverse
     # error function that XLA splits into its two branches, a comparison and a
     # select), the 20 rounds would be recomputed by every one of them.
-    return _once(draw, _key_words(key)[0], jax.ShapeDtypeStruct(shape, dtype))
+    flat = jax.ShapeDtypeStruct((math.prod(shape),), dtype)
+    return _once(draw, _key_words(key)[0], flat).reshape(shape)
 
 
 def truncated_normal(

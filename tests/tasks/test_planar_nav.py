@@ -32,6 +32,27 @@ def test_table2_parameters():
     assert bool(jnp.any(task.in_collision(line)))
 
 
+def test_random_start_draws_free_positions_at_rest():
+    # Exploring starts: at rest, inside the box, outside every obstacle (and the
+    # walls of the walled map), a function of the key; the default is the start.
+    keys = jax.random.split(jax.random.key(0), 2000)
+    for fields in ({}, {"wall": 10.8}):
+        task = make_task("planar_nav", random_start=True, **fields)
+        states = np.asarray(jax.jit(jax.vmap(task.initial_state))(keys))
+        lo, hi = task.bounds
+        assert states.shape == (2000, 4) and np.all(states[:, 2:] == 0.0)
+        assert np.all((states[:, :2] >= lo) & (states[:, :2] <= hi))
+        assert not np.any(np.asarray(task.in_collision(jnp.asarray(states[:, :2]))))
+        # Spread over the whole map: every quadrant gets about a quarter.
+        quadrant = (states[:, 0] > 0).astype(int) * 2 + (states[:, 1] > 0)
+        assert np.all(np.abs(np.bincount(quadrant, minlength=4) / 2000 - 0.25) < 0.05)
+        np.testing.assert_array_equal(
+            np.asarray(task.initial_state(keys[3])), states[3]
+        )
+    fixed = make_task("planar_nav").initial_state(keys[0])
+    np.testing.assert_array_equal(np.asarray(fixed), [-9.0, -9.0, 0.0, 0.0])
+
+
 def test_free_motion_is_explicit_euler():
     task = make_task("planar_nav", noise_var=0.0)
     state = jnp.array([-9.0, -9.0, 1.0, -2.0])
