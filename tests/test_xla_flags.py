@@ -21,10 +21,19 @@ def test_added_when_absent_and_kept_with_other_flags():
     assert _xla_flags.apply(env)
     assert env["XLA_FLAGS"].split() == [
         "--xla_force_host_platform_device_count=4",
-        _xla_flags.FLAG,
+        _xla_flags.flag(),
     ]
     empty: dict[str, str] = {}
-    assert _xla_flags.apply(empty) and empty["XLA_FLAGS"] == _xla_flags.FLAG
+    assert _xla_flags.apply(empty) and empty["XLA_FLAGS"] == _xla_flags.flag()
+
+
+def test_the_dot_types_are_removed_only_where_the_jaxlib_names_them():
+    name = "--xla_cpu_experimental_ynn_fusion_type="
+    assert _xla_flags.flag_for(frozenset()) == name + "-reduce"
+    both = frozenset({"LIBRARY_FUSION_TYPE_DOT", "LIBRARY_FUSION_TYPE_INDIVIDUAL_DOT"})
+    assert _xla_flags.flag_for(both) == name + "-reduce,-dot,-individual_dot"
+    only = frozenset({"LIBRARY_FUSION_TYPE_DOT"})
+    assert _xla_flags.flag_for(only) == name + "-reduce,-dot"
 
 
 @pytest.mark.parametrize(
@@ -50,6 +59,9 @@ def test_import_vimpc_keeps_reductions_out_of_ynnpack():
         "x = jnp.ones((4096, 64, 2)); w = jnp.ones((4096,))\n"
         "f = jax.jit(lambda w, x: jnp.sum(w[:, None, None] * x, axis=0))\n"
         "print(f.lower(w, x).compile().as_text().count('__ynn_fusion'))\n"
+        "a = jnp.ones((5, 100, 200)); b = jnp.ones((5, 200, 200))\n"
+        "g = jax.jit(lambda a, b: jax.nn.silu(jnp.einsum('ebi,eio->ebo', a, b)))\n"
+        "print(g.lower(a, b).compile().as_text().count('__ynn_fusion'))\n"
     )
 
     def ynn_fusions(extra_env):
@@ -62,8 +74,12 @@ def test_import_vimpc_keeps_reductions_out_of_ynnpack():
             text=True,
             check=True,
         )
-        return int(out.stdout.strip().splitlines()[-1])
+        return [int(x) for x in out.stdout.strip().splitlines()[-2:]]
 
-    assert ynn_fusions({}) == 0
+    reduce, dot = ynn_fusions({})
+    assert reduce == 0
+    if "-dot" in _xla_flags.flag():
+        # The ensemble's batched products stay out of YNNPACK too.
+        assert dot == 0
     # The opt-out leaves XLA's default (YNNPACK reductions on this jaxlib's builds).
-    assert ynn_fusions({_xla_flags.ENV_VAR: "0"}) >= 0
+    assert min(ynn_fusions({_xla_flags.ENV_VAR: "0"})) >= 0
