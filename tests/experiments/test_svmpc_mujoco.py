@@ -99,10 +99,16 @@ def test_return_stats_and_welch_tests():
 
 @pytest.mark.slow
 def test_svmpc_arm_end_to_end(tmp_path):
+    goal = (0.6, -0.45, 0.15)
     result = svmpc_arm.run_arm(
-        out_dir=tmp_path, num_trials=2, episode_length=2, only=("svmpc", "mppi")
+        out_dir=tmp_path,
+        num_trials=2,
+        episode_length=2,
+        only=("svmpc", "mppi"),
+        task_fields={"goal": goal},
     )
     assert [row["label"] for row in result["rows"]] == ["svmpc", "mppi"]
+    assert result["task_fields"] == {"goal": goal}
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved["rows"][0]["trials"] == 2 and "mppi" in saved["rows"][0]["p_value_vs"]
     assert all(np.isfinite(row["terminal_cost"]) for row in saved["rows"])

@@ -214,6 +214,7 @@ def run_arm(
     num_trials: int | None = None,
     episode_length: int | None = None,
     only: tuple[str, ...] | None = None,
+    task_fields: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """``vimpc reproduce svmpc-arm``: fig. 3 of Lambert et al. (24 trials).
 
@@ -224,6 +225,8 @@ def run_arm(
         num_trials: override the trial count.
         episode_length: override the episode length.
         only: run just these row labels.
+        task_fields: ``arm7_reach`` fields, e.g. ``{"model_file": PATH}`` for
+            another obstacle layout or ``{"goal": (x, y, z)}``.
 
     Returns:
         ``{"rows": [...], "figures": [...]}``.
@@ -232,7 +235,7 @@ def run_arm(
     out_dir.mkdir(parents=True, exist_ok=True)
     trials = num_trials or (QUICK_TRIALS if quick else FULL_TRIALS)
     length = episode_length or (QUICK_LENGTH if quick else FULL_LENGTH)
-    task = make_task("arm7_reach", episode_length=length)
+    task = make_task("arm7_reach", episode_length=length, **(task_fields or {}))
     key = jax.random.key(seed)
     rows, trajectories = [], {}
     total_start = time.perf_counter()
@@ -273,6 +276,7 @@ def run_arm(
     result = {
         "name": "svmpc-arm",
         "quick": quick,
+        "task_fields": dict(task_fields or {}),
         "rows": rows,
         "figures": figures,
         "paper_note": PAPER_NOTE,
