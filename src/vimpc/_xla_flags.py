@@ -4,9 +4,10 @@ Recent XLA CPU builds hand reductions to YNNPACK (``__ynn_fusion``). For the sha
 sampling-based MPC those are many times slower than XLA's own loops: the sum over the
 4096 samples of an MPPI update took 9.3 ms instead of 0.57 ms, and the per-row cost
 sums of a rollout step were slower too (docs/speed.md; the same regression and
-workaround are reported upstream as jax-ml/jax#37465). YNNPACK's matrix products were slower too for the ensemble's
-batched ``[E, B, 200] x [E, 200, 200]`` products (PETS steps 1.1-1.5x slower in
-alternating runs, docs/speed.md). ``import vimpc`` therefore adds
+workaround are reported upstream as jax-ml/jax#37465). YNNPACK's matrix products
+were slower too for the ensemble's batched ``[E, B, 200] x [E, 200, 200]`` products
+(PETS steps 1.1-1.5x slower in alternating runs, docs/speed.md). ``import vimpc``
+therefore adds
 ``--xla_cpu_experimental_ynn_fusion_type=-reduce,-dot,-individual_dot`` to
 ``XLA_FLAGS`` (``-reduce`` alone where the jaxlib does not name the two dot fusion
 types) when

@@ -318,19 +318,22 @@ def truncated_normal(
 
     The inverse-CDF draw ``sqrt(2) erfinv(u)``, ``u`` uniform between
     ``erf(lower / sqrt 2)`` and ``erf(upper / sqrt 2)`` (:func:`uniform`), clipped
-    to the open interval as there.
+    to the open interval as there. ``lower`` and ``upper`` broadcast against
+    ``shape``; their ``erf`` and open bounds are computed at their own shape (e.g.
+    ``[nu]`` for ``[N, nu]`` draws) and then broadcast.
     """
     shape = tuple(int(s) for s in shape)
     sqrt2 = np.array(np.sqrt(2), jnp.dtype(dtype))
-    lower = jnp.broadcast_to(jnp.asarray(lower, dtype), shape)
-    upper = jnp.broadcast_to(jnp.asarray(upper, dtype), shape)
+    lower = jnp.asarray(lower, dtype)
+    upper = jnp.asarray(upper, dtype)
     u = uniform(
         key, shape, dtype, jax.lax.erf(lower / sqrt2), jax.lax.erf(upper / sqrt2)
     )
+    inf = jnp.asarray(np.inf, dtype)
     return jnp.clip(
         sqrt2 * jax.lax.erf_inv(u),
-        jax.lax.nextafter(lower, jnp.asarray(np.inf, dtype)),
-        jax.lax.nextafter(upper, jnp.asarray(-np.inf, dtype)),
+        jnp.broadcast_to(jax.lax.nextafter(lower, inf), shape),
+        jnp.broadcast_to(jax.lax.nextafter(upper, -inf), shape),
     )
 
 

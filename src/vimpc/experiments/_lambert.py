@@ -39,6 +39,28 @@ def tuned_planner(
     )
 
 
+def warm_planner(
+    task: Task, name: str, planner: Planner, overrides: Mapping[str, Any] | None = None
+) -> Planner:
+    """The planner of the first MPC step (table 3's warm start).
+
+    A planner tuned with ``warmstart_iterations`` (SV-MPC) warm-starts itself and is
+    returned as it is; any other gets, at the first step, as many iterations as
+    SV-MPC's tuning for ``task`` gives its warm start.
+
+    Args:
+        task: the task.
+        name: the planner's registry name.
+        planner: ``tuned_planner(task, name, overrides)``, the planner of the steps
+            after the first.
+        overrides: the settings ``planner`` was built with.
+    """
+    if "warmstart_iterations" in tuned_settings(task, name):
+        return planner
+    count = tuned_settings(task, "svmpc")["warmstart_iterations"]
+    return tuned_planner(task, name, {**(overrides or {}), "num_iterations": count})
+
+
 def scalar_settings(settings: Mapping[str, Any]) -> dict[str, Any]:
     """The settings a result file records: those with a number, string or None value.
 

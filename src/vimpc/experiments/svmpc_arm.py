@@ -43,6 +43,7 @@ from vimpc.experiments._lambert import (
     trial_fields,
     trial_progress,
     tuned_planner,
+    warm_planner,
 )
 from vimpc.io import write_json
 from vimpc.tasks import make_task
@@ -57,8 +58,6 @@ ROWS = (
     ("mppi", "mppi_fixed_cov", {}),
     ("cem", "cem", {}),
 )
-#: Iterations of the first MPC step of the planners without their own warm start.
-WARMSTART_ITERATIONS = 25
 #: Table 2: 24 trials of 150 steps.
 FULL_TRIALS, FULL_LENGTH = 24, 150
 #: ``--quick``: fewer trials (same settings and episodes otherwise).
@@ -244,11 +243,7 @@ def run_arm(
     progress.set_total(len(selected) * trials)
     for label, name, extra in selected:
         planner = tuned_planner(task, name, extra)
-        warm = planner
-        if name != "svmpc":
-            warm = tuned_planner(
-                task, name, {**extra, "num_iterations": WARMSTART_ITERATIONS}
-            )
+        warm = warm_planner(task, name, planner, extra)
         start = time.perf_counter()
         step_fn = trial_progress(label, trials, length)
         # Every row sees the same trial keys (common random numbers).

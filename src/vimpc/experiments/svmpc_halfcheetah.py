@@ -36,6 +36,7 @@ from vimpc.experiments._lambert import (
     trial_fields,
     trial_progress,
     tuned_planner,
+    warm_planner,
 )
 from vimpc.experiments.svmpc_arm import run_trials
 from vimpc.io import write_json
@@ -50,9 +51,6 @@ ROWS = (
     ("cem", "cem"),
 )
 BASELINES = ("mppi", "cem")
-#: Table 3: 20 iterations at the first step of MPPI and CEM (SV-MPC's own
-#: ``warmstart_iterations``).
-WARMSTART_ITERATIONS = 20
 #: Table 2: 16 trials of 300 steps.
 FULL_TRIALS, FULL_LENGTH = 16, 300
 #: ``--quick`` (this 2-core CPU): 6 trials of 100 steps; the sample counts and
@@ -132,9 +130,7 @@ def run_halfcheetah(
     progress.set_total(len(selected) * trials)
     for label, name in selected:
         planner = tuned_planner(task, name, {})
-        warm = planner
-        if not name.startswith("svmpc"):
-            warm = tuned_planner(task, name, {"num_iterations": WARMSTART_ITERATIONS})
+        warm = warm_planner(task, name, planner)
         start = time.perf_counter()
         step_fn = trial_progress(label, trials, length)
         episodes = run_trials(key, task, planner, warm, trials, length, step_fn)

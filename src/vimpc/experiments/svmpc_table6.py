@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vimpc import control, progress, stats
-from vimpc.experiments._lambert import scalar_settings, tuned_planner
+from vimpc.experiments._lambert import scalar_settings, tuned_planner, warm_planner
 from vimpc.io import write_json
 from vimpc.tasks import make_task
 from vimpc.tuning import tuned_settings
@@ -48,8 +48,6 @@ PAPER_TABLE6 = {
     "mppi": {"success_rate": 0.64, "mean_cost": None},
     "cem": {"success_rate": 0.64, "mean_cost": 25.4e3},
 }
-#: Iterations of the first MPC step of the planners without their own warm start.
-WARMSTART_ITERATIONS = 30
 
 
 def episode_cost_lower_bound(task) -> float:
@@ -277,10 +275,7 @@ def run_table6(
         # SV-MPC warm-starts inside the planner (warmstart_iterations); its first
         # step is planned apart all the same, so that step 0 of every row is
         # compiled on its own.
-        warm = planner
-        if name != "svmpc":
-            warm_settings = {**settings, "num_iterations": WARMSTART_ITERATIONS}
-            warm = tuned_planner(task, name, warm_settings)
+        warm = warm_planner(task, name, planner, settings)
         start = time.perf_counter()
         # Every row sees the same trial keys (common random numbers).
         runs = [

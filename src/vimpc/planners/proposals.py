@@ -175,8 +175,8 @@ def _gaussian_sample(
     shape = (num, mean.shape[-1])
     rows = jnp.broadcast_to(mean, shape)
     if truncate:
-        lower = jnp.broadcast_to((CONTROL_LOW - mean) / std, shape)
-        upper = jnp.broadcast_to((CONTROL_HIGH - mean) / std, shape)
+        lower = (CONTROL_LOW - mean) / std
+        upper = (CONTROL_HIGH - mean) / std
         z = base_noise.truncated_normal(key, lower, upper, shape, dtype)
         actions = jnp.clip(rows + std * z, CONTROL_LOW, CONTROL_HIGH)
         return actions, _truncated_log_prob(actions, mean, std)
