@@ -39,7 +39,7 @@ def tuned_planner(
     )
 
 
-def warm_planner(
+def first_step_planner(
     task: Task, name: str, planner: Planner, overrides: Mapping[str, Any] | None = None
 ) -> Planner:
     """The planner of the first MPC step (table 3's warm start).

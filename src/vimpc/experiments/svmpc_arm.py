@@ -39,11 +39,11 @@ import numpy as np
 
 from vimpc import control, progress, stats
 from vimpc.experiments._lambert import (
+    first_step_planner,
     scalar_settings,
     trial_fields,
     trial_progress,
     tuned_planner,
-    warm_planner,
 )
 from vimpc.io import write_json
 from vimpc.tasks import make_task
@@ -243,7 +243,7 @@ def run_arm(
     progress.set_total(len(selected) * trials)
     for label, name, extra in selected:
         planner = tuned_planner(task, name, extra)
-        warm = warm_planner(task, name, planner, extra)
+        warm = first_step_planner(task, name, planner, extra)
         start = time.perf_counter()
         step_fn = trial_progress(label, trials, length)
         # Every row sees the same trial keys (common random numbers).

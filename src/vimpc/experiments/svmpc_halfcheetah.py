@@ -32,11 +32,11 @@ import numpy as np
 
 from vimpc import progress, stats
 from vimpc.experiments._lambert import (
+    first_step_planner,
     scalar_settings,
     trial_fields,
     trial_progress,
     tuned_planner,
-    warm_planner,
 )
 from vimpc.experiments.svmpc_arm import run_trials
 from vimpc.io import write_json
@@ -130,7 +130,7 @@ def run_halfcheetah(
     progress.set_total(len(selected) * trials)
     for label, name in selected:
         planner = tuned_planner(task, name, {})
-        warm = warm_planner(task, name, planner)
+        warm = first_step_planner(task, name, planner)
         start = time.perf_counter()
         step_fn = trial_progress(label, trials, length)
         episodes = run_trials(key, task, planner, warm, trials, length, step_fn)

@@ -32,7 +32,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from vimpc import control, progress, stats
-from vimpc.experiments._lambert import scalar_settings, tuned_planner, warm_planner
+from vimpc.experiments._lambert import (
+    first_step_planner,
+    scalar_settings,
+    tuned_planner,
+)
 from vimpc.io import write_json
 from vimpc.tasks import make_task
 from vimpc.tuning import tuned_settings
@@ -275,7 +279,7 @@ def run_table6(
         # SV-MPC warm-starts inside the planner (warmstart_iterations); its first
         # step is planned apart all the same, so that step 0 of every row is
         # compiled on its own.
-        warm = warm_planner(task, name, planner, settings)
+        warm = first_step_planner(task, name, planner, settings)
         start = time.perf_counter()
         # Every row sees the same trial keys (common random numbers).
         runs = [
