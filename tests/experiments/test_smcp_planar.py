@@ -35,7 +35,7 @@ def test_row_counts_successes_crashes_and_costs():
             [[-9, -9], [9, 0], [9.5, 9]],
         ]
     )
-    row = smcp_planar._row("x", result, task)
+    row = smcp_planar.episode_row("x", result, task)
     assert (row["successes"], row["trials"]) == (2, 4)
     assert row["success_rate"] == 0.5 and row["crash_rate"] == 0.25
     assert row["success_ci95"] == list(stats.wilson_interval(2, 4))

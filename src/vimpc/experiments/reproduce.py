@@ -30,6 +30,7 @@ REPRODUCTIONS: dict[str, str] = {
     "smcp-toy": "vimpc.experiments.smcp_toy:run",
     "smcp-mujoco": "vimpc.experiments.smcp_mujoco:run",
     "smcp-planar": "vimpc.experiments.smcp_planar:run",
+    "smcp-planar-value": "vimpc.experiments.smcp_planar_value:run",
 }
 
 

@@ -106,7 +106,8 @@ def train_sac(budget: Budget, out: pathlib.Path, seed: int) -> None:
     )
 
 
-def _row(label: str, result: control.EpisodeResult, task: Any) -> dict[str, Any]:
+def episode_row(label: str, result: control.EpisodeResult, task: Any) -> dict[str, Any]:
+    """One row of closed-loop ``planar_nav`` episodes (the metrics of the docstring)."""
     success = np.asarray(result.success, bool)
     crashed = np.asarray(jax.vmap(task.crashed)(result.states), bool)
     costs = np.asarray(result.costs, np.float64).sum(axis=1)
@@ -190,7 +191,7 @@ def run(*, quick: bool, out_dir: pathlib.Path, seed: int) -> dict[str, Any]:
         result = control.run_episodes(
             key, controller, num_episodes=budget.episodes, model=model
         )
-        rows.append(_row(label, result, task))
+        rows.append(episode_row(label, result, task))
         progress.advance()
     base = rows[0]
     for row in rows[2:]:
