@@ -32,7 +32,6 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from vimpc import control, progress, stats
 from vimpc.experiments.provenance import package_commit
@@ -158,7 +157,7 @@ def _probe(task: Any, net: vi.CostToGo) -> dict[str, float]:
         "centre": (0.0, 0.0, 0.0, 0.0),
     }
     values = vi.grid_values(net, list(points.values()))
-    return {name: float(v) for name, v in zip(points, values)}
+    return {name: float(v) for name, v in zip(points, values, strict=True)}
 
 
 def run(*, quick: bool, out_dir: pathlib.Path, seed: int) -> dict[str, Any]:
