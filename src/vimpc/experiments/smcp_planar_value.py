@@ -12,7 +12,8 @@ the shifted plan). Rows, over the same closed-loop episodes (keys):
 
 * ``smc-sir-v0``: SMC-SIR with ``V = 0`` and its tuned settings
   (``TUNING["planar_nav"]["smc_sir"]``: 256 particles, horizon 64, T 1);
-* ``smc-sir-learned-value``: the same planner with the learned value;
+* ``smc-sir-v0-same-temperature``: the same at the learned-value rows' ``T``;
+* ``smc-sir-learned-value``: SMC-SIR with the learned value at ``T``;
 * ``smc-sis-learned-value``: SMC-SIS (no resampling) with it.
 
 Rows carry what ``smcp-planar``'s do (``success_rate`` with its Wilson interval,
@@ -43,7 +44,12 @@ from vimpc.tasks import make_task
 from vimpc.tuning import tuned_settings
 
 TASK = "planar_nav"
-ROWS = ("smc-sir-v0", "smc-sir-learned-value", "smc-sis-learned-value")
+ROWS = (
+    "smc-sir-v0",
+    "smc-sir-v0-same-temperature",
+    "smc-sir-learned-value",
+    "smc-sis-learned-value",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,18 +66,18 @@ class Budget:
             uniform factor in [0, 1] (more slow states), or zero for a fraction
             ``at_rest``.
         at_rest: see ``max_speed``.
-        temperature: the SMC temperature ``T`` (the value is ``-J / T``).
+        temperature: the SMC temperature ``T`` of the learned-value rows (the value
+            is ``-J / T``); at T = 1 the resampling keeps almost only the best
+            particle of each depth, and the value's errors steer it (docs/smcp.md).
         task_overrides: task fields for the value and every row.
     """
 
     episodes: int
-    value: vi.ValueIterationConfig = vi.ValueIterationConfig(
-        discount=0.995, steps=40000
-    )
+    value: vi.ValueIterationConfig = vi.ValueIterationConfig()
     position_range: float = 15.0
     max_speed: float = 15.0
     at_rest: float = 0.3
-    temperature: float = 1.0
+    temperature: float = 100.0
     task_overrides: tuple[tuple[str, Any], ...] = (("collision_cost", 2000.0),)
 
     def value_settings(self) -> dict[str, Any]:
@@ -188,14 +194,16 @@ def run(*, quick: bool, out_dir: pathlib.Path, seed: int) -> dict[str, Any]:
             horizon=horizon,
             action_dim=task.action_dim,
             defaults=tuned,
-            overrides={"temperature": budget.temperature, **overrides},
+            overrides=overrides,
         )
         return control.make_controller(planner, task)
 
+    same = {"temperature": budget.temperature}
     controllers = {
         "smc-sir-v0": controller("smc_sir"),
-        "smc-sir-learned-value": controller("smc_sir", value=value),
-        "smc-sis-learned-value": controller("smc_sis", value=value),
+        "smc-sir-v0-same-temperature": controller("smc_sir", **same),
+        "smc-sir-learned-value": controller("smc_sir", value=value, **same),
+        "smc-sis-learned-value": controller("smc_sis", value=value, **same),
     }
     key = jax.random.key(seed + 1)  # the same episodes (keys) for every row
     rows = []
