@@ -112,6 +112,11 @@ def test_sampled_actions(key):
         np.asarray(vi.sample_actions(key, 4000, 2, 0.02))[1:], axis=1
     )
     assert norms.min() < 0.01 and norms.max() > 1.0
+    # uniform=True: the box's uniform prior, variance 1/3 per coordinate (4000
+    # draws: standard error of the variance about 0.003, 5 sigma 0.015).
+    uniform = np.asarray(vi.sample_actions(key, 4000, 2, 0.02, uniform=True))
+    assert np.all(np.abs(uniform) <= 1.0) and np.any(uniform[0] != 0.0)
+    np.testing.assert_allclose(uniform.var(axis=0), 1.0 / 3.0, atol=0.015)
 
 
 @pytest.mark.parametrize(

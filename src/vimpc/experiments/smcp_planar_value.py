@@ -73,7 +73,9 @@ class Budget:
     """
 
     episodes: int
-    value: vi.ValueIterationConfig = vi.ValueIterationConfig()
+    # The soft minimum at the planners' T: the soft value of the tempered cost that
+    # eq. (3.3) asks for.
+    value: vi.ValueIterationConfig = vi.ValueIterationConfig(soft_temperature=100.0)
     position_range: float = 15.0
     max_speed: float = 15.0
     at_rest: float = 0.3

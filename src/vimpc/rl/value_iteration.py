@@ -58,6 +58,8 @@ class ValueIterationConfig:
         hold: ``k``, model steps each sampled action is held for in one backup.
         num_actions: ``M``, actions per state and backup (the first is 0).
         min_action_std: the smallest spread of the sampled actions (normalised units).
+        uniform_actions: draw the backup actions uniformly over the control box
+            instead (the uniform action prior of the SMC weights, with no zero).
         soft_temperature: ``beta`` of the soft minimum (cost units).
         batch_size: states per gradient step.
         steps: gradient steps.
@@ -73,6 +75,7 @@ class ValueIterationConfig:
     hold: int = 8
     num_actions: int = 16
     min_action_std: float = 0.02
+    uniform_actions: bool = False
     soft_temperature: float = 1.0
     batch_size: int = 512
     steps: int = 30000
@@ -167,13 +170,22 @@ def init(
 
 
 def sample_actions(
-    key: Key, num_actions: int, action_dim: int, min_action_std: float
+    key: Key,
+    num_actions: int,
+    action_dim: int,
+    min_action_std: float,
+    uniform: bool = False,
 ) -> Array:
     """``[M, nu]`` backup actions: 0, then ``N(0, s^2 I)`` with log-uniform ``s``, clipped.
 
     Costs that charge the control (``0.2 ||50 u||^2`` on ``planar_nav``) make the
     cheap actions small; a log-uniform spread reaches both those and full thrust.
+    With ``uniform`` the actions are uniform over the control box instead.
     """
+    if uniform:
+        return jax.random.uniform(
+            key, (num_actions, action_dim), minval=CONTROL_LOW, maxval=CONTROL_HIGH
+        )
     key_spread, key_noise = jax.random.split(key)
     spread = jnp.exp(
         jax.random.uniform(
@@ -280,7 +292,11 @@ def fit(
         states = sample_states(key_states, config.batch_size)
         actions = jax.vmap(
             lambda k: sample_actions(
-                k, config.num_actions, task.action_dim, config.min_action_std
+                k,
+                config.num_actions,
+                task.action_dim,
+                config.min_action_std,
+                config.uniform_actions,
             )
         )(jax.random.split(key_actions, config.batch_size))
         targets = jax.vmap(
