@@ -130,6 +130,35 @@ def episode_row(label: str, result: control.EpisodeResult, task: Any) -> dict[st
     }
 
 
+def evaluate_rows(
+    key: Any,
+    controllers: dict[str, tuple[control.Controller, Any]],
+    task: Any,
+    episodes: int,
+    *,
+    compared: tuple[str, ...],
+) -> list[dict[str, Any]]:
+    """One :func:`episode_row` per ``label -> (controller, model)``, the same keys.
+
+    The rows named in ``compared`` get ``p_value_vs_smc_sir_v0``, the two-proportion
+    test of their successes against the first row's (``smc-sir-v0``).
+    """
+    rows = []
+    for label, (controller, model) in controllers.items():
+        result = control.run_episodes(
+            key, controller, num_episodes=episodes, model=model
+        )
+        rows.append(episode_row(label, result, task))
+        progress.advance()
+    base = rows[0]
+    for row in rows:
+        if row["label"] in compared:
+            row["p_value_vs_smc_sir_v0"] = stats.two_proportion_test(
+                row["successes"], row["trials"], base["successes"], base["trials"]
+            )
+    return rows
+
+
 def run(*, quick: bool, out_dir: pathlib.Path, seed: int) -> dict[str, Any]:
     """``vimpc reproduce smcp-planar``: rows :data:`ROWS`; see the module docstring.
 
@@ -185,19 +214,13 @@ def run(*, quick: bool, out_dir: pathlib.Path, seed: int) -> dict[str, Any]:
         "sac": (loaded.controller(deterministic=True), loaded.policy),
     }
     key = jax.random.key(seed + 1)  # the same episodes (keys) for every row
-    rows = []
-    for label in ROWS:
-        controller, model = controllers[label]
-        result = control.run_episodes(
-            key, controller, num_episodes=budget.episodes, model=model
-        )
-        rows.append(episode_row(label, result, task))
-        progress.advance()
-    base = rows[0]
-    for row in rows[2:]:
-        row["p_value_vs_smc_sir_v0"] = stats.two_proportion_test(
-            row["successes"], row["trials"], base["successes"], base["trials"]
-        )
+    rows = evaluate_rows(
+        key,
+        {label: controllers[label] for label in ROWS},
+        task,
+        budget.episodes,
+        compared=ROWS[2:],
+    )
     metrics = loaded.metrics
     sac_returns = (
         metrics["eval_return"][metrics["kind"] == "sac"]

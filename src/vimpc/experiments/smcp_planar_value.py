@@ -34,9 +34,9 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from vimpc import control, progress, stats
+from vimpc import control, progress
 from vimpc.experiments.provenance import package_commit
-from vimpc.experiments.smcp_planar import episode_row
+from vimpc.experiments.smcp_planar import evaluate_rows
 from vimpc.io import write_json
 from vimpc.planners import build_planner
 from vimpc.rl import value_iteration as vi
@@ -208,18 +208,13 @@ def run(*, quick: bool, out_dir: pathlib.Path, seed: int) -> dict[str, Any]:
         "smc-sis-learned-value": controller("smc_sis", value=value, **same),
     }
     key = jax.random.key(seed + 1)  # the same episodes (keys) for every row
-    rows = []
-    for label in ROWS:
-        result = control.run_episodes(
-            key, controllers[label], num_episodes=budget.episodes
-        )
-        rows.append(episode_row(label, result, task))
-        progress.advance()
-    base = rows[0]
-    for row in rows[1:]:
-        row["p_value_vs_smc_sir_v0"] = stats.two_proportion_test(
-            row["successes"], row["trials"], base["successes"], base["trials"]
-        )
+    rows = evaluate_rows(
+        key,
+        {label: (controllers[label], None) for label in ROWS},
+        task,
+        budget.episodes,
+        compared=ROWS[1:],
+    )
     settings = {
         "task": TASK,
         **budget.value_settings(),

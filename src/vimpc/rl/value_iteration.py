@@ -35,6 +35,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import pathlib
 import time
 from collections.abc import Callable
 from typing import Any
@@ -359,6 +361,8 @@ def smc_value(cost_to_go: CostToGo, temperature: float) -> FunctionValue:
 
 
 class _NegatedScaled(eqx.Module):
+    """``-J(s) * scale`` of one state (the SMC value of :func:`smc_value`)."""
+
     cost_to_go: CostToGo
     scale: Array
 
@@ -368,9 +372,6 @@ class _NegatedScaled(eqx.Module):
 
 def save(path: Any, cost_to_go: CostToGo) -> None:
     """Write the network's arrays to ``path`` atomically (equinox serialisation)."""
-    import os
-    import pathlib
-
     path = pathlib.Path(path)
     tmp = path.with_name(path.name + ".tmp")
     eqx.tree_serialise_leaves(tmp, cost_to_go)
