@@ -15,7 +15,7 @@ def test_registered():
 
 def test_the_sampler_covers_the_map_and_its_margin(key):
     budget = smcp_planar_value.FULL
-    states = np.asarray(smcp_planar_value.planar_state_sampler(budget, 4)(key, 20000))
+    states = np.asarray(smcp_planar_value.planar_state_sampler(budget)(key, 20000))
     assert states.shape == (20000, 4)
     reach, speed = budget.position_range, budget.max_speed
     assert np.all(np.abs(states[:, :2]) <= reach) and np.all(

@@ -97,9 +97,8 @@ FULL = Budget(episodes=20)
 QUICK = Budget(episodes=8)
 
 
-def planar_state_sampler(budget: Budget, state_dim: int):
+def planar_state_sampler(budget: Budget):
     """``(key, B) -> states[B, 4]`` over the map and its margin (see :class:`Budget`)."""
-    del state_dim
 
     def sample(key, num):
         key_pos, key_vel, key_factor, key_rest = jax.random.split(key, 4)
@@ -143,7 +142,7 @@ def learned_value(
     net, history = vi.fit(
         jax.random.key(seed),
         task,
-        planar_state_sampler(budget, task.state_dim),
+        planar_state_sampler(budget),
         config=budget.value,
         state_scale=scale,
         flag_fn=flag_fn,

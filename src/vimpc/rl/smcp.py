@@ -394,14 +394,16 @@ class LearnedProblem(eqx.Module):
 
 
 class ScaledValue(eqx.Module):
-    """``V_psi(s) * scale``: SAC's value in the units of the SMC weights.
+    """``V(s) * scale``: a learned value in the units of the SMC weights.
 
     Attributes:
-        value: SAC's :class:`~vimpc.rl.sac.SoftValue`.
-        scale: ``[]`` float32, ``1 / (c T)``.
+        value: a module of one state, e.g. SAC's :class:`~vimpc.rl.sac.SoftValue`
+            or a :class:`~vimpc.rl.value_iteration.CostToGo`.
+        scale: ``[]`` float32, ``1 / (c T)`` for SAC's value, ``-1 / T`` for a
+            cost-to-go.
     """
 
-    value: sac.SoftValue
+    value: Callable[[Array], Array]
     scale: Array
 
     def __call__(self, state: Array) -> Array:

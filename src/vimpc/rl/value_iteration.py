@@ -35,8 +35,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
-import pathlib
 import time
 from collections.abc import Callable
 from typing import Any
@@ -47,7 +45,9 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from vimpc.io import atomic_path
 from vimpc.planners.proposals import FunctionValue
+from vimpc.rl.smcp import ScaledValue
 from vimpc.types import CONTROL_HIGH, CONTROL_LOW, Array, Key
 
 
@@ -355,27 +355,14 @@ def smc_value(cost_to_go: CostToGo, temperature: float) -> FunctionValue:
     """
     if not temperature > 0:
         raise ValueError(f"temperature must be > 0, got {temperature}")
-    return FunctionValue(
-        _NegatedScaled(cost_to_go, jnp.asarray(1.0 / temperature, jnp.float32))
-    )
-
-
-class _NegatedScaled(eqx.Module):
-    """``-J(s) * scale`` of one state (the SMC value of :func:`smc_value`)."""
-
-    cost_to_go: CostToGo
-    scale: Array
-
-    def __call__(self, state: Array) -> Array:
-        return -self.cost_to_go(state) * self.scale
+    scale = jnp.asarray(-1.0 / temperature, jnp.float32)
+    return FunctionValue(ScaledValue(cost_to_go, scale))
 
 
 def save(path: Any, cost_to_go: CostToGo) -> None:
     """Write the network's arrays to ``path`` atomically (equinox serialisation)."""
-    path = pathlib.Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    eqx.tree_serialise_leaves(tmp, cost_to_go)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        eqx.tree_serialise_leaves(tmp, cost_to_go)
 
 
 def load(path: Any, like: CostToGo) -> CostToGo:
