@@ -8,7 +8,7 @@ PY := $(VENV)/bin/python
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[plot,cli,mujoco,dev,sweep]"
+	$(PY) -m pip install -q -e ".[plot,cli,mujoco,mjx,dev,sweep]"
 	touch $@
 
 demo: $(VENV)/.installed

@@ -2,12 +2,16 @@
 
 MJX computes in float32 here (no ``jax_enable_x64``), MuJoCo natively in float64
 with float32 states between control steps; the stated tolerance is 1e-4 (rad and
-rad/s) over a 10-step horizon in free space. Compiling MJX's step of the arm takes
-minutes on two shared cores, so the MJX checks are in the slow suite; the bad-input
-checks run in the default suite, without mujoco-mjx installed.
+rad/s) over a 10-step horizon in free space. ``make test`` installs mujoco-mjx
+(the extra ``vimpc[mjx]``, at the installed mujoco's version), so the comparison runs
+in the default suite (compiling MJX's step of the arm takes about 20 s on this 2-core
+CPU); where the package is missing it is skipped. The message without the package is
+checked with the package hidden from the import system.
 """
 
 import importlib.util
+import subprocess
+import sys
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -25,7 +29,6 @@ needs_mjx = pytest.mark.skipif(not HAS_MJX, reason="mujoco-mjx is not installed"
 TOLERANCE = 1e-4
 
 
-@pytest.mark.slow
 @needs_mjx
 def test_mjx_equals_native_on_a_short_horizon(key):
     task = make_task("arm7_reach", backend="mjx")
@@ -54,8 +57,25 @@ def test_an_unknown_backend_is_named():
         backend.mjcf_model("x.xml", 1, "gpu")
 
 
-@pytest.mark.skipif(HAS_MJX, reason="mujoco-mjx is installed here")
-def test_mjx_without_the_package_is_one_line():
+def test_mjx_without_the_package_is_one_line(monkeypatch):
+    # As if mujoco-mjx were not installed: importing mujoco.mjx raises ImportError.
+    import mujoco
+
+    monkeypatch.setitem(sys.modules, "mujoco.mjx", None)
+    monkeypatch.delattr(mujoco, "mjx", raising=False)
+    backend._mjx_model.cache_clear()
     task = make_task("arm7_reach", backend="mjx")
     with pytest.raises(ValueError, match=r"needs the mujoco-mjx package.*vimpc\[mjx\]"):
         task.oracle_model()
+
+
+@needs_mjx
+def test_importing_mjx_prints_nothing_on_stdout():
+    # mujoco-mjx prints "Failed to import warp" where Warp is missing; stdout is the
+    # CLI's --json output, so import_mjx sends that to stderr. A fresh process, so
+    # that mujoco.mjx is imported for the first time.
+    code = "from vimpc.models.mujoco import import_mjx; import_mjx()"
+    run = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    )
+    assert run.stdout == ""

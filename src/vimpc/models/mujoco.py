@@ -21,9 +21,11 @@ torque range widened from [-1, 1] to [-5, 5]. This module is the only place outs
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import pathlib
+import sys
 from typing import Any
 
 import equinox as eqx
@@ -750,7 +752,11 @@ def import_mjx():
     """
     import_mujoco("backend='mjx'")
     try:
-        from mujoco import mjx
+        # mujoco-mjx prints on stdout when its optional Warp backend is missing
+        # ("Failed to import warp: ..."); stdout carries the CLI's --json output,
+        # so that goes to stderr.
+        with contextlib.redirect_stdout(sys.stderr):
+            from mujoco import mjx
     except Exception as err:  # ImportError, or a version that does not import
         first = (str(err).strip().splitlines() or [type(err).__name__])[0]
         raise ValueError(f"{NO_MJX} ({type(err).__name__}: {first})") from None
