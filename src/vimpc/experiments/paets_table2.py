@@ -10,7 +10,9 @@ sequence), each with the two aggregations of the P returns: W = E[f(r)]
 (``aggregation="mean_likelihood"``) and W' = f(E[r]) (``"mean_cost"``, the
 default). Rows ``cem-w``, ``cem-w-prime``, ``mppi-w``, ``mppi-w-prime`` carry the
 mean and standard deviation of the episode returns over the trials, beside table
-2's numbers (the paper's torque range [-5, 5] and 1000-step episodes).
+2's numbers (the paper's torque range [-5, 5] and 1000-step episodes); each W' row
+also carries Welch's two-sided p-value against the W row of its optimiser
+(``p_value_vs_w``).
 
 The ensemble is trained once, before any row, on transitions that cover good
 behaviour: random episodes and episodes planned by CEM with the simulator itself
@@ -37,7 +39,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from vimpc import control, progress
+from vimpc import control, progress, stats
 from vimpc.experiments._lambert import trial_fields
 from vimpc.experiments.svmpc_halfcheetah import return_stats
 from vimpc.io import write_json
@@ -112,7 +114,7 @@ FULL = Table2Setting(
 #: A tiny version for a 2-core CPU: gym's torque range [-1, 1] (as the quick
 #: ``paets-locomotion``), 100-step episodes, 64 samples x 2 iterations, P = 4,
 #: H = 10, members 5 x 3 x 200 trained for 100 epochs on 2 random and 4 oracle
-#: episodes of 250 steps, and 3 trials per row.
+#: episodes of 250 steps, and the paper's 10 trials per row.
 QUICK = Table2Setting(
     loop=(
         "rollouts_per_sample=4",
@@ -135,7 +137,7 @@ QUICK = Table2Setting(
         "planner.horizon=10",
     ),
     data_length=250,
-    trials=3,
+    trials=10,
 )
 
 
@@ -259,12 +261,33 @@ def trained_model(key, setting: Table2Setting, cache: pathlib.Path):
     }
 
 
+def add_w_tests(rows: list[dict[str, Any]]) -> None:
+    """Give each W' row ``p_value_vs_w``: Welch's two-sided p-value against its W row.
+
+    None where either row has fewer than 2 trials or the W row was not run.
+    """
+    by_label = {row["label"]: row for row in rows}
+    for row in rows:
+        if not row["label"].endswith("-w-prime"):
+            continue
+        other = by_label.get(row["label"].removesuffix("-prime"))
+        enough = (
+            other is not None and len(row["returns"]) > 1 and len(other["returns"]) > 1
+        )
+        row["p_value_vs_w"] = (
+            stats.welch_test(row["returns"], other["returns"])["p_value"]
+            if enough
+            else None
+        )
+
+
 def run_table2(
     *,
     quick: bool = False,
     out_dir: pathlib.Path | str = "runs/reproduce/paets-table2",
     seed: int = 0,
     only: tuple[str, ...] | None = None,
+    setting: Table2Setting | None = None,
 ) -> dict[str, Any]:
     """``vimpc reproduce paets-table2``: table 2 of Okada & Taniguchi 2019.
 
@@ -273,13 +296,16 @@ def run_table2(
         out_dir: results, figures and the cached model (``model/``).
         seed: PRNG seed (data, training and trials).
         only: run just these row labels.
+        setting: sizes of one's own (e.g. ``dataclasses.replace(QUICK, ...)``);
+            None: :data:`QUICK` or :data:`FULL` as ``quick`` says.
 
     Returns:
         ``{"rows": [...], "figures": [...]}``.
     """
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    setting = QUICK if quick else FULL
+    if setting is None:
+        setting = QUICK if quick else FULL
     key_model, key_trials = jax.random.split(jax.random.key(seed))
     total_start = time.perf_counter()
     selected = [row for row in ROWS if only is None or row[0] in only]
@@ -326,6 +352,7 @@ def run_table2(
                 "paper": PAPER_TABLE2[label],
             }
         )
+    add_w_tests(rows)
     figures = []
     if returns:
         try:
@@ -354,8 +381,10 @@ def run_table2(
     write_json(out_dir / "results.json", result)
     for row in rows:
         paper = row["paper"]
+        pvalue = row.get("p_value_vs_w")
         progress.log(
             f"{row['label']:<13} {row['mean_return']:>9.1f} +- {row['std_return']:<8.1f}"
             f" (paper {paper['mean_return']:.0f} +- {paper['std_return']:.0f})"
+            + ("" if pvalue is None else f" p(vs W)={pvalue:.3g}")
         )
     return result
