@@ -11,8 +11,10 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from vimpc import stats  # noqa: E402
+from vimpc import control, stats  # noqa: E402
 from vimpc.experiments import svmpc_arm, svmpc_halfcheetah  # noqa: E402
+from vimpc.experiments._lambert import TrialCache, row_cache  # noqa: E402
+from vimpc.experiments.provenance import code_version  # noqa: E402
 from vimpc.tasks import make_task  # noqa: E402
 
 
@@ -65,10 +67,20 @@ def test_past_obstacles_is_the_goal_side_of_the_wall_plane():
 
 def test_rate_and_cost_tests_are_those_of_stats():
     rows = [
-        {"label": "svmpc", "successes": 9, "trials": 10, "terminal_costs": [1, 2, 3],
-         "escapes": 10},
-        {"label": "mppi", "successes": 2, "trials": 10, "terminal_costs": [5, 7, 9],
-         "escapes": 4},
+        {
+            "label": "svmpc",
+            "successes": 9,
+            "trials": 10,
+            "terminal_costs": [1, 2, 3],
+            "escapes": 10,
+        },
+        {
+            "label": "mppi",
+            "successes": 2,
+            "trials": 10,
+            "terminal_costs": [5, 7, 9],
+            "escapes": 4,
+        },
     ]
     svmpc_arm.add_tests(rows, ("mppi", "cem"))
     assert rows[0]["p_value_vs"] == {"mppi": stats.two_proportion_test(9, 10, 2, 10)}
@@ -112,6 +124,35 @@ def test_svmpc_arm_end_to_end(tmp_path):
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved["rows"][0]["trials"] == 2 and "mppi" in saved["rows"][0]["p_value_vs"]
     assert all(np.isfinite(row["terminal_cost"]) for row in saved["rows"])
+    # Each finished trial was kept; a rerun of a row loads them (the same states,
+    # no MPC step run), and other settings run it again.
+    assert len(list((tmp_path / "trials" / "mppi").glob("trial_*.npz"))) == 2
+    before = np.load(tmp_path / "trajectories.npz")["mppi"]
+    again = svmpc_arm.run_arm(
+        out_dir=tmp_path,
+        num_trials=2,
+        episode_length=2,
+        only=("mppi",),
+        task_fields={"goal": goal},
+    )
+    np.testing.assert_array_equal(
+        np.load(tmp_path / "trajectories.npz")["mppi"], before
+    )
+    assert again["rows"][0]["terminal_cost"] == result["rows"][1]["terminal_cost"]
+    # Loaded, not run again: the stored step times come back exactly.
+    assert (
+        again["rows"][0]["ms_per_step_median"]
+        == result["rows"][1]["ms_per_step_median"]
+    )
+    longer = svmpc_arm.run_arm(
+        out_dir=tmp_path,
+        num_trials=2,
+        episode_length=3,
+        only=("mppi",),
+        task_fields={"goal": goal},
+    )
+    assert np.load(tmp_path / "trajectories.npz")["mppi"].shape[1] == 4
+    assert longer["rows"][0]["episode_length"] == 3
 
 
 @pytest.mark.slow
@@ -122,3 +163,60 @@ def test_svmpc_halfcheetah_end_to_end(tmp_path):
     (row,) = result["rows"]
     assert row["label"] == "mppi" and len(row["returns"]) == 2
     assert (tmp_path / "fig4_returns.png").exists()
+
+
+def _episode(rng, length=3, num_finite=True):
+    return control.Episode(
+        states=rng.normal(size=(length + 1, 4)).astype(np.float32),
+        actions=rng.uniform(-1, 1, (length, 2)).astype(np.float32),
+        rewards=rng.normal(size=length),
+        ms_per_step=rng.uniform(1, 2, length),
+        terminated=True,
+        num_finite=np.arange(length) if num_finite else None,
+    )
+
+
+def test_trial_cache_round_trip_and_other_settings(tmp_path):
+    rng = np.random.default_rng(0)
+    cache = TrialCache(tmp_path / "row", {"planner": "svmpc", "seed": 0})
+    cache.prepare()
+    assert cache.load(0) is None
+    first, second = _episode(rng), _episode(rng, num_finite=False)
+    cache.save(0, first)
+    cache.save(1, second)
+    # A new cache with the same manifest (a rerun) finds both trials, to the bit.
+    again = TrialCache(tmp_path / "row", {"seed": 0, "planner": "svmpc"})
+    again.prepare()
+    for stored, want in ((again.load(0), first), (again.load(1), second)):
+        for field in ("states", "actions", "rewards", "ms_per_step"):
+            np.testing.assert_array_equal(getattr(stored, field), getattr(want, field))
+            assert getattr(stored, field).dtype == getattr(want, field).dtype
+        assert stored.terminated is True
+    np.testing.assert_array_equal(again.load(0).num_finite, first.num_finite)
+    assert again.load(1).num_finite is None
+    assert again.load(2) is None
+    # Other settings: the stored trials are removed, not mixed in.
+    other = TrialCache(tmp_path / "row", {"planner": "svmpc", "seed": 1})
+    other.prepare()
+    assert other.load(0) is None and not list((tmp_path / "row").glob("trial_*"))
+    manifest = json.loads((tmp_path / "row" / "manifest.json").read_text())
+    assert manifest == {"planner": "svmpc", "seed": 1}
+
+
+def test_trial_cache_skips_an_unreadable_trial(tmp_path):
+    cache = TrialCache(tmp_path, {"seed": 0})
+    cache.prepare()
+    (tmp_path / "trial_000.npz").write_bytes(b"not an npz")
+    assert cache.load(0) is None
+
+
+def test_row_cache_names_the_row_and_the_code(tmp_path):
+    cache = row_cache(tmp_path, "svmpc-arm", "mppi", planner="mppi_fixed_cov", seed=3)
+    assert cache.folder == tmp_path / "trials" / "mppi"
+    assert cache.manifest == {
+        "reproduction": "svmpc-arm",
+        "row": "mppi",
+        "planner": "mppi_fixed_cov",
+        "seed": 3,
+        "code_version": code_version(),
+    }

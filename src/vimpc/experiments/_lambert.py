@@ -6,11 +6,16 @@ https://arxiv.org/abs/2011.07641.
 
 from __future__ import annotations
 
+import json
+import pathlib
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
+from vimpc import io, progress
+from vimpc.control import Episode
+from vimpc.experiments.provenance import code_version
 from vimpc.planners import build_planner
 from vimpc.tasks.base import Task
 from vimpc.tuning import tuned_settings
@@ -93,7 +98,6 @@ def trial_fields(
 
 def trial_progress(label: str, trials: int, length: int) -> Callable[[int, int], None]:
     """A ``step_fn(trial, step)`` that counts and logs each finished trial."""
-    from vimpc import progress
 
     def step_fn(trial: int, step: int) -> None:
         if step == length:
@@ -101,3 +105,93 @@ def trial_progress(label: str, trials: int, length: int) -> Callable[[int, int],
             progress.log(f"{label}: trial {trial + 1}/{trials} done")
 
     return step_fn
+
+
+class TrialCache:
+    """Finished closed-loop trials of one row, kept so that a rerun resumes the row.
+
+    ``folder/manifest.json`` describes the run (the row, its planner and settings,
+    the task, seed, trial count, episode length and the code's version);
+    ``folder/trial_NNN.npz`` holds trial ``NNN``'s :class:`vimpc.control.Episode`,
+    each written atomically once the trial has finished. A run with the same
+    manifest loads the trials found there instead of running them again; a run with
+    another manifest removes them and starts afresh.
+
+    Args:
+        folder: the row's folder (e.g. ``<out>/trials/<label>``).
+        manifest: JSON-safe description of the run.
+    """
+
+    def __init__(self, folder: pathlib.Path | str, manifest: Mapping[str, Any]):
+        self.folder = pathlib.Path(folder)
+        self.manifest = json.loads(io.dumps(dict(manifest)))
+
+    def _trial_path(self, trial: int) -> pathlib.Path:
+        return self.folder / f"trial_{trial:03d}.npz"
+
+    def prepare(self) -> None:
+        """Keep the trials of a run with this manifest; remove any others."""
+        path = self.folder / "manifest.json"
+        if path.exists():
+            try:
+                stored = json.loads(path.read_text())
+            except ValueError:
+                stored = None
+            if stored == self.manifest:
+                return
+            progress.log(f"trials in {self.folder}: other settings, not reused")
+            for old in self.folder.glob("trial_*.npz"):
+                old.unlink()
+        self.folder.mkdir(parents=True, exist_ok=True)
+        io.write_json(path, self.manifest)
+
+    def load(self, trial: int) -> Episode | None:
+        """Trial ``trial``'s Episode, or None where it is not there or unreadable."""
+        path = self._trial_path(trial)
+        if not path.exists():
+            return None
+        try:
+            with np.load(path) as data:
+                return Episode(
+                    states=data["states"],
+                    actions=data["actions"],
+                    rewards=data["rewards"],
+                    ms_per_step=data["ms_per_step"],
+                    terminated=bool(data["terminated"]),
+                    num_finite=data["num_finite"] if "num_finite" in data else None,
+                )
+        except (OSError, ValueError, KeyError) as err:
+            progress.log(f"{path} not reused ({type(err).__name__}: {err})")
+            return None
+
+    def save(self, trial: int, episode: Episode) -> None:
+        """Write trial ``trial``'s Episode (atomically)."""
+        arrays = {
+            "states": episode.states,
+            "actions": episode.actions,
+            "rewards": episode.rewards,
+            "ms_per_step": episode.ms_per_step,
+            "terminated": np.asarray(bool(episode.terminated)),
+        }
+        if episode.num_finite is not None:
+            arrays["num_finite"] = episode.num_finite
+        io.write_npz(self._trial_path(trial), arrays)
+
+
+def row_cache(
+    out_dir: pathlib.Path | str, reproduction: str, label: str, **run: Any
+) -> TrialCache:
+    """The :class:`TrialCache` of one row, in ``<out_dir>/trials/<label>``.
+
+    Its manifest is ``run`` (JSON-safe: the planner, its settings, the task, seed,
+    trial count and episode length) with the reproduction, the row and the running
+    code's :func:`~vimpc.experiments.provenance.code_version` (the version and a
+    hash of the package's source), so that trials are reused only by the same code.
+    """
+    manifest = {
+        "reproduction": reproduction,
+        "row": label,
+        **run,
+        "code_version": code_version(),
+    }
+    return TrialCache(pathlib.Path(out_dir) / "trials" / label, manifest)

@@ -39,13 +39,15 @@ import numpy as np
 
 from vimpc import control, progress, stats
 from vimpc.experiments._lambert import (
+    TrialCache,
     first_step_planner,
+    row_cache,
     scalar_settings,
     trial_fields,
     trial_progress,
     tuned_planner,
 )
-from vimpc.io import write_json
+from vimpc.io import write_json, write_npz
 from vimpc.tasks import make_task
 from vimpc.tuning import tuned_settings
 
@@ -164,6 +166,7 @@ def run_trials(
     num_trials: int,
     episode_length: int,
     step_fn=None,
+    cache: TrialCache | None = None,
 ) -> list[control.Episode]:
     """Closed-loop trials of one row, one after another on the host.
 
@@ -174,7 +177,10 @@ def run_trials(
         warm_planner: the planner of step 0.
         num_trials: E.
         episode_length: T.
-        step_fn: called with ``(trial, step)`` after every step.
+        step_fn: called with ``(trial, step)`` after every step (for a trial loaded
+            from ``cache``, once with ``step = episode_length``).
+        cache: where each finished trial is kept, and from where a rerun with the
+            same manifest loads it instead of running it again; None: nothing kept.
 
     Returns:
         The episodes.
@@ -183,8 +189,16 @@ def run_trials(
     model = task.oracle_model()
     env = task.make_env()
     act = eqx.filter_jit(controller.act)
+    if cache is not None:
+        cache.prepare()
     episodes = []
     for trial, key_trial in enumerate(jax.random.split(key, num_trials)):
+        stored = None if cache is None else cache.load(trial)
+        if stored is not None:
+            episodes.append(stored)
+            if step_fn is not None:
+                step_fn(trial, episode_length)
+            continue
 
         def each(t, _, trial=trial):
             if step_fn is not None:
@@ -202,6 +216,8 @@ def run_trials(
                 step_fn=each,
             )
         )
+        if cache is not None:
+            cache.save(trial, episodes[-1])
     return episodes
 
 
@@ -246,8 +262,22 @@ def run_arm(
         warm = first_step_planner(task, name, planner, extra)
         start = time.perf_counter()
         step_fn = trial_progress(label, trials, length)
+        settings = scalar_settings({**tuned_settings(task, name), **extra})
+        cache = row_cache(
+            out_dir,
+            "svmpc-arm",
+            label,
+            planner=name,
+            settings=settings,
+            task_fields=dict(task_fields or {}),
+            seed=seed,
+            trials=trials,
+            episode_length=length,
+        )
         # Every row sees the same trial keys (common random numbers).
-        episodes = run_trials(key, task, planner, warm, trials, length, step_fn)
+        episodes = run_trials(
+            key, task, planner, warm, trials, length, step_fn, cache=cache
+        )
         wall = time.perf_counter() - start
         states = np.stack([ep.states for ep in episodes])
         rewards = np.stack([ep.rewards for ep in episodes])
@@ -257,7 +287,7 @@ def run_arm(
             "planner": name,
             **row_stats(task, states, rewards),
             **trial_fields(episodes, trials, length, wall),
-            "settings": scalar_settings({**tuned_settings(task, name), **extra}),
+            "settings": settings,
             "paper": {},
         }
         rows.append(row)
@@ -278,9 +308,7 @@ def run_arm(
         "wall_s": total_wall,
     }
     write_json(out_dir / "results.json", result)
-    np.savez_compressed(
-        out_dir / "trajectories.npz", **{k: v for k, v in trajectories.items()}
-    )
+    write_npz(out_dir / "trajectories.npz", trajectories)
     for line in _console(rows).splitlines():
         progress.log(line)
     progress.log(f"total {total_wall:.0f} s")

@@ -33,6 +33,7 @@ import numpy as np
 from vimpc import progress, stats
 from vimpc.experiments._lambert import (
     first_step_planner,
+    row_cache,
     scalar_settings,
     trial_fields,
     trial_progress,
@@ -133,7 +134,20 @@ def run_halfcheetah(
         warm = first_step_planner(task, name, planner)
         start = time.perf_counter()
         step_fn = trial_progress(label, trials, length)
-        episodes = run_trials(key, task, planner, warm, trials, length, step_fn)
+        settings = scalar_settings(tuned_settings(task, name))
+        cache = row_cache(
+            out_dir,
+            "svmpc-halfcheetah",
+            label,
+            planner=name,
+            settings=settings,
+            seed=seed,
+            trials=trials,
+            episode_length=length,
+        )
+        episodes = run_trials(
+            key, task, planner, warm, trials, length, step_fn, cache=cache
+        )
         wall = time.perf_counter() - start
         values = np.asarray([ep.total_return for ep in episodes])
         returns[label] = values
@@ -142,7 +156,7 @@ def run_halfcheetah(
             "planner": name,
             **return_stats(values),
             **trial_fields(episodes, trials, length, wall),
-            "settings": scalar_settings(tuned_settings(task, name)),
+            "settings": settings,
             "paper": {},
         }
         rows.append(row)
