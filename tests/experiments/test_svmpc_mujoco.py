@@ -112,13 +112,17 @@ def test_return_stats_and_welch_tests():
 @pytest.mark.slow
 def test_svmpc_arm_end_to_end(tmp_path):
     goal = (0.6, -0.45, 0.15)
-    result = svmpc_arm.run_arm(
-        out_dir=tmp_path,
-        num_trials=2,
-        episode_length=2,
-        only=("svmpc", "mppi"),
-        task_fields={"goal": goal},
-    )
+
+    def run(only, length=2):
+        return svmpc_arm.run_arm(
+            out_dir=tmp_path,
+            num_trials=2,
+            episode_length=length,
+            only=only,
+            task_fields={"goal": goal},
+        )
+
+    result = run(("svmpc", "mppi"))
     assert [row["label"] for row in result["rows"]] == ["svmpc", "mppi"]
     assert result["task_fields"] == {"goal": goal}
     saved = json.loads((tmp_path / "results.json").read_text())
@@ -128,31 +132,16 @@ def test_svmpc_arm_end_to_end(tmp_path):
     # no MPC step run), and other settings run it again.
     assert len(list((tmp_path / "trials" / "mppi").glob("trial_*.npz"))) == 2
     before = np.load(tmp_path / "trajectories.npz")["mppi"]
-    again = svmpc_arm.run_arm(
-        out_dir=tmp_path,
-        num_trials=2,
-        episode_length=2,
-        only=("mppi",),
-        task_fields={"goal": goal},
-    )
+    (again,) = run(("mppi",))["rows"]
     np.testing.assert_array_equal(
         np.load(tmp_path / "trajectories.npz")["mppi"], before
     )
-    assert again["rows"][0]["terminal_cost"] == result["rows"][1]["terminal_cost"]
+    assert again["terminal_cost"] == result["rows"][1]["terminal_cost"]
     # Loaded, not run again: the stored step times come back exactly.
-    assert (
-        again["rows"][0]["ms_per_step_median"]
-        == result["rows"][1]["ms_per_step_median"]
-    )
-    longer = svmpc_arm.run_arm(
-        out_dir=tmp_path,
-        num_trials=2,
-        episode_length=3,
-        only=("mppi",),
-        task_fields={"goal": goal},
-    )
+    assert again["ms_per_step_median"] == result["rows"][1]["ms_per_step_median"]
+    (longer,) = run(("mppi",), length=3)["rows"]
     assert np.load(tmp_path / "trajectories.npz")["mppi"].shape[1] == 4
-    assert longer["rows"][0]["episode_length"] == 3
+    assert longer["episode_length"] == 3
 
 
 @pytest.mark.slow
