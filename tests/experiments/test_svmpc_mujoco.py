@@ -2,6 +2,7 @@
 vimpc.stats; the end-to-end runs are slow."""
 
 import dataclasses
+import importlib.metadata
 import json
 import math
 
@@ -13,7 +14,11 @@ pytest.importorskip("mujoco")
 
 from vimpc import control, stats  # noqa: E402
 from vimpc.experiments import svmpc_arm, svmpc_halfcheetah  # noqa: E402
-from vimpc.experiments._lambert import TrialCache, row_cache  # noqa: E402
+from vimpc.experiments._lambert import (  # noqa: E402
+    TrialCache,
+    file_digest,
+    row_cache,
+)
 from vimpc.experiments.provenance import code_version  # noqa: E402
 from vimpc.tasks import make_task  # noqa: E402
 
@@ -208,4 +213,14 @@ def test_row_cache_names_the_row_and_the_code(tmp_path):
         "planner": "mppi_fixed_cov",
         "seed": 3,
         "code_version": code_version(),
+        "mujoco_version": importlib.metadata.version("mujoco"),
     }
+
+
+def test_file_digest_changes_with_the_bytes(tmp_path):
+    path = tmp_path / "arm.xml"
+    path.write_text("<mujoco/>")
+    first = file_digest(path)
+    assert first == file_digest(path) and len(first) == 16
+    path.write_text("<mujoco model='b'/>")
+    assert file_digest(path) != first

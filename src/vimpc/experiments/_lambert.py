@@ -6,6 +6,8 @@ https://arxiv.org/abs/2011.07641.
 
 from __future__ import annotations
 
+import hashlib
+import importlib.metadata
 import json
 import pathlib
 from collections.abc import Callable, Mapping, Sequence
@@ -184,14 +186,25 @@ def row_cache(
     """The :class:`TrialCache` of one row, in ``<out_dir>/trials/<label>``.
 
     Its manifest is ``run`` (JSON-safe: the planner, its settings, the task, seed,
-    trial count and episode length) with the reproduction, the row and the running
+    trial count and episode length) with the reproduction, the row, the running
     code's :func:`~vimpc.experiments.provenance.code_version` (the version and a
-    hash of the package's source), so that trials are reused only by the same code.
+    hash of the package's source) and the installed MuJoCo's version, so that trials
+    are reused only by the same code and simulator.
     """
+    try:
+        mujoco_version = importlib.metadata.version("mujoco")
+    except importlib.metadata.PackageNotFoundError:
+        mujoco_version = None
     manifest = {
         "reproduction": reproduction,
         "row": label,
         **run,
         "code_version": code_version(),
+        "mujoco_version": mujoco_version,
     }
     return TrialCache(pathlib.Path(out_dir) / "trials" / label, manifest)
+
+
+def file_digest(path: pathlib.Path | str) -> str:
+    """SHA-256 (first 16 hex digits) of a file's bytes, for a manifest."""
+    return hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()[:16]

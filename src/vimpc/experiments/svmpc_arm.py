@@ -40,6 +40,7 @@ import numpy as np
 from vimpc import control, progress, stats
 from vimpc.experiments._lambert import (
     TrialCache,
+    file_digest,
     first_step_planner,
     row_cache,
     scalar_settings,
@@ -270,6 +271,7 @@ def run_arm(
             planner=name,
             settings=settings,
             task_fields=dict(task_fields or {}),
+            model_digest=file_digest(task.model_path),
             seed=seed,
             trials=trials,
             episode_length=length,
