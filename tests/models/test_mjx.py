@@ -4,7 +4,7 @@ MJX computes in float32 here (no ``jax_enable_x64``), MuJoCo natively in float64
 with float32 states between control steps; the stated tolerance is 1e-4 (rad and
 rad/s) over a 10-step horizon in free space. ``make test`` installs mujoco-mjx
 (the extra ``vimpc[mjx]``, at the installed mujoco's version), so the comparison runs
-in the default suite (compiling MJX's step of the arm takes about 20 s on this 2-core
+in the default suite (compiling MJX's step of the arm takes 20-40 s on this 2-core
 CPU); where the package is missing it is skipped. The message without the package is
 checked with the package hidden from the import system.
 """
