@@ -63,7 +63,6 @@ def test_mjx_without_the_package_is_one_line(monkeypatch):
 
     monkeypatch.setitem(sys.modules, "mujoco.mjx", None)
     monkeypatch.delattr(mujoco, "mjx", raising=False)
-    backend._mjx_model.cache_clear()
     task = make_task("arm7_reach", backend="mjx")
     with pytest.raises(ValueError, match=r"needs the mujoco-mjx package.*vimpc\[mjx\]"):
         task.oracle_model()
