@@ -329,3 +329,100 @@ def test_default_generator_selection(monkeypatch):
         noise.default_generator()
     with pytest.raises(ValueError, match="unknown noise generator 'x'"):
         noise.normal(jax.random.key(0), (2,), generator="x")
+
+
+# -- the permutation of the ensemble's TS1 ------------------------------------------
+
+
+def reference_permutation(key, n, random_bits=None):
+    """NumPy: one stable argsort per round by that round's kept random bits."""
+    rounds, random_bits = noise.permutation_rounds(n, random_bits)
+    words = np.asarray(jax.random.bits(key, (rounds, n), jnp.uint32)).astype(np.int64)
+    position_bits = max(1, (n - 1).bit_length())
+    order = np.arange(n)
+    for w in words:
+        kept = (w >> position_bits) & ((1 << random_bits) - 1)
+        order = order[np.argsort(kept, kind="stable")]
+    return order
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 3, 7, 64, 65, 500, 1000, 10_000])
+def test_permutation_is_a_permutation_and_matches_stable_sorts(n):
+    key = jax.random.key(n)
+    perm = noise.permutation(key, n)
+    assert perm.shape == (n,) and perm.dtype == jnp.int32
+    np.testing.assert_array_equal(np.sort(np.asarray(perm)), np.arange(n))
+    if n > 1:
+        np.testing.assert_array_equal(perm, reference_permutation(key, n))
+
+
+@pytest.mark.parametrize("random_bits", [1, 2, 5])
+def test_permutation_ties_keep_the_previous_rounds_order(random_bits):
+    # Few random bits per round: ties in every round, which the stable reference
+    # resolves by the previous round's order, as the packed sort must.
+    for seed in range(5):
+        key = jax.random.key(seed)
+        perm = noise.permutation(key, 50, random_bits=random_bits)
+        np.testing.assert_array_equal(perm, reference_permutation(key, 50, random_bits))
+
+
+def test_permutation_rounds_follow_the_n_cubed_rule():
+    assert noise.permutation_rounds(500) == (2, 23)
+    assert noise.permutation_rounds(10_000) == (3, 18)
+    for n in (2, 3, 100, 4097, 10_000, 2**20):
+        rounds, bits = noise.permutation_rounds(n)
+        assert rounds * bits >= 3 * math.log2(n) > (rounds - 1) * bits
+        assert bits + max(1, (n - 1).bit_length()) == 32
+
+
+def test_permutation_of_four_is_uniform_over_all_24():
+    keys = jax.random.split(jax.random.key(5), 48_000)
+    perms = np.asarray(jax.vmap(lambda k: noise.permutation(k, 4))(keys))
+    codes = perms @ np.array([64, 16, 4, 1])
+    _, counts = np.unique(codes, return_counts=True)
+    assert counts.size == 24
+    expected = perms.shape[0] / 24
+    stat = np.sum((counts - expected) ** 2 / expected)
+    assert stat < chi_square_threshold(23)
+
+
+def test_permutation_blocks_are_uniform_per_element():
+    # TS1's use: n = 1000 rows in E = 5 blocks (two rounds); each element lands in
+    # each block 1/5 of the time, and two given elements share a block 199/999.
+    n, blocks, draws = 1000, 5, 2000
+    keys = jax.random.split(jax.random.key(8), draws)
+    perms = np.asarray(jax.vmap(lambda k: noise.permutation(k, n))(keys))
+    block_of = np.empty_like(perms)
+    rows = np.arange(draws)[:, None]
+    block_of[rows, perms] = np.arange(n)[None] // (n // blocks)
+    counts = np.stack([np.bincount(b, minlength=blocks) for b in block_of.T])
+    expected = draws / blocks
+    stat = np.sum((counts - expected) ** 2 / expected)
+    assert stat < chi_square_threshold(n * (blocks - 1))
+    share = np.mean(block_of[:, 0::2] == block_of[:, 1::2])
+    p = (n // blocks - 1) / (n - 1)
+    assert abs(share - p) < 6 * math.sqrt(p * (1 - p) / block_of[:, 0::2].size)
+
+
+def test_permutation_same_under_jit_vmap_scan():
+    keys = jax.random.split(jax.random.key(2), 3)
+    eager = np.stack([np.asarray(noise.permutation(k, 37)) for k in keys])
+    np.testing.assert_array_equal(
+        jax.jit(jax.vmap(lambda k: noise.permutation(k, 37)))(keys), eager
+    )
+    _, scanned = jax.lax.scan(lambda c, k: (c, noise.permutation(k, 37)), 0, keys)
+    np.testing.assert_array_equal(scanned, eager)
+    raw = jax.random.key_data(keys[0])
+    np.testing.assert_array_equal(noise.permutation(raw, 37), eager[0])
+
+
+def test_permutation_bad_sizes_and_the_large_fallback(monkeypatch):
+    with pytest.raises(ValueError, match="n >= 0, got -1"):
+        noise.permutation(jax.random.key(0), -1)
+    with pytest.raises(ValueError, match="random_bits must be in 1..25 for n = 100"):
+        noise.permutation(jax.random.key(0), 100, random_bits=26)
+    monkeypatch.setattr(noise, "_PACKED_PERMUTATION_MAX", 32)
+    key = jax.random.key(4)
+    np.testing.assert_array_equal(
+        noise.permutation(key, 40), jax.random.permutation(key, 40)
+    )

@@ -35,6 +35,11 @@ the environment variable ``VIMPC_NOISE_GENERATOR`` where it is set, else
 ``DEFAULT_GENERATOR``; :func:`use_generator` changes it for a block of code (it is
 read when a planner's step is traced, so set it before the first ``jit`` call).
 docs/speed.md has the measured speed of both.
+
+:func:`permutation` is a uniformly random permutation for the ensemble's row
+assignment (PETS's TS1), from single-operand sorts of packed 32-bit keys rather than
+:func:`jax.random.permutation`'s sorts of a key with a second operand (about four
+times faster on the CPU; docs/speed.md).
 """
 
 from __future__ import annotations
@@ -430,3 +435,81 @@ def normal(
     if name == "threefry":
         return _threefry_normal(key, shape, jnp.dtype(dtype))
     return _philox_normal(key, shape, jnp.dtype(dtype))
+
+
+#: :func:`permutation`'s collision rule, as :func:`jax.random.permutation`'s: rounds
+#: enough that the random key of ``k`` rounds has at least ``n**3`` values.
+_PERMUTATION_EXPONENT = 3
+#: Above this size the packed keys would keep too few random bits per round.
+_PACKED_PERMUTATION_MAX = 2**24
+
+
+def permutation_rounds(n: int, random_bits: int | None = None) -> tuple[int, int]:
+    """``(rounds, random_bits)`` of :func:`permutation` for ``n`` elements.
+
+    ``random_bits`` defaults to all ``32 - b`` bits above the ``b`` position bits;
+    the rounds are the fewest whose random bits together reach ``3 log2 n``.
+    """
+    n = int(n)
+    most = 32 - max(1, (n - 1).bit_length())
+    if random_bits is None:
+        random_bits = most
+    elif not 1 <= random_bits <= most:
+        raise ValueError(
+            f"random_bits must be in 1..{most} for n = {n}, got {random_bits}"
+        )
+    needed = _PERMUTATION_EXPONENT * math.log2(max(n, 2))
+    return max(1, math.ceil(needed / random_bits)), random_bits
+
+
+def permutation(key: Key, n: int, *, random_bits: int | None = None) -> Array:
+    """A uniformly random permutation ``int32[n]`` of ``0..n-1`` from ``key``.
+
+    Each round draws 32 random bits per position, keeps the top ``32 - b`` of them
+    (``b`` bits hold a position ``< n``), puts the position in the low ``b`` bits and
+    sorts these keys: one single-operand sort, whose low bits say which position
+    moves where. Round ``k`` reorders the result of round ``k - 1``, so ties of the
+    random bits keep the previous round's order; the ``k`` rounds together sort by
+    one random key of ``k (32 - b)`` bits (the last round's the most significant),
+    ties broken by the original order. The result is exactly uniform unless two
+    elements tie in every round, which has probability at most ``n (n - 1) / 2 /
+    2**(k (32 - b))``; the rounds follow :func:`jax.random.permutation`'s rule (a
+    key of at least ``n**3`` values, :func:`permutation_rounds`), so this bound is
+    at most ``1 / (2 n)``, and far less for most ``n`` (``2.8e-9`` at 10 000).
+    Round ``k`` uses row ``k`` of ``jax.random.bits(key, (rounds, n), uint32)``.
+    Beyond ``2**24`` elements :func:`jax.random.permutation` is called. The numbers
+    differ from :func:`jax.random.permutation`'s for the same key.
+
+    Args:
+        key: a typed or raw key.
+        n: the number of elements.
+        random_bits: random bits kept per round, just above the position bits
+            (tests; default all ``32 - b``).
+
+    Returns:
+        ``int32[n]``: position ``i`` holds element ``perm[i]``.
+    """
+    n = int(n)
+    if n < 0:
+        raise ValueError(f"a permutation needs n >= 0, got {n}")
+    if n > _PACKED_PERMUTATION_MAX:
+        return jax.random.permutation(key, n).astype(jnp.int32)
+    rounds, random_bits = permutation_rounds(n, random_bits)
+    return _permutation(key, n, rounds, random_bits)
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2, 3))
+def _permutation(key: Key, n: int, rounds: int, random_bits: int) -> Array:
+    if n <= 1:
+        return jnp.arange(n, dtype=jnp.int32)
+    position_bits = max(1, (n - 1).bit_length())
+    low = jnp.uint32((1 << position_bits) - 1)
+    # The kept random bits sit just above the position bits; any others are zero.
+    high = jnp.uint32(((1 << random_bits) - 1) << position_bits)
+    positions = jnp.arange(n, dtype=jnp.uint32)
+    words = jax.random.bits(key, (rounds, n), jnp.uint32)
+    perm = None
+    for k in range(rounds):
+        moved = (jax.lax.sort((words[k] & high) | positions) & low).astype(jnp.int32)
+        perm = moved if perm is None else perm[moved]
+    return perm

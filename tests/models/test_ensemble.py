@@ -466,7 +466,7 @@ def test_ts1_step_with_biases_output_scale_and_noise_matches_numpy(key):
     got = np.asarray(jstep(model, step_key, None, states, actions))
 
     key_perm, key_noise = jax.random.split(step_key)
-    perm = np.asarray(jax.random.permutation(key_perm, rows))
+    perm = np.asarray(base_noise.permutation(key_perm, rows))
     block = rows // 2
     z = np.asarray(base_noise.normal(key_noise, (2, block, 2), jnp.float32))
     w = [np.asarray(x, np.float64) for x in model.members.weights]

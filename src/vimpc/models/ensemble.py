@@ -20,8 +20,8 @@ Propagation (PETS sec. 5) over a batch of ``R`` rows (sequence-major, ``row = n 
 p``):
 
 * ``"ts1"``: every row's member is re-drawn at every step. It is done as a fresh
-  random permutation of the rows per step, so that each member gets one contiguous
-  block of ``R / E`` rows and every layer is one batched matmul ``[E, R/E, in] x [E,
+  random permutation of the rows per step (:func:`vimpc.noise.permutation`), so
+  that each member gets one contiguous block of ``R / E`` rows and every layer is one batched matmul ``[E, R/E, in] x [E,
   in, out]``; no per-row gather of weights.
 * ``"tsinf"``: the same, but the permutation is drawn once per rollout by
   :meth:`ProbabilisticEnsemble.init_rollout` (member fixed per row). For sequential
@@ -125,9 +125,7 @@ class Member(eqx.Module):
         self.max_logvar = jnp.full((out_dim,), INIT_MAX_LOGVAR, jnp.float32)
         self.min_logvar = jnp.full((out_dim,), INIT_MIN_LOGVAR, jnp.float32)
 
-    def __call__(
-        self, x: Array, matmul_dtype: str = "float32"
-    ) -> tuple[Array, Array]:
+    def __call__(self, x: Array, matmul_dtype: str = "float32") -> tuple[Array, Array]:
         """Mean and bounded log-variance ``[B, nx]`` of the inputs ``[B, in]``.
 
         ``matmul_dtype="bfloat16"`` multiplies in bfloat16, accumulating in float32.
@@ -259,9 +257,7 @@ class ProbabilisticEnsemble(eqx.Module):
         """
         if self.propagation != "tsinf":
             return None
-        return jax.random.permutation(key, self._padded_rows(num_rows)).astype(
-            jnp.int32
-        )
+        return base_noise.permutation(key, self._padded_rows(num_rows))
 
     def init_step(self, key: Key, num_rows: int) -> MemberAssignment | None:
         """TS∞: each row's member, the assignment :meth:`init_rollout` draws.
@@ -333,7 +329,7 @@ class ProbabilisticEnsemble(eqx.Module):
                 )
             perm = rollout_state
         else:
-            perm = jax.random.permutation(key_perm, padded)
+            perm = base_noise.permutation(key_perm, padded)
         # Position i of the permuted batch holds row perm[i] (mod R: the padding
         # duplicates real rows); member = i // block.
         source = perm % rows
