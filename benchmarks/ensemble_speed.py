@@ -4,7 +4,8 @@ In one process, at the ``pets_cem_k500_p20_h30`` size (10 000 rows, 5 members of
 24 -> 200 x 4 -> 36): the matmul rate of a large square product and of the
 [2000, 200] x [200, 200] blocks themselves; one ensemble forward pass laid out as a
 batched (vmapped) product and as one 2-D product per member; and one TS1 step with
-its pieces (permutation, noise). Prints JSON lines with the load average.
+its pieces (the permutation as planned and :func:`jax.random.permutation`,
+noise). Prints JSON lines with the load average.
 
     PYTHONPATH=src python benchmarks/ensemble_speed.py
 """
@@ -101,8 +102,12 @@ def main() -> None:
             step = jax.jit(lambda k, s, u: model.step(k, None, s, u))
             ms = time_fn(step, key, states, actions, repeats=args.repeats)
         emit(what="ts1 step", generator=gen, ms=ms, gflops=flop / ms / 1e6)
-    perm = jax.jit(lambda k: jax.random.permutation(k, rows))
-    emit(what="permutation", ms=time_fn(perm, key, repeats=args.repeats))
+    for label, fn in (
+        ("permutation (noise.permutation, as planned)", noise.permutation),
+        ("permutation (jax.random.permutation)", jax.random.permutation),
+    ):
+        perm = jax.jit(lambda k, fn=fn: fn(k, rows))
+        emit(what=label, ms=time_fn(perm, key, repeats=args.repeats))
     for gen in noise.GENERATORS:
         fn = jax.jit(
             lambda k, g=gen: noise.normal(k, (members, block, 18), generator=g)
