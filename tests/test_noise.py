@@ -3,6 +3,7 @@ independent integer reference, statistical tests of the normals, and invariance
 under jit, vmap and scan."""
 
 import math
+import statistics
 
 import jax
 import jax.numpy as jnp
@@ -69,10 +70,10 @@ def test_philox_matches_integer_reference():
         assert reference_philox(row[:4], row[4:]) == out
 
 
-@pytest.fixture(scope="module")
-def normals():
-    """2**20 philox normals of one fixed key, as float64."""
-    z = noise.normal(jax.random.key(7), (2**20,), generator="philox")
+@pytest.fixture(scope="module", params=["philox", "fast"])
+def normals(request):
+    """2**20 normals of one fixed key from each of vimpc's own generators, float64."""
+    z = noise.normal(jax.random.key(7), (2**20,), generator=request.param)
     return np.asarray(z, np.float64)
 
 
@@ -90,7 +91,7 @@ def test_normal_moments(normals):
 
 def test_normal_correlations(normals):
     # Lagged autocorrelations of the flat stream, including the lags that pair the
-    # four words of one block (num_blocks apart in the output).
+    # words of one block (n / 4 apart for Philox's four, n / 2 for "fast"'s two).
     n = normals.size
     num_blocks = n // 4
     for lag in (1, 2, 3, 4, 7, 64, num_blocks, 2 * num_blocks):
@@ -296,10 +297,51 @@ def test_threefry_falls_back_to_jax_random_normal(impl, dtype):
 
 @pytest.mark.parametrize("shape", [(0,), (1,), (5,), (3, 7, 2)])
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.bfloat16, jnp.float16])
-def test_shapes_and_dtypes(key, shape, dtype):
-    z = noise.normal(key, shape, dtype, generator="philox")
+@pytest.mark.parametrize("generator", ["philox", "fast"])
+def test_shapes_and_dtypes(key, shape, dtype, generator):
+    z = noise.normal(key, shape, dtype, generator=generator)
     assert z.shape == shape and z.dtype == dtype
     assert bool(jnp.all(jnp.isfinite(z)))
+
+
+def reference_erfinv(x):
+    """erfinv through the standard library's normal quantile, in float64."""
+    dist = statistics.NormalDist()
+    return np.array([dist.inv_cdf((1 + v) / 2) / math.sqrt(2) for v in x.tolist()])
+
+
+def test_erfinv_float32_against_the_normal_quantile():
+    # The grid of the generators' inputs, u = (k + 1/2) 2**-23 - 1, at both ends,
+    # around 0 and around the branch point w = 5 (|x| near 0.9966), plus random
+    # points: relative error within 1e-6 (Giles: about 2.4e-7 in float32).
+    k = np.concatenate(
+        [np.arange(64), 2**23 + np.arange(-32, 32), 2**24 - 1 - np.arange(64)]
+    )
+    grid = (k + 0.5) * 2.0**-23 - 1
+    branch = np.linspace(0.9960, 0.9972, 200)
+    rand = np.random.default_rng(0).uniform(-1, 1, 2000)
+    x = np.concatenate([grid, branch, -branch, rand]).astype(np.float32)
+    got = np.asarray(jax.jit(noise.erfinv_float32)(jnp.asarray(x)), np.float64)
+    ref = reference_erfinv(x.astype(np.float64))
+    np.testing.assert_allclose(got, ref, rtol=1e-6, atol=0)
+
+
+def test_fast_generator_is_threefry_words_through_the_quantile():
+    # "fast": block b of Threefry-2x32-20 at counter (0, b); word 0 of all blocks,
+    # then word 1; each word's top 24 bits k give u = (k + 1/2) 2**-23 - 1 and the
+    # normal sqrt(2) erfinv(u). Rebuilt here from the words and the float64 quantile.
+    key = jax.random.key(12)
+    size = 2 * 37 + 1  # odd: the last block's word 1 is cut off
+    blocks = (size + 1) // 2
+    counter = jnp.arange(blocks, dtype=jnp.uint32)
+    words = noise.threefry2x32(
+        noise._key_words(key), (jnp.zeros_like(counter), counter)
+    )
+    flat = np.concatenate([np.asarray(w) for w in words])[:size].astype(np.int64)
+    u = ((flat >> 8) + 0.5) * 2.0**-23 - 1
+    ref = math.sqrt(2) * reference_erfinv(u)
+    got = np.asarray(noise.normal(key, (5, 15), generator="fast"), np.float64)
+    np.testing.assert_allclose(got.reshape(-1), ref, rtol=2e-6, atol=1e-7)
 
 
 def test_prefix_property_and_raw_keys(key):

@@ -342,7 +342,7 @@ def main() -> int:
     ap.add_argument(
         "--noise-generator",
         default=None,
-        choices=["threefry", "philox"],
+        choices=["fast", "threefry", "philox"],
         help="VIMPC_NOISE_GENERATOR for the vimpc runs (default: vimpc's default)",
     )
     args = ap.parse_args()

@@ -2,11 +2,11 @@
 
 Every sampling planner first draws standard-normal base noise ``[N, H, nu]`` from a
 key and only then transforms it (STYLE.md section 4). This module draws that noise
-with one of two generators:
+with one of three generators:
 
-* ``"threefry"`` (the default): the numbers of :func:`jax.random.normal`, bit for
-  bit: JAX's Threefry-2x32 (20 rounds; Salmon et al., below) with the
-  inverse-error-function transform. On the CPU JAX lowers Threefry as a loop of five
+* ``"threefry"``: the numbers of :func:`jax.random.normal`, bit for bit: JAX's
+  Threefry-2x32 (20 rounds; Salmon et al., below) with the inverse-error-function
+  transform. On the CPU JAX lowers Threefry as a loop of five
   trips over the whole array; here the 20 rounds are written out in ``jax.numpy``
   (:func:`threefry2x32`), so that the bits and the transform fuse into one
   vectorised pass over the flat array, stored once and then reshaped (fused into
@@ -22,19 +22,29 @@ with one of two generators:
   error function. Philox-4x32-10 passes TestU01's BigCrush (ibid., table 2); the
   test suite checks moments, correlations and chi-square tests of the normals and
   of the raw words.
+* ``"fast"`` (the default): Threefry-2x32 with 20 rounds (as above: the variant
+  Salmon et al. recommend and :mod:`jax.random` uses, which passes BigCrush) of the
+  counters ``(0, b)``, **both** output words of each block used (a draw of ``n``
+  numbers needs ``n / 2`` blocks instead of ``n``), each word turned into one normal
+  as for Philox but through the single-precision inverse error function of Giles
+  (*Approximating the erfinv function*, GPU Computing Gems Jade Edition, 2011; one
+  logarithm and one polynomial, relative error about 2.4e-7 against SciPy, tested)
+  instead of :func:`jax.lax.erf_inv` (whose ``log1p`` costs more). About 1.1-1.3
+  times faster in an MPPI step than ``"threefry"``, which it replaced as the
+  default (docs/speed.md); different numbers from :func:`jax.random.normal`.
 
-Both are pure functions of ``(key, shape, dtype)``: the same under ``jit``,
+All three are pure functions of ``(key, shape, dtype)``: the same under ``jit``,
 ``vmap`` (over keys) and ``lax.scan``. The Philox key is the key's data (two 32-bit
 words; longer keys are folded to two by XOR); the counter of block ``b`` is
 ``(b, 0, 0, 0)``; for ``B`` blocks the output is word 0 of blocks ``0..B-1``, then
-word 1, word 2 and word 3, cut to the size. The two generators give different
-numbers for the same key.
+word 1, word 2 and word 3, cut to the size; ``"fast"`` lays out its two words the
+same way. The generators give different numbers for the same key.
 
 The generator used when a planner does not name one is :func:`default_generator`:
 the environment variable ``VIMPC_NOISE_GENERATOR`` where it is set, else
 ``DEFAULT_GENERATOR``; :func:`use_generator` changes it for a block of code (it is
 read when a planner's step is traced, so set it before the first ``jit`` call).
-docs/speed.md has the measured speed of both.
+docs/speed.md has the measured speed of all three.
 
 :func:`permutation` is a uniformly random permutation for the ensemble's row
 assignment (PETS's TS1), from single-operand sorts of packed 32-bit keys rather than
@@ -56,9 +66,9 @@ import numpy as np
 
 from vimpc.types import Array, Key
 
-GENERATORS = ("threefry", "philox")
-#: The generator of planners that name none (docs/speed.md: Philox was not faster).
-DEFAULT_GENERATOR = "threefry"
+GENERATORS = ("fast", "threefry", "philox")
+#: The generator of planners that name none (docs/speed.md: the fastest here).
+DEFAULT_GENERATOR = "fast"
 ENV_VAR = "VIMPC_NOISE_GENERATOR"
 
 # Threefry-2x32 rotation constants of the two alternating groups of four rounds and
@@ -377,15 +387,48 @@ def _bits(key: Key, num_blocks: int) -> list[Array]:
     return philox4x32((block, zero, zero, zero), _key_words(key))
 
 
-def _word_normals(word: Array, dtype) -> Array:
+def _word_normals(word: Array, dtype, fast: bool = False) -> Array:
     """Standard normals from uint32 words: ``sqrt(2) erfinv(u)``, ``u`` on 2**24 points.
 
     ``u = (k + 1/2) 2**-23 - 1`` for the top 24 bits ``k``: symmetric about 0 and
     inside the open interval (-1, 1), so every value is finite (at most 5.4 sd).
+    ``fast``: :func:`erfinv_float32` for float32 (the ``"fast"`` generator).
     """
     top = (word >> jnp.uint32(8)).astype(jnp.int32).astype(dtype)
     u = (top + 0.5) * jnp.asarray(2.0**-23, dtype) - 1
-    return jnp.asarray(math.sqrt(2.0), dtype) * jax.lax.erf_inv(u)
+    inverse = erfinv_float32 if fast and dtype == jnp.float32 else jax.lax.erf_inv
+    return jnp.asarray(math.sqrt(2.0), dtype) * inverse(u)
+
+
+# Giles (2011), the single-precision erfinv: coefficients of p(w) for
+# w = -log((1 - x)(1 + x)) < 5 (about |erfinv(x)| < 2.2) on w - 2.5, else on
+# sqrt(w) - 3; highest degree first.
+_ERFINV_CENTRAL = (
+    2.81022636e-08, 3.43273939e-07, -3.5233877e-06, -4.39150654e-06,
+    0.00021858087, -0.00125372503, -0.00417768164, 0.246640727, 1.50140941,
+)  # fmt: skip
+_ERFINV_TAIL = (
+    -0.000200214257, 0.000100950558, 0.00134934322, -0.00367342844,
+    0.00573950773, -0.0076224613, 0.00943887047, 1.00167406, 2.83297682,
+)  # fmt: skip
+
+
+def erfinv_float32(x: Array) -> Array:
+    """The inverse error function of float32 ``x`` in ``(-1, 1)`` (Giles 2011).
+
+    One logarithm of ``(1 - x)(1 + x)`` and one polynomial whose coefficients are
+    selected per element (the central or the tail branch), so a SIMD lane computes
+    one branch. About 2.4e-7 relative error (tests/test_noise.py); ``+-1`` and
+    beyond are not handled (the generators never produce them).
+    """
+    x = jnp.asarray(x, jnp.float32)
+    w = -jnp.log((1.0 - x) * (1.0 + x))
+    central = w < 5.0
+    w = jnp.where(central, w - 2.5, jnp.sqrt(w) - 3.0)
+    p = jnp.where(central, _ERFINV_CENTRAL[0], _ERFINV_TAIL[0])
+    for a, b in zip(_ERFINV_CENTRAL[1:], _ERFINV_TAIL[1:], strict=True):
+        p = jnp.where(central, a, b) + p * w
+    return p * x
 
 
 # Jitted as jax.random's samplers are: called outside a jit (a planner's init), the
@@ -412,6 +455,27 @@ def _philox_normal(key: Key, shape: tuple[int, ...], dtype) -> Array:
     return jnp.concatenate(outs)[:size].reshape(shape).astype(dtype)
 
 
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _fast_normal(key: Key, shape: tuple[int, ...], dtype) -> Array:
+    size = math.prod(shape)
+    if size == 0:
+        return jnp.zeros(shape, dtype)
+    num_blocks = -(-size // 2)
+    if num_blocks >= 2**32:
+        raise ValueError(f"at most 2**32 - 1 blocks per key, got {num_blocks}")
+    compute = jnp.float32 if jnp.finfo(dtype).bits < 32 else dtype
+    k0, k1 = _key_words(key)
+
+    def draw():
+        block = jax.lax.iota(jnp.uint32, num_blocks)
+        words = threefry2x32((k0, k1), (jnp.zeros_like(block), block))
+        return tuple(_word_normals(w, compute, fast=True) for w in words)
+
+    like = (jax.ShapeDtypeStruct((num_blocks,), compute),) * 2
+    outs = _once(draw, k0, like)
+    return jnp.concatenate(outs)[:size].reshape(shape).astype(dtype)
+
+
 def normal(
     key: Key,
     shape: Sequence[int],
@@ -425,13 +489,16 @@ def normal(
         key: a typed key (``jax.random.key``) or a raw ``uint32[2]`` key.
         shape: the output shape.
         dtype: a float dtype.
-        generator: ``"threefry"`` or ``"philox"``; None: :func:`default_generator`.
+        generator: ``"fast"``, ``"threefry"`` or ``"philox"``; None:
+            :func:`default_generator`.
 
     Returns:
         ``dtype[shape]`` standard normals.
     """
     name = default_generator() if generator is None else check_generator(generator)
     shape = tuple(int(s) for s in shape)
+    if name == "fast":
+        return _fast_normal(key, shape, jnp.dtype(dtype))
     if name == "threefry":
         return _threefry_normal(key, shape, jnp.dtype(dtype))
     return _philox_normal(key, shape, jnp.dtype(dtype))

@@ -84,8 +84,9 @@ def sampling_planner(
             by its own elites and none is starved by a better route elsewhere; not
             the paper's rule (table 1 weights all K samples together). Needs N a
             multiple of M.
-        noise_generator: the base-noise generator, ``"threefry"`` or ``"philox"``
-            (:mod:`vimpc.noise`); None: the process default when ``plan`` is traced.
+        noise_generator: the base-noise generator, ``"fast"``, ``"threefry"`` or
+            ``"philox"`` (:mod:`vimpc.noise`); None: the process default when
+            ``plan`` is traced.
         sample_sharding: a sharding of the ``[N, H, nu]`` samples (e.g.
             :func:`vimpc.sharding.sample_sharding`, the sample axis split over
             devices); the rollouts and the weighting follow it. None: unconstrained.
