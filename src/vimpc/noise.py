@@ -28,10 +28,11 @@ with one of three generators:
   numbers needs ``n / 2`` blocks instead of ``n``), each word turned into one normal
   as for Philox but through the single-precision inverse error function of Giles
   (*Approximating the erfinv function*, GPU Computing Gems Jade Edition, 2011; one
-  logarithm and one polynomial, relative error about 2.4e-7 against SciPy, tested)
-  instead of :func:`jax.lax.erf_inv` (whose ``log1p`` costs more). About 1.1-1.3
-  times faster in an MPPI step than ``"threefry"``, which it replaced as the
-  default (docs/speed.md); different numbers from :func:`jax.random.normal`.
+  logarithm and one polynomial; relative error below 1e-6 against the normal
+  quantile, tested)
+  instead of :func:`jax.lax.erf_inv` (whose ``log1p`` costs more). Faster than
+  ``"threefry"`` on the CPU, which it replaced as the default (docs/speed.md);
+  different numbers from :func:`jax.random.normal`.
 
 All three are pure functions of ``(key, shape, dtype)``: the same under ``jit``,
 ``vmap`` (over keys) and ``lax.scan``. The Philox key is the key's data (two 32-bit
