@@ -383,9 +383,7 @@ def bits(key: Key, num_blocks: int) -> list[Array]:
 
 @functools.partial(jax.jit, static_argnums=(1,))
 def _bits(key: Key, num_blocks: int) -> list[Array]:
-    block = jnp.arange(num_blocks, dtype=jnp.uint32)
-    zero = jnp.zeros((), jnp.uint32)
-    return philox4x32((block, zero, zero, zero), _key_words(key))
+    return _philox_words(jnp.arange(num_blocks, dtype=jnp.uint32), _key_words(key))
 
 
 def _word_normals(word: Array, dtype, fast: bool = False) -> Array:
@@ -432,36 +430,25 @@ def erfinv_float32(x: Array) -> Array:
     return p * x
 
 
-# Jitted as jax.random's samplers are: called outside a jit (a planner's init), the
-# hundreds of element-wise operations would otherwise each be dispatched on their own.
-@functools.partial(jax.jit, static_argnums=(1, 2))
-def _philox_normal(key: Key, shape: tuple[int, ...], dtype) -> Array:
+def _philox_words(block: Array, key: tuple[Array, Array]) -> list[Array]:
+    zero = jnp.zeros((), jnp.uint32)
+    return philox4x32((block, zero, zero, zero), key)
+
+
+def _threefry_words(block: Array, key: tuple[Array, Array]) -> tuple[Array, Array]:
+    return threefry2x32(key, (jnp.zeros_like(block), block))
+
+
+def _block_normals(key: Key, shape, dtype, *, width: int, words_of, fast: bool):
+    """Normals of ``shape`` from the ``width`` words of blocks ``0..B-1``.
+
+    Word 0 of every block, then word 1, ..., cut to the size: the layout of
+    ``"philox"`` and ``"fast"``.
+    """
     size = math.prod(shape)
     if size == 0:
         return jnp.zeros(shape, dtype)
-    num_blocks = -(-size // 4)
-    if num_blocks >= 2**32:
-        raise ValueError(f"at most 2**32 - 1 blocks per key, got {num_blocks}")
-    compute = jnp.float32 if jnp.finfo(dtype).bits < 32 else dtype
-    k0, k1 = _key_words(key)
-
-    def draw():
-        block = jnp.arange(num_blocks, dtype=jnp.uint32)
-        zero = jnp.zeros((), jnp.uint32)
-        words = philox4x32((block, zero, zero, zero), (k0, k1))
-        return tuple(_word_normals(w, compute) for w in words)
-
-    like = (jax.ShapeDtypeStruct((num_blocks,), compute),) * 4
-    outs = _once(draw, k0, like)
-    return jnp.concatenate(outs)[:size].reshape(shape).astype(dtype)
-
-
-@functools.partial(jax.jit, static_argnums=(1, 2))
-def _fast_normal(key: Key, shape: tuple[int, ...], dtype) -> Array:
-    size = math.prod(shape)
-    if size == 0:
-        return jnp.zeros(shape, dtype)
-    num_blocks = -(-size // 2)
+    num_blocks = -(-size // width)
     if num_blocks >= 2**32:
         raise ValueError(f"at most 2**32 - 1 blocks per key, got {num_blocks}")
     compute = jnp.float32 if jnp.finfo(dtype).bits < 32 else dtype
@@ -469,12 +456,28 @@ def _fast_normal(key: Key, shape: tuple[int, ...], dtype) -> Array:
 
     def draw():
         block = jax.lax.iota(jnp.uint32, num_blocks)
-        words = threefry2x32((k0, k1), (jnp.zeros_like(block), block))
-        return tuple(_word_normals(w, compute, fast=True) for w in words)
+        words = words_of(block, (k0, k1))
+        return tuple(_word_normals(w, compute, fast) for w in words)
 
-    like = (jax.ShapeDtypeStruct((num_blocks,), compute),) * 2
+    like = (jax.ShapeDtypeStruct((num_blocks,), compute),) * width
     outs = _once(draw, k0, like)
     return jnp.concatenate(outs)[:size].reshape(shape).astype(dtype)
+
+
+# Jitted as jax.random's samplers are: called outside a jit (a planner's init), the
+# hundreds of element-wise operations would otherwise each be dispatched on their own.
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _philox_normal(key: Key, shape: tuple[int, ...], dtype) -> Array:
+    return _block_normals(
+        key, shape, dtype, width=4, words_of=_philox_words, fast=False
+    )
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _fast_normal(key: Key, shape: tuple[int, ...], dtype) -> Array:
+    return _block_normals(
+        key, shape, dtype, width=2, words_of=_threefry_words, fast=True
+    )
 
 
 def normal(
