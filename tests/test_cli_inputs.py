@@ -20,6 +20,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from vimpc import cli, io, progress
+from vimpc.experiments.reproduce import REPRODUCTIONS
 from vimpc.io import parse_value
 from vimpc.planners import PLANNERS
 from vimpc.tasks import TASKS
@@ -170,11 +171,12 @@ def _not_float(text):
 
 
 _TEXT = st.text(st.characters(blacklist_categories=("Cs",)), max_size=24)
-# Not a MODULE:NAME reference (that would import a module) and not an option.
+# Not a MODULE:NAME reference (that would import a module), not an option and no
+# valid name: Hypothesis also draws the string constants of the code it sees, and
+# once drew "paets-table2", whose full reproduction then ran for hours.
+_VALID_NAMES = set(TASKS) | set(PLANNERS) | set(REPRODUCTIONS)
 _NAME = st.text(st.characters(blacklist_categories=("Cs",)), max_size=24).filter(
-    lambda s: (
-        ":" not in s and not s.startswith("-") and s not in TASKS and s not in PLANNERS
-    )
+    lambda s: ":" not in s and not s.startswith("-") and s not in _VALID_NAMES
 )
 _KEY = st.from_regex(r"(planner\.)?[a-z][a-z0-9_]{0,15}", fullmatch=True)
 
