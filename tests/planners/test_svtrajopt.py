@@ -109,9 +109,23 @@ def test_refinement_and_best_particle():
     controls, state, info = jax.jit(planner.plan)(
         jax.random.key(7), planner.init(jax.random.key(8)), problem
     )
-    cost_svgd = np.asarray(problem.evaluate(None, state.particles))[:, 0]
-    cost_refined = np.asarray(info.costs)
-    assert np.all(cost_refined <= cost_svgd + 1e-6)  # gradient steps on a convex cost
+    # The refinement ascends the log posterior -cost / T - theta' Q theta / 2 (per
+    # action dimension), concave here, with small steps: it rises for every
+    # particle (the cost alone need not fall, the prior pulls towards 0).
+    Q = smoothness_precision(H, 0.5, 0.1)
+
+    def log_post(particles):
+        theta = np.asarray(particles, np.float64)
+        cost = np.sum((theta - np.asarray(TARGET)) ** 2, axis=(1, 2))
+        prior = -0.5 * np.einsum("mhd,hk,mkd->m", theta, Q, theta)
+        return -cost / 0.5 + prior
+
+    np.testing.assert_allclose(
+        np.asarray(info.costs),
+        np.asarray(problem.evaluate(None, state.refined))[:, 0],
+        rtol=1e-6,
+    )
+    assert np.all(log_post(state.refined) >= log_post(state.particles) - 1e-5)
     best = int(np.argmax(np.asarray(state.log_weights)))
     np.testing.assert_array_equal(controls, state.refined[best])
     assert info.component_weights.shape == (5,)
