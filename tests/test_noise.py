@@ -1,6 +1,6 @@
 """The planners' base-noise generators (vimpc.noise): Philox known answers, an
 independent integer reference, statistical tests of the normals, and invariance
-under jit, vmap and scan."""
+under jit, vmap and scan; the ensemble's permutation (vimpc.noise.permutation)."""
 
 import math
 import statistics
@@ -313,7 +313,7 @@ def reference_erfinv(x):
 def test_erfinv_float32_against_the_normal_quantile():
     # The grid of the generators' inputs, u = (k + 1/2) 2**-23 - 1, at both ends,
     # around 0 and around the branch point w = 5 (|x| near 0.9966), plus random
-    # points: relative error within 1e-6 (Giles: about 2.4e-7 in float32).
+    # points: relative error within 1e-6.
     k = np.concatenate(
         [np.arange(64), 2**23 + np.arange(-32, 32), 2**24 - 1 - np.arange(64)]
     )

@@ -29,10 +29,9 @@ with one of three generators:
   as for Philox but through the single-precision inverse error function of Giles
   (*Approximating the erfinv function*, GPU Computing Gems Jade Edition, 2011; one
   logarithm and one polynomial; relative error below 1e-6 against the normal
-  quantile, tested)
-  instead of :func:`jax.lax.erf_inv` (whose ``log1p`` costs more). Faster than
-  ``"threefry"`` on the CPU, which it replaced as the default (docs/speed.md);
-  different numbers from :func:`jax.random.normal`.
+  quantile, tested) instead of :func:`jax.lax.erf_inv` (whose ``log1p`` costs
+  more). Faster than ``"threefry"`` on the CPU, which it replaced as the default
+  (docs/speed.md); different numbers from :func:`jax.random.normal`.
 
 All three are pure functions of ``(key, shape, dtype)``: the same under ``jit``,
 ``vmap`` (over keys) and ``lax.scan``. The Philox key is the key's data (two 32-bit
@@ -417,7 +416,7 @@ def erfinv_float32(x: Array) -> Array:
 
     One logarithm of ``(1 - x)(1 + x)`` and one polynomial whose coefficients are
     selected per element (the central or the tail branch), so a SIMD lane computes
-    one branch. About 2.4e-7 relative error (tests/test_noise.py); ``+-1`` and
+    one branch. Relative error below 1e-6 (tests/test_noise.py); ``+-1`` and
     beyond are not handled (the generators never produce them).
     """
     x = jnp.asarray(x, jnp.float32)

@@ -21,8 +21,8 @@ p``):
 
 * ``"ts1"``: every row's member is re-drawn at every step. It is done as a fresh
   random permutation of the rows per step (:func:`vimpc.noise.permutation`), so
-  that each member gets one contiguous block of ``R / E`` rows and every layer is one batched matmul ``[E, R/E, in] x [E,
-  in, out]``; no per-row gather of weights.
+  that each member gets one contiguous block of ``R / E`` rows and every layer is
+  one batched matmul ``[E, R/E, in] x [E, in, out]``; no per-row gather of weights.
 * ``"tsinf"``: the same, but the permutation is drawn once per rollout by
   :meth:`ProbabilisticEnsemble.init_rollout` (member fixed per row). For sequential
   steps whose rows a planner resamples (SMC), :meth:`ProbabilisticEnsemble.init_step`
