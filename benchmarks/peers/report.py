@@ -36,17 +36,20 @@ TUNED_MALLOC = {
     "MALLOC_TRIM_THRESHOLD_": "4294967296",
 }
 
-# case: (peer family or None, timed calls full, timed calls quick, rounds full, quick)
+# case: (peer family or None, timed calls full, timed calls quick, rounds full, quick).
+# A family "vimpc:CASE" alternates the case with vimpc's own CASE in the same row, so
+# that their ratio (PaETS over PETS, bfloat16 over float32) does not depend on how
+# the machine's speed drifts between rows (docs/speed.md).
 CASES: dict[str, tuple[str | None, int, int, int, int]] = {
     "mppi_pointmass_k1000_h30": ("pytorch_mppi", 50, 20, 3, 1),
     "mppi_pointmass_k4096_h64": ("pytorch_mppi", 30, 20, 3, 1),
     "pets_cem_k100_p5_h30": ("mbrl", 20, 5, 3, 1),
     "pets_cem_k500_p20_h30": ("mbrl", 5, 3, 2, 1),
-    "paets_k500_p20_h30": (None, 5, 3, 2, 1),
-    # bfloat16 matmuls: no peer of their own; compared below with the float32 case
-    # and its mbrl-lib row.
-    "pets_cem_k100_p5_h30_bf16": (None, 20, 5, 3, 1),
-    "pets_cem_k500_p20_h30_bf16": (None, 5, 3, 2, 1),
+    "paets_k500_p20_h30": ("vimpc:pets_cem_k500_p20_h30", 5, 3, 2, 1),
+    # bfloat16 matmuls: against vimpc's float32 case in the same row, and below with
+    # the float32 case's mbrl-lib row.
+    "pets_cem_k100_p5_h30_bf16": ("vimpc:pets_cem_k100_p5_h30", 20, 5, 3, 1),
+    "pets_cem_k500_p20_h30_bf16": ("vimpc:pets_cem_k500_p20_h30", 5, 3, 2, 1),
     "svmpc_planar_nav": (None, 50, 20, 2, 1),
     "svmpc_planar_nav_peer_setting": (None, 50, 20, 2, 1),
     "smc_sir_pointmass_wall": (None, 50, 20, 2, 1),
@@ -84,6 +87,8 @@ def contestants(family: str | None) -> list[str]:
         return ["vimpc", "pytorch_mppi eager", "pytorch_mppi compile"]
     if family == "mbrl":
         return ["vimpc", "mbrl default malloc", "mbrl tuned malloc"]
+    if family and family.startswith("vimpc:"):
+        return ["vimpc", f"vimpc {family.split(':', 1)[1]}"]
     return ["vimpc"]
 
 
@@ -92,7 +97,9 @@ def command(
 ) -> tuple[list[str], dict]:
     """The argv and extra environment of one contestant's run on one case."""
     env = {}
-    if label == "vimpc":
+    if label == "vimpc" or label.startswith("vimpc "):
+        if label != "vimpc":
+            case = label.split(" ", 1)[1]  # vimpc's own case of the same row
         argv = [args.vimpc_python, "-m", "vimpc", "bench", "--only", case, "--json"]
         argv += ["--repeats", str(max(timed, 5))]
         if args.noise_generator:
@@ -242,21 +249,24 @@ def markdown(summaries: list[dict], meta: dict) -> str:
             f"{s['vimpc_over_flop_bound']:.2f} | {torch_rate} | {peer_frac} |"
         )
     by_case = {s["case"]: s for s in summaries}
-    if "paets_k500_p20_h30" in by_case and "pets_cem_k500_p20_h30" in by_case:
-        over = (
-            by_case["paets_k500_p20_h30"]["contestants"]["vimpc"]["median_ms"]
-            / by_case["pets_cem_k500_p20_h30"]["contestants"]["vimpc"]["median_ms"]
-            - 1
-        )
-        lines += ["", f"PaETS over PETS at k500/p20: {100 * over:+.1f} %."]
+    paets = by_case.get("paets_k500_p20_h30")
+    paired = "vimpc pets_cem_k500_p20_h30"
+    if paets and paired in paets["contestants"]:
+        over = paets["ratios_vimpc_over_peer"][paired] - 1
+        lines += [
+            "",
+            f"PaETS over PETS at k500/p20, alternating in one row: {100 * over:+.1f} %.",
+        ]
     for case in ("pets_cem_k100_p5_h30", "pets_cem_k500_p20_h30"):
-        if case in by_case and case + "_bf16" in by_case:
-            base = by_case[case]["contestants"]
-            bf16 = by_case[case + "_bf16"]["contestants"]["vimpc"]["median_ms"]
+        row = by_case.get(case + "_bf16")
+        if row and f"vimpc {case}" in row["contestants"]:
+            bf16 = row["contestants"]["vimpc"]["median_ms"]
             text = (
                 f"`{case}` with bfloat16 matmuls: {fmt_ms(bf16)}, "
-                f"{bf16 / base['vimpc']['median_ms']:.2f} of float32"
+                f"{row['ratios_vimpc_over_peer'][f'vimpc {case}']:.2f} of float32 "
+                "(alternating in one row)"
             )
+            base = by_case.get(case, {"contestants": {}})["contestants"]
             if "mbrl tuned malloc" in base:
                 text += (
                     f", {bf16 / base['mbrl tuned malloc']['median_ms']:.2f} of "
