@@ -161,7 +161,7 @@ class ModelProblem(eqx.Module):
         actions = jnp.clip(actions, CONTROL_LOW, CONTROL_HIGH)
         # The model steps with the second half, so that a fixed key gives the same
         # transitions as when the first half drew a rollout state here.
-        key_unused, key_step = jax.random.split(key)
+        key_unused, key_step = noise.split(key)
         del key_unused
         next_states = self.model.step(key_step, step_state, states, actions)
         return next_states, jax.vmap(self.cost_fn)(states, actions, next_states)

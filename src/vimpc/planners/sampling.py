@@ -131,7 +131,7 @@ def sampling_planner(
         )
 
     def iteration(key: Key, params, problem) -> tuple[tuple, PlanInfo]:
-        key_sample, key_assign, key_eval, key_mean = jax.random.split(key, 4)
+        key_sample, key_assign, key_eval, key_mean = base_noise.split(key, 4)
         noise = base_noise.normal(
             key_sample, shape, dist_fns_dtype(params), generator=noise_generator
         )
@@ -187,7 +187,7 @@ def sampling_planner(
             params, key_chain = carry
             # Iteration j uses split(key_j)[1] and passes key_{j+1} = split(key_j)[0],
             # so two chained one-iteration plans equal one two-iteration plan.
-            key_next, key_iter = jax.random.split(key_chain)
+            key_next, key_iter = base_noise.split(key_chain)
             params, info = iteration(key_iter, params, problem)
             return (params, key_next), info
 
@@ -210,7 +210,7 @@ def sampling_planner(
         )
 
     def posterior(key: Key, state: SamplingState, num: int) -> tuple[Array, Array]:
-        key_sample, key_assign = jax.random.split(key)
+        key_sample, key_assign = base_noise.split(key)
         noise = base_noise.normal(
             key_sample,
             (num,) + shape[1:],
