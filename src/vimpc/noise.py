@@ -219,8 +219,7 @@ def _unrolled_threefry_key(key: Key) -> bool:
 
 def _counter_words(key: Key, size: int) -> tuple[Array, Array]:
     """The two output words of the 64-bit counters ``0..size-1`` (high word 0)."""
-    low = jax.lax.iota(jnp.uint32, size)
-    return threefry2x32(_key_words(key), (jnp.zeros((size,), jnp.uint32), low))
+    return _threefry_words(jax.lax.iota(jnp.uint32, size), _key_words(key))
 
 
 def _once(fn, word: Array, like):
@@ -268,6 +267,24 @@ def _threefry_unit(key: Key, shape: tuple[int, ...]) -> Array:
     # 23 mantissa bits under the exponent of 1.0, minus 1.
     mantissa = (words >> jnp.uint32(9)) | jnp.uint32(0x3F800000)
     return jax.lax.bitcast_convert_type(mantissa, jnp.float32) - jnp.float32(1.0)
+
+
+def _random_bits(key: Key, shape: tuple[int, ...]) -> Array:
+    """``jax.random.bits(key, shape, uint32)``, bit for bit, computed and stored once.
+
+    The unrolled Threefry for the keys :func:`normal` unrolls; any other key goes to
+    :func:`jax.random.bits` itself.
+    """
+    size = math.prod(shape)
+    if not (0 < size < 2**32 and _unrolled_threefry_key(key)):
+        return jax.random.bits(key, shape, jnp.uint32)
+
+    def draw():
+        out0, out1 = _counter_words(key, size)
+        return out0 ^ out1
+
+    flat = jax.ShapeDtypeStruct((size,), jnp.uint32)
+    return _once(draw, _key_words(key)[0], flat).reshape(shape)
 
 
 @functools.partial(jax.jit, static_argnums=(1, 2))
@@ -546,7 +563,8 @@ def permutation(key: Key, n: int, *, random_bits: int | None = None) -> Array:
     2**(k (32 - b))``; the rounds follow :func:`jax.random.permutation`'s rule (a
     key of at least ``n**3`` values, :func:`permutation_rounds`), so this bound is
     at most ``1 / (2 n)``, and far less for most ``n`` (``2.8e-9`` at 10 000).
-    Round ``k`` uses row ``k`` of ``jax.random.bits(key, (rounds, n), uint32)``.
+    Round ``k`` uses row ``k`` of ``jax.random.bits(key, (rounds, n), uint32)`` (its
+    numbers, with the Threefry rounds unrolled).
     Beyond ``2**24`` elements :func:`jax.random.permutation` is called. The numbers
     differ from :func:`jax.random.permutation`'s for the same key.
 
@@ -577,7 +595,7 @@ def _permutation(key: Key, n: int, rounds: int, random_bits: int) -> Array:
     # The kept random bits sit just above the position bits; any others are zero.
     high = jnp.uint32(((1 << random_bits) - 1) << position_bits)
     positions = jnp.arange(n, dtype=jnp.uint32)
-    words = jax.random.bits(key, (rounds, n), jnp.uint32)
+    words = _random_bits(key, (rounds, n))
     perm = None
     for k in range(rounds):
         moved = (jax.lax.sort((words[k] & high) | positions) & low).astype(jnp.int32)

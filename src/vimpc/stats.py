@@ -200,12 +200,24 @@ def welch_test(a: Sequence[float], b: Sequence[float]) -> dict[str, float]:
     return {"t": float(t), "df": float(df), "p_value": 2.0 * student_t_sf(abs(t), df)}
 
 
+def welch_p_value(a: Sequence[float], b: Sequence[float] | None) -> float | None:
+    """:func:`welch_test`'s p-value, or None where it is not defined.
+
+    None if ``b`` is None (a row without its baseline) or either sample has fewer
+    than 2 values (a single trial).
+    """
+    if b is None or len(a) < 2 or len(b) < 2:
+        return None
+    return welch_test(a, b)["p_value"]
+
+
 __all__ = [
     "Z95",
     "mean_interval",
     "student_t_quantile",
     "student_t_sf",
     "two_proportion_test",
+    "welch_p_value",
     "welch_test",
     "wilson_interval",
 ]

@@ -14,12 +14,8 @@ pytest.importorskip("mujoco")
 
 from vimpc import control, stats  # noqa: E402
 from vimpc.experiments import svmpc_arm, svmpc_halfcheetah  # noqa: E402
-from vimpc.experiments._lambert import (  # noqa: E402
-    TrialCache,
-    file_digest,
-    row_cache,
-)
-from vimpc.experiments.provenance import code_version  # noqa: E402
+from vimpc.experiments._lambert import TrialCache, row_cache  # noqa: E402
+from vimpc.experiments.provenance import code_version, file_digest  # noqa: E402
 from vimpc.tasks import make_task  # noqa: E402
 
 

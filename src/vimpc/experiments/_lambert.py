@@ -6,8 +6,6 @@ https://arxiv.org/abs/2011.07641.
 
 from __future__ import annotations
 
-import hashlib
-import importlib.metadata
 import json
 import pathlib
 from collections.abc import Callable, Mapping, Sequence
@@ -17,7 +15,7 @@ import numpy as np
 
 from vimpc import io, progress
 from vimpc.control import Episode
-from vimpc.experiments.provenance import code_version
+from vimpc.experiments.provenance import code_version, distribution_version
 from vimpc.planners import build_planner
 from vimpc.tasks.base import Task
 from vimpc.tuning import tuned_settings
@@ -191,20 +189,11 @@ def row_cache(
     hash of the package's source) and the installed MuJoCo's version, so that trials
     are reused only by the same code and simulator.
     """
-    try:
-        mujoco_version = importlib.metadata.version("mujoco")
-    except importlib.metadata.PackageNotFoundError:
-        mujoco_version = None
     manifest = {
         "reproduction": reproduction,
         "row": label,
         **run,
         "code_version": code_version(),
-        "mujoco_version": mujoco_version,
+        "mujoco_version": distribution_version("mujoco"),
     }
     return TrialCache(pathlib.Path(out_dir) / "trials" / label, manifest)
-
-
-def file_digest(path: pathlib.Path | str) -> str:
-    """SHA-256 (first 16 hex digits) of a file's bytes, for a manifest."""
-    return hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()[:16]

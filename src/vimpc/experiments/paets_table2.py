@@ -39,9 +39,9 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from vimpc import control, progress
+from vimpc import control, progress, stats
 from vimpc.experiments._lambert import trial_fields
-from vimpc.experiments.svmpc_halfcheetah import return_stats, welch_p_value
+from vimpc.experiments.svmpc_halfcheetah import return_stats
 from vimpc.io import write_json
 from vimpc.models.train import fit
 from vimpc.rl import checkpoint as ckpt
@@ -271,7 +271,7 @@ def add_w_tests(rows: list[dict[str, Any]]) -> None:
         if not row["label"].endswith("-w-prime"):
             continue
         other = by_label.get(row["label"].removesuffix("-prime"))
-        row["p_value_vs_w"] = welch_p_value(
+        row["p_value_vs_w"] = stats.welch_p_value(
             row["returns"], None if other is None else other["returns"]
         )
 

@@ -41,12 +41,22 @@ def source_hash(root: Path | str = PACKAGE_ROOT) -> str:
     return digest.hexdigest()[:16]
 
 
+def file_digest(path: Path | str) -> str:
+    """SHA-256 (first 16 hex digits) of one file's bytes, for a cache manifest."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+def distribution_version(name: str) -> str | None:
+    """The installed version of the distribution ``name``, or None if it is absent."""
+    try:
+        return importlib.metadata.version(name)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
 def package_version() -> str:
     """The installed version of ``vimpc`` (``"unknown"`` when not installed)."""
-    try:
-        return importlib.metadata.version("vimpc")
-    except importlib.metadata.PackageNotFoundError:
-        return "unknown"
+    return distribution_version("vimpc") or "unknown"
 
 
 @functools.lru_cache(maxsize=1)
@@ -103,7 +113,4 @@ def package_commit(root: Path | str = PACKAGE_ROOT) -> str | None:
 
 def installed_version() -> str | None:
     """The installed version of ``vimpc``, or None when it is not installed."""
-    try:
-        return importlib.metadata.version("vimpc")
-    except importlib.metadata.PackageNotFoundError:
-        return None
+    return distribution_version("vimpc")

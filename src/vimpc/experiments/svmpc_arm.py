@@ -40,7 +40,6 @@ import numpy as np
 from vimpc import control, progress, stats
 from vimpc.experiments._lambert import (
     TrialCache,
-    file_digest,
     first_step_planner,
     row_cache,
     scalar_settings,
@@ -48,6 +47,7 @@ from vimpc.experiments._lambert import (
     trial_progress,
     tuned_planner,
 )
+from vimpc.experiments.provenance import file_digest
 from vimpc.io import write_json, write_npz
 from vimpc.tasks import make_task
 from vimpc.tuning import tuned_settings

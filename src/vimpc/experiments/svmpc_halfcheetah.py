@@ -73,13 +73,6 @@ def return_stats(returns: np.ndarray) -> dict[str, Any]:
     }
 
 
-def welch_p_value(returns, other) -> float | None:
-    """Welch's two-sided p-value of two rows' returns; None if either has < 2 trials."""
-    if other is None or len(returns) < 2 or len(other) < 2:
-        return None
-    return stats.welch_test(returns, other)["p_value"]
-
-
 def add_welch_tests(rows: list[dict[str, Any]]) -> None:
     """Give each SV-MPC row ``p_value_vs``: baseline -> Welch's two-sided p-value.
 
@@ -94,7 +87,9 @@ def add_welch_tests(rows: list[dict[str, Any]]) -> None:
             other = by_label.get(base)
             if other is None:
                 continue
-            row["p_value_vs"][base] = welch_p_value(row["returns"], other["returns"])
+            row["p_value_vs"][base] = stats.welch_p_value(
+                row["returns"], other["returns"]
+            )
 
 
 def run_halfcheetah(
